@@ -1,0 +1,466 @@
+"""Exact signed distances of the hand: self-distances between groups and point-to-group distances.
+
+Distances come from coal (GJK, EPA for penetration) between the convex hulls of
+:class:`~ompl_handnet.geometry.HandGeometry`; negative values are penetration depths. Results are the
+*exact* minimum over bodies: a cheap lower bound (bounding spheres between bodies, the hull's
+half-spaces for points) prunes the body pairs that cannot be the minimum, and only the others reach
+coal. GJK starts from its default guess on every call, so results do not depend on call order,
+batch split or worker count.
+
+Large batches run in worker processes (the bindings hold the GIL, threads would not help).
+"""
+from __future__ import annotations
+
+import atexit
+import os
+import weakref
+from concurrent.futures import ProcessPoolExecutor
+import multiprocessing as mp
+
+import numpy as np
+
+from .geometry import HandGeometry
+from .hand import Hand, HandSpec
+from .validation import as_points
+
+__all__ = ["GroundTruth"]
+
+# Work units (configuration x point) below which a batch stays in this process, and per task.
+_PARALLEL_MIN_UNITS = 2048
+_CHUNK_UNITS = 1024
+_PROGRESS_MIN_UNITS = 50_000
+# Hull faces used for the cheap point lower bound (the tip hulls have ~1,300 faces).
+_BOUND_PLANES = 48
+
+
+def _grouped_min(lb: np.ndarray, col: np.ndarray, table: np.ndarray, exact) -> np.ndarray:
+    """Exact per-group minimum of candidate distances, evaluating only candidates that can win.
+
+    Parameters
+    ----------
+    lb : (K, C) lower bounds of each candidate's distance for each of K rows.
+    col : (C,) output column of each candidate.
+    table : (ncol, W) candidates of each column, padded with -1.
+    exact : callable(rows, cands) -> exact distances, 1-D arrays of equal length.
+
+    Returns
+    -------
+    (K, ncol) the minimum exact distance per row and column.
+    """
+    K = lb.shape[0]
+    ncol = table.shape[0]
+    lbp = np.where(table >= 0, lb[:, table], np.inf)  # (K, ncol, W)
+    first = np.take_along_axis(table[None], lbp.argmin(-1)[..., None], -1)[..., 0]  # (K, ncol)
+    best = exact(np.repeat(np.arange(K), ncol), first.ravel()).reshape(K, ncol)
+    # A candidate can only lower its column's minimum if its lower bound is below the current value.
+    mask = lb < best[:, col]
+    mask[np.arange(K)[:, None], first] = False
+    rows, cands = np.nonzero(mask)
+    if len(rows):
+        np.minimum.at(best, (rows, col[cands]), exact(rows, cands))
+    return best
+
+
+def _plane_values(x: np.ndarray, planes: np.ndarray) -> np.ndarray:
+    """``n . x - o`` for points ``(K, 3)`` and planes ``(F, 4)`` -> ``(K, F)``.
+
+    Written out element-wise rather than as a matrix product: BLAS picks kernels by matrix size, so
+    ``@`` could round differently for the same point in batches of different sizes.
+    """
+    n = planes.T
+    return x[:, 0:1] * n[0] + x[:, 1:2] * n[1] + x[:, 2:3] * n[2] - n[3]
+
+
+def _spread_rows(planes: np.ndarray, k: int) -> np.ndarray:
+    """At most ``k`` planes with well-spread normals (greedy farthest-point on the normals)."""
+    if len(planes) <= k:
+        return planes
+    n = planes[:, :3]
+    chosen = [int(np.argmax(n[:, 2]))]
+    gap = np.full(len(n), np.inf)
+    for _ in range(k - 1):
+        gap = np.minimum(gap, np.linalg.norm(n - n[chosen[-1]], axis=1))
+        chosen.append(int(np.argmax(gap)))
+    return np.ascontiguousarray(planes[np.sort(chosen)])
+
+
+def _column_table(col: np.ndarray, ncol: int) -> np.ndarray:
+    members = [np.flatnonzero(col == c) for c in range(ncol)]
+    table = np.full((ncol, max(len(m) for m in members)), -1, dtype=np.int64)
+    for c, m in enumerate(members):
+        table[c, : len(m)] = m
+    return table
+
+
+def _winding_number(points: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """Generalised winding number of closed triangle meshes at points (1 inside, 0 outside).
+
+    points (N, 3); tris (F, 3, 3). Van Oosterom & Strackee solid angles, vectorised.
+    """
+    a = tris[None, :, 0] - points[:, None]
+    b = tris[None, :, 1] - points[:, None]
+    c = tris[None, :, 2] - points[:, None]
+    la, lb, lc = (np.linalg.norm(v, axis=-1) for v in (a, b, c))
+    det = np.einsum("nfi,nfi->nf", a, np.cross(b, c))
+    den = (
+        la * lb * lc
+        + np.einsum("nfi,nfi->nf", a, b) * lc
+        + np.einsum("nfi,nfi->nf", b, c) * la
+        + np.einsum("nfi,nfi->nf", c, a) * lb
+    )
+    return np.arctan2(det, den).sum(-1) / (2 * np.pi)
+
+
+class _Kernel:
+    """The single-process computation (one per process; holds the coal objects)."""
+
+    def __init__(self, geometry: HandGeometry):
+        import coal
+
+        self.coal = coal
+        self.g = geometry
+        self.convex = []
+        for b in geometry.bodies:
+            pts = coal.StdVec_Vec3s()
+            pts.extend(list(b.vertices))
+            self.convex.append(coal.Convex.convexHull(pts, True, "Qt"))
+        self.req = coal.DistanceRequest()
+        self.req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess  # no warm start: deterministic
+        self.req.enable_signed_distance = True
+        self.req.gjk_tolerance = 1e-9  # sub-micron agreement with the exact-mesh and MuJoCo paths
+        self.res = coal.DistanceResult()
+        self.eye = coal.Transform3s()
+        self.tf = coal.Transform3s()
+        self.point = coal.Sphere(0.0)
+        self.bound_planes = [_spread_rows(b.planes, _BOUND_PLANES) for b in geometry.bodies]
+        self.centers = np.stack([b.center for b in geometry.bodies])
+        self.radii = np.array([b.radius for b in geometry.bodies])
+        hand = geometry.hand
+        self.npairs = len(hand.group_pairs)
+        self.pair_table = _column_table(geometry.self_pair_column, self.npairs)
+        self.body_table = _column_table(geometry.body_group, len(hand.groups))
+        # links (for exact-mesh distances) and which bodies belong to each
+        self.links = list(dict.fromkeys(b.link for b in geometry.bodies))
+        self.body_link = np.array([self.links.index(b.link) for b in geometry.bodies])
+        self.link_group = np.array([hand.groups.index(hand.link_group[l]) for l in self.links])
+        self.link_table = _column_table(self.link_group, len(hand.groups))
+        self._bvh = None
+
+    # ---------------------------------------------------------------- self-distances
+    def self_distances(self, q: np.ndarray) -> np.ndarray:
+        g, coal = self.g, self.coal
+        T = g.body_poses(q)
+        R, p = T[..., :3, :3], T[..., :3, 3]
+        cw = np.einsum("bmij,mj->bmi", R, self.centers) + p
+        i, j = g.self_pairs[:, 0], g.self_pairs[:, 1]
+        lb = np.linalg.norm(cw[:, i] - cw[:, j], axis=-1) - (self.radii[i] + self.radii[j])
+
+        def exact(rows, cands):
+            bi, bj = i[cands], j[cands]
+            Ri = R[rows, bi]
+            R12 = np.ascontiguousarray(np.einsum("kji,kjl->kil", Ri, R[rows, bj]))
+            p12 = np.ascontiguousarray(np.einsum("kji,kj->ki", Ri, p[rows, bj] - p[rows, bi]))
+            out = np.empty(len(rows))
+            conv, tf, eye, req, res = self.convex, self.tf, self.eye, self.req, self.res
+            for k in range(len(rows)):
+                tf.setRotation(R12[k])
+                tf.setTranslation(p12[k])
+                res.clear()  # coal keeps state in the result between calls
+                out[k] = coal.distance(conv[bi[k]], eye, conv[bj[k]], tf, req, res)
+            return out
+
+        return _grouped_min(lb, g.self_pair_column, self.pair_table, exact)
+
+    # ---------------------------------------------------------------- point distances
+    def _local_points(self, q: np.ndarray, X: np.ndarray):
+        T = self.g.body_poses(q)
+        R, p = T[..., :3, :3], T[..., :3, 3]
+        # x in each body frame: R^T (x - p), (B, N, M, 3)
+        return np.einsum("bmji,bnmj->bnmi", R, X[:, :, None, :] - p[:, None, :, :])
+
+    def _plane_bounds(self, xl: np.ndarray) -> np.ndarray:
+        """Lower bound of each point's signed distance to each hull, ``(K, M)`` from ``xl`` ``(K, M, 3)``.
+
+        ``max_f (n_f . x - o_f)`` over a subset of the hull's faces (any subset bounds the distance
+        from below); with all faces it is the exact depth of a point inside (see :meth:`_inside_depth`).
+        """
+        xlm = np.ascontiguousarray(xl.transpose(1, 0, 2))
+        h = np.empty(xl.shape[:2])
+        for m, P in enumerate(self.bound_planes):  # loop over bodies; each step is batched over all points
+            h[:, m] = _plane_values(xlm[m], P).max(-1)
+        return h
+
+    def _inside_depth(self, x: np.ndarray, bodies: np.ndarray) -> np.ndarray:
+        """``max_f (n_f . x - o_f)`` over *all* faces: exact signed distance for points inside the hull."""
+        out = np.empty(len(x))
+        for m in np.unique(bodies):
+            sel = bodies == m
+            P = self.g.bodies[m].planes
+            out[sel] = _plane_values(x[sel], P).max(-1)
+        return out
+
+    def point_distances(self, q: np.ndarray, X: np.ndarray) -> np.ndarray:
+        B, N = X.shape[:2]
+        M = len(self.g.bodies)
+        xl = self._local_points(q, X).reshape(B * N, M, 3)
+        h = self._plane_bounds(xl)
+        coal = self.coal
+
+        def exact(rows, cands):
+            out = np.empty(len(rows))
+            pts = np.ascontiguousarray(xl[rows, cands])
+            maybe = np.flatnonzero(h[rows, cands] <= 0)  # possibly inside: the full face set decides
+            out[maybe] = self._inside_depth(pts[maybe], cands[maybe])
+            inside = np.zeros(len(rows), dtype=bool)
+            inside[maybe] = out[maybe] <= 0
+            conv, tf, eye, pt, req, res = self.convex, self.tf, self.eye, self.point, self.req, self.res
+            for k in np.flatnonzero(~inside):  # outside: GJK
+                tf.setTranslation(pts[k])
+                res.clear()
+                out[k] = coal.distance(conv[cands[k]], eye, pt, tf, req, res)
+            return out
+
+        d = _grouped_min(h, self.g.body_group, self.body_table, exact)
+        return d.reshape(B, N, -1)
+
+    # ---------------------------------------------------------------- exact-mesh point distances
+    def _meshes(self):
+        if self._bvh is None:
+            coal = self.coal
+            self._bvh, self._tris = [], []
+            for l in self.links:
+                b = next(b for b in self.g.bodies if b.link == l)
+                v, f = b.mesh_vertices, b.mesh_faces
+                bvh = coal.BVHModelOBBRSS()
+                bvh.beginModel(len(f), len(v))
+                bvh.addVertices(np.ascontiguousarray(v))
+                bvh.addTriangles(np.ascontiguousarray(f, dtype=np.int64))
+                bvh.endModel()
+                self._bvh.append(bvh)
+                self._tris.append(v[f])
+        return self._bvh, self._tris
+
+    def mesh_point_distances(self, q: np.ndarray, X: np.ndarray) -> np.ndarray:
+        B, N = X.shape[:2]
+        M = len(self.g.bodies)
+        xl = self._local_points(q, X).reshape(B * N, M, 3)
+        h = self._plane_bounds(xl)  # lower bound for the hull, hence for the mesh inside it
+        L = len(self.links)
+        hl = np.full((B * N, L), np.inf)
+        np.minimum.at(hl, (slice(None), self.body_link), h)
+        first_body = np.array([self.body_link.tolist().index(l) for l in range(L)])
+        xlink = xl[:, first_body]  # same link frame for every piece of a link
+        bvh, tris = self._meshes()
+        coal = self.coal
+
+        def exact(rows, cands):
+            out = np.empty(len(rows))
+            pts = np.ascontiguousarray(xlink[rows, cands])
+            tf, eye, pt, req, res = self.tf, self.eye, self.point, self.req, self.res
+            for k in range(len(rows)):
+                tf.setTranslation(pts[k])
+                res.clear()
+                out[k] = abs(coal.distance(bvh[cands[k]], eye, pt, tf, req, res))
+            # sign: inside iff the winding number is ~1; only points inside a hull piece can be inside
+            maybe = hl[rows, cands] <= 0
+            for l in np.unique(cands[maybe]):
+                sel = np.flatnonzero(maybe & (cands == l))
+                inside = _winding_number(pts[sel], tris[l]) > 0.5
+                out[sel[inside]] *= -1.0
+            return out
+
+        d = _grouped_min(hl, self.link_group, self.link_table, exact)
+        return d.reshape(B, N, -1)
+
+
+# ------------------------------------------------------------------------------ worker processes
+_WORKER: _Kernel | None = None
+
+
+def _worker_init(spec_path: str) -> None:
+    global _WORKER
+    _WORKER = _Kernel(HandGeometry(Hand(HandSpec.from_file(spec_path))))
+
+
+def _worker_run(kind: str, q: np.ndarray, X: np.ndarray | None) -> np.ndarray:
+    assert _WORKER is not None
+    if kind == "self":
+        return _WORKER.self_distances(q)
+    if kind == "points":
+        return _WORKER.point_distances(q, X)
+    return _WORKER.mesh_point_distances(q, X)
+
+
+class GroundTruth:
+    """Exact signed distances of a hand (coal on convex hulls).
+
+    Parameters
+    ----------
+    hand : Hand or str
+        A hand or its name/path (``"allegro_left"``).
+    workers : int, optional
+        Worker processes for large batches; default: all cores. 0 or 1 computes in this process.
+    progress : bool, optional
+        Show a progress bar; default: only for large batches on a terminal.
+    start_method : str, optional
+        multiprocessing start method of the workers; default ``"fork"`` where available (workers
+        then start without re-importing the caller's script), else ``"spawn"``.
+
+    Notes
+    -----
+    Units are metres and radians; ``q`` is in the hand's canonical joint order
+    (:attr:`Hand.joint_names`); points are in the hand's base frame. Negative distances are
+    penetration depths. Out-of-limit configurations are allowed (see :meth:`Hand.within_limits`).
+    """
+
+    def __init__(
+        self,
+        hand: Hand | str = "allegro_left",
+        workers: int | None = None,
+        progress: bool | None = None,
+        start_method: str | None = None,
+    ):
+        self.hand = hand if isinstance(hand, Hand) else Hand.load(hand)
+        self.geometry = HandGeometry(self.hand)
+        self._kernel = _Kernel(self.geometry)
+        self.workers = (os.cpu_count() or 1) if workers is None else max(0, int(workers))
+        self.progress = progress
+        methods = mp.get_all_start_methods()
+        self.start_method = start_method or ("fork" if "fork" in methods else "spawn")
+        if self.start_method not in methods:
+            raise ValueError(f"start_method must be one of {methods}, got {start_method!r}")
+        self._pool: ProcessPoolExecutor | None = None
+
+    def __repr__(self) -> str:
+        return f"GroundTruth({self.hand.name!r}, bodies={len(self.geometry.bodies)}, workers={self.workers})"
+
+    # ---------------------------------------------------------------- public API
+    @property
+    def group_pairs(self) -> list[tuple[str, str]]:
+        """Column order of :meth:`self_distances`."""
+        return self.hand.group_pairs
+
+    @property
+    def groups(self) -> list[str]:
+        """Column order of :meth:`point_distances`."""
+        return self.hand.groups
+
+    def self_distances(self, Q) -> np.ndarray:
+        """Signed minimum distance between every pair of groups.
+
+        Parameters
+        ----------
+        Q : array_like, shape (B, dof) or (dof,)
+            Joint angles (rad), canonical order.
+
+        Returns
+        -------
+        np.ndarray, shape (B, G(G-1)/2) or (G(G-1)/2,)
+            Metres, columns in :attr:`group_pairs` order; negative = penetration depth.
+        """
+        q, single = self.hand.check_q(Q)
+        d = self._run("self", q, None, len(q))
+        return d[0] if single else d
+
+    def point_distances(self, Q, X, exact_mesh: bool = False) -> np.ndarray:
+        """Signed distance from each point to each group.
+
+        Parameters
+        ----------
+        Q : array_like, shape (B, dof) or (dof,)
+        X : array_like, shape (N, 3) or (B, N, 3)
+            Points in the hand's base frame (m), shared by all configurations or one set each.
+        exact_mesh : bool
+            Measure to the original meshes (coal BVH distance, sign from the winding number) instead
+            of their convex hulls: slower (about 10x), for certifying results. The hulls contain
+            the meshes, so hull distances are never larger.
+
+        Returns
+        -------
+        np.ndarray, shape (B, N, G) or (N, G)
+            Metres, columns in :attr:`groups` order; negative = the point is inside, by that depth.
+        """
+        q, single = self.hand.check_q(Q)
+        P = as_points(X, len(q))
+        if P.shape[1] == 0:
+            d = np.empty((len(q), 0, len(self.groups)))
+        else:
+            d = self._run("mesh" if exact_mesh else "points", q, P, len(q) * P.shape[1])
+        return d[0] if single else d
+
+    def min_distance(self, Q, X=None) -> np.ndarray:
+        """The paper's d_min: minimum over the self pairs and, if given, all points to all groups.
+
+        Returns ``(B,)`` (or a float for a single configuration), metres.
+        """
+        q, single = self.hand.check_q(Q)
+        d = self.self_distances(q).min(axis=1)
+        if X is not None:
+            pd = self.point_distances(q, X)
+            if pd.shape[1]:
+                d = np.minimum(d, pd.min(axis=(1, 2)))
+        return float(d[0]) if single else d
+
+    def close(self) -> None:
+        """Shut the worker processes down (they are also shut down at exit)."""
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # ---------------------------------------------------------------- batching
+    def _get_pool(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            # Workers rebuild the kernel from the hand's description file and only run coal,
+            # Pinocchio and numpy, so forking a parent that holds torch threads is safe.
+            self._pool = ProcessPoolExecutor(
+                self.workers,
+                mp_context=mp.get_context(self.start_method),
+                initializer=_worker_init,
+                initargs=(str(self.hand.spec.source),),
+            )
+            weakref.finalize(self, self._pool.shutdown, cancel_futures=True)
+            atexit.register(self._pool.shutdown, cancel_futures=True)
+        return self._pool
+
+    def _local(self, kind, q, X):
+        k = self._kernel
+        if kind == "self":
+            return k.self_distances(q)
+        return k.point_distances(q, X) if kind == "points" else k.mesh_point_distances(q, X)
+
+    def _run(self, kind: str, q: np.ndarray, X: np.ndarray | None, units: int) -> np.ndarray:
+        B = len(q)
+        per_cfg = max(1, units // max(B, 1))
+        step = max(1, _CHUNK_UNITS // per_cfg)
+        parallel = self.workers > 1 and units >= _PARALLEL_MIN_UNITS and B > step
+        show = self.progress if self.progress is not None else units >= _PROGRESS_MIN_UNITS
+        starts = range(0, B, step)
+        if not parallel and not show:
+            return self._local(kind, q, X)
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=B, desc=f"exact {kind} distances", unit="cfg", disable=not show, leave=False)
+        out = []
+        try:
+            if parallel:
+                pool = self._get_pool()
+                futs = [
+                    pool.submit(_worker_run, kind, q[s : s + step], None if X is None else np.ascontiguousarray(X[s : s + step]))
+                    for s in starts
+                ]
+                for s, f in zip(starts, futs):
+                    out.append(f.result())
+                    bar.update(min(step, B - s))
+            else:
+                for s in starts:
+                    out.append(self._local(kind, q[s : s + step], None if X is None else X[s : s + step]))
+                    bar.update(min(step, B - s))
+        finally:
+            bar.close()
+        return np.concatenate(out)

@@ -1,0 +1,315 @@
+"""The robot description: joints in canonical order, limits, groups, forward kinematics.
+
+A :class:`Hand` is built from a small declarative ``hand.toml`` (see ``robots/``) that names a URDF
+inside an installed Python distribution. Pinocchio parses the URDF and is the reference FK;
+pytorch-kinematics gives a differentiable batched FK of the same chain. The two libraries (and
+MuJoCo) order joints differently, so every mapping below is by joint *name*.
+
+Conventions: angles in radians, lengths in metres, poses as homogeneous ``(4, 4)`` matrices in the
+hand's base frame (the URDF root link, ``palm_link`` for the Allegro).
+"""
+from __future__ import annotations
+
+import hashlib
+import itertools
+import os
+import tomllib
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from .resources import find_hand_file, find_package_share
+from .validation import as_configurations
+
+__all__ = ["Hand", "HandSpec", "Cut"]
+
+
+@dataclass(frozen=True)
+class Cut:
+    """Planes that cut one link's mesh into convex slabs (each slab gets its own hull)."""
+
+    link: str
+    normal: tuple[float, float, float]  # unit normal, link frame
+    offsets: tuple[float, ...]  # plane positions along the normal (m)
+
+
+@dataclass(frozen=True)
+class HandSpec:
+    """The parsed content of a ``hand.toml``; see ``robots/allegro_left/hand.toml`` for the format."""
+
+    name: str
+    description: str
+    joints: tuple[str, ...]
+    urdf_package: str
+    urdf_path: str
+    groups: dict[str, tuple[str, ...]]
+    cuts: tuple[Cut, ...] = ()
+    exclude: tuple[tuple[str, str], ...] = ()
+    source: Path | None = field(default=None, compare=False)
+
+    @classmethod
+    def from_file(cls, path: str | os.PathLike) -> "HandSpec":
+        path = Path(path)
+        try:
+            raw = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as e:
+            raise ValueError(f"{path}: not valid TOML: {e}") from e
+
+        def need(table: dict, key: str, kind, where: str):
+            if key not in table:
+                raise ValueError(f"{path}: missing key '{where}{key}'")
+            v = table[key]
+            if not isinstance(v, kind):
+                raise ValueError(f"{path}: '{where}{key}' must be {getattr(kind, '__name__', kind)}")
+            return v
+
+        urdf = need(raw, "urdf", dict, "")
+        groups_raw = need(raw, "groups", dict, "")
+        groups = {}
+        for g, links in groups_raw.items():
+            if not (isinstance(links, list) and links and all(isinstance(s, str) for s in links)):
+                raise ValueError(f"{path}: 'groups.{g}' must be a non-empty list of link names")
+            groups[g] = tuple(links)
+        cuts = []
+        for i, c in enumerate(raw.get("cuts", [])):
+            where = f"cuts[{i}]."
+            normal = np.asarray(need(c, "normal", list, where), dtype=float)
+            if normal.shape != (3,) or np.linalg.norm(normal) == 0:
+                raise ValueError(f"{path}: '{where}normal' must be a non-zero 3-vector")
+            offsets = tuple(sorted(float(o) for o in need(c, "offsets", list, where)))
+            cuts.append(Cut(need(c, "link", str, where), tuple(float(x) for x in normal / np.linalg.norm(normal)), offsets))
+        excl = []
+        for pair in raw.get("self_collision", {}).get("exclude", []):
+            if not (isinstance(pair, list) and len(pair) == 2 and all(isinstance(s, str) for s in pair)):
+                raise ValueError(f"{path}: 'self_collision.exclude' entries must be pairs of names, got {pair!r}")
+            excl.append((pair[0], pair[1]))
+        joints = need(raw, "joints", list, "")
+        if len(set(joints)) != len(joints):
+            raise ValueError(f"{path}: 'joints' lists a joint twice")
+        return cls(
+            name=need(raw, "name", str, ""),
+            description=raw.get("description", ""),
+            joints=tuple(joints),
+            urdf_package=need(urdf, "package", str, "urdf."),
+            urdf_path=need(urdf, "path", str, "urdf."),
+            groups=groups,
+            cuts=tuple(cuts),
+            exclude=tuple(excl),
+            source=path.resolve(),
+        )
+
+
+class Hand:
+    """A multi-fingered hand: canonical joint order, limits, groups and forward kinematics.
+
+    Use :meth:`Hand.load`. Attributes (all read-only by convention):
+
+    name : str
+    joint_names : list[str]
+        Canonical order of every public ``q`` array (Allegro: ``joint_0.0 ... joint_15.0``).
+    lower, upper : np.ndarray, shape (dof,)
+        Joint limits (rad).
+    groups : list[str]
+        Group names in column order (Allegro: palm, thumb, index, middle, ring).
+    group_pairs : list[tuple[str, str]]
+        The ``G (G-1) / 2`` group pairs, in the column order of every self-distance array.
+    link_names : list[str]
+        Every link that carries geometry, in group order.
+    joint_groups : list[str]
+        The group each canonical joint moves.
+    model : pinocchio.Model
+        The Pinocchio model (its own joint order; use :attr:`pin_q_index` to map).
+    """
+
+    def __init__(self, spec: HandSpec):
+        import pinocchio as pin
+
+        self.spec = spec
+        self.name = spec.name
+        self.urdf_path, self.package_share = find_package_share(spec.urdf_package, spec.urdf_path)
+        self.model = pin.buildModelFromUrdf(str(self.urdf_path))
+        self._data = self.model.createData()
+
+        pin_joints = {self.model.names[j]: j for j in range(1, self.model.njoints)}
+        movable = {n for n, j in pin_joints.items() if self.model.joints[j].nq > 0}
+        if set(spec.joints) != movable:
+            missing, extra = sorted(movable - set(spec.joints)), sorted(set(spec.joints) - movable)
+            raise ValueError(
+                f"{spec.source}: 'joints' does not match the URDF's movable joints "
+                f"(missing {missing}, not in URDF {extra})"
+            )
+        for j in movable:
+            if self.model.joints[pin_joints[j]].nq != 1:
+                raise ValueError(f"{spec.source}: joint {j!r} is not a 1-DoF joint")
+        self.joint_names: list[str] = list(spec.joints)
+        self.dof = len(self.joint_names)
+        # pin_q_index[i]: where canonical joint i sits in Pinocchio's q vector
+        self.pin_q_index = np.array([self.model.idx_qs[pin_joints[n]] for n in self.joint_names])
+        self._pin_order = np.argsort(self.pin_q_index)  # q_pin = q[_pin_order]
+        self.lower = np.asarray(self.model.lowerPositionLimit)[self.pin_q_index].copy()
+        self.upper = np.asarray(self.model.upperPositionLimit)[self.pin_q_index].copy()
+
+        frames = {f.name: i for i, f in enumerate(self.model.frames) if f.type == pin.FrameType.BODY}
+        self.groups: list[str] = list(spec.groups)
+        self.group_pairs: list[tuple[str, str]] = list(itertools.combinations(self.groups, 2))
+        self.link_names: list[str] = [l for g in self.groups for l in spec.groups[g]]
+        if len(set(self.link_names)) != len(self.link_names):
+            raise ValueError(f"{spec.source}: a link belongs to two groups")
+        unknown = [l for l in self.link_names if l not in frames]
+        if unknown:
+            raise ValueError(f"{spec.source}: links not in the URDF: {unknown}")
+        self.link_group = {l: g for g in self.groups for l in spec.groups[g]}
+        self._frame_ids = {l: frames[l] for l in self.link_names}
+        child = {}  # Pinocchio joint -> its child link (the first body frame it carries)
+        for f in self.model.frames:
+            if f.type == pin.FrameType.BODY:
+                child.setdefault(f.parentJoint, f.name)
+        #: group moved by each canonical joint (e.g. "index" for joint_0.0)
+        self.joint_groups: list[str | None] = [self.link_group.get(child.get(pin_joints[n], "")) for n in self.joint_names]
+        self.root_link = self.model.frames[1].name if len(self.model.frames) > 1 else "universe"
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def load(cls, name_or_path: str | os.PathLike = "allegro_left") -> "Hand":
+        """Load a hand by name (``"allegro_left"``, ``"allegro_right"``) or from a ``hand.toml`` path."""
+        return cls(HandSpec.from_file(find_hand_file(name_or_path)))
+
+    def __repr__(self) -> str:
+        return f"Hand({self.name!r}, dof={self.dof}, groups={self.groups})"
+
+    def __reduce__(self):
+        # Rebuilt from its description in worker processes (Pinocchio objects do not pickle).
+        return (_load_spec_file, (str(self.spec.source),))
+
+    # ------------------------------------------------------------------ joints
+    def check_q(self, Q, name: str = "q") -> tuple[np.ndarray, bool]:
+        """Validate configurations: ``(dof,)`` or ``(B, dof)`` finite floats -> ``((B, dof) float64, single)``."""
+        return as_configurations(Q, self.dof, name)
+
+    def within_limits(self, Q, tol: float = 0.0) -> np.ndarray:
+        """Whether each configuration lies inside the joint limits (± ``tol`` rad); bool ``(B,)`` or scalar."""
+        q, single = self.check_q(Q)
+        ok = np.all((q >= self.lower - tol) & (q <= self.upper + tol), axis=1)
+        return bool(ok[0]) if single else ok
+
+    def to_pinocchio(self, Q) -> np.ndarray:
+        """Canonical ``(B, dof)`` -> Pinocchio's joint order ``(B, nq)``."""
+        q, _ = self.check_q(Q)
+        return q[:, self._pin_order]
+
+    def sample(self, n: int, rng: np.random.Generator | int | None = None) -> np.ndarray:
+        """``n`` configurations uniform within the joint limits, ``(n, dof)``."""
+        rng = np.random.default_rng(rng)
+        return rng.uniform(self.lower, self.upper, size=(n, self.dof))
+
+    # ------------------------------------------------------------------ forward kinematics
+    def joint_placements(self, Q) -> np.ndarray:
+        """Pinocchio FK: the world pose of every Pinocchio joint frame, ``(B, njoints, 4, 4)``.
+
+        Index 0 is the universe (identity). A Python loop over B drives Pinocchio's C++ FK
+        (about 3 µs per configuration); use :meth:`torch_fk` for large differentiable batches.
+        """
+        import pinocchio as pin
+
+        qp = self.to_pinocchio(Q)
+        out = np.empty((len(qp), self.model.njoints, 4, 4))
+        model, data = self.model, self._data
+        for b, q in enumerate(qp):
+            pin.forwardKinematics(model, data, q)
+            for j, M in enumerate(data.oMi):
+                out[b, j] = M.homogeneous
+        return out
+
+    @cached_property
+    def _link_frames(self) -> tuple[np.ndarray, np.ndarray]:
+        parents = np.array([self.model.frames[self._frame_ids[l]].parentJoint for l in self.link_names])
+        local = np.stack([self.model.frames[self._frame_ids[l]].placement.homogeneous for l in self.link_names])
+        return parents, local
+
+    def fk(self, Q, links: list[str] | None = None) -> np.ndarray:
+        """World poses of link frames (Pinocchio), ``(B, L, 4, 4)``; ``links`` defaults to :attr:`link_names`.
+
+        A single ``(dof,)`` configuration gives ``(L, 4, 4)``.
+        """
+        q, single = self.check_q(Q)
+        parents, local = self._link_frames
+        if links is not None:
+            idx = [self._link_index(l) for l in links]
+            parents, local = parents[idx], local[idx]
+        oMi = self.joint_placements(q)
+        out = oMi[:, parents] @ local
+        return out[0] if single else out
+
+    def _link_index(self, link: str) -> int:
+        try:
+            return self.link_names.index(link)
+        except ValueError:
+            raise ValueError(f"unknown link {link!r} for hand {self.name!r}; links: {self.link_names}") from None
+
+    # ------------------------------------------------------------------ differentiable FK
+    @cached_property
+    def torch_chain(self):
+        """The pytorch-kinematics chain of the same URDF (float64, CPU; move it with ``.to``)."""
+        import torch
+        import pytorch_kinematics as pk
+
+        chain = pk.build_chain_from_urdf(self.urdf_path.read_bytes()).to(dtype=torch.float64)
+        names = chain.get_joint_parameter_names()
+        if sorted(names) != sorted(self.joint_names):
+            raise ValueError(f"pytorch-kinematics sees joints {names}, the hand has {self.joint_names}")
+        return chain
+
+    @cached_property
+    def torch_q_index(self) -> np.ndarray:
+        """``torch_q_index[k]``: canonical index of pytorch-kinematics' k-th joint (``th = q[..., torch_q_index]``)."""
+        return np.array([self.joint_names.index(n) for n in self.torch_chain.get_joint_parameter_names()])
+
+    def torch_fk(self, Q, links: list[str] | None = None):
+        """Differentiable batched FK (pytorch-kinematics): ``(B, dof)`` tensor -> ``(B, L, 4, 4)`` tensor.
+
+        Gradients flow to ``Q``. Runs on ``Q``'s device and dtype.
+        """
+        import torch
+
+        if not isinstance(Q, torch.Tensor):
+            Q = torch.as_tensor(self.check_q(Q)[0])
+        if Q.ndim != 2 or Q.shape[1] != self.dof:
+            raise ValueError(f"q must have shape (B, {self.dof}), got {tuple(Q.shape)}")
+        chain = self.torch_chain
+        if chain.dtype != Q.dtype or str(chain.device) != str(Q.device):
+            chain = chain.to(dtype=Q.dtype, device=Q.device)
+        th = Q[:, torch.as_tensor(self.torch_q_index, device=Q.device)]
+        poses = chain.forward_kinematics(th)
+        links = self.link_names if links is None else links
+        return torch.stack([poses[l].get_matrix() for l in links], dim=1)
+
+    # ------------------------------------------------------------------ identity
+    @cached_property
+    def description_hash(self) -> str:
+        """SHA-256 of everything that defines the hand: its description file, the URDF and every mesh."""
+        h = hashlib.sha256()
+        h.update(Path(self.spec.source).read_bytes())
+        h.update(self.urdf_path.read_bytes())
+        for mesh in sorted(self.mesh_files()):
+            h.update(mesh.name.encode())
+            h.update(mesh.read_bytes())
+        return h.hexdigest()
+
+    def mesh_files(self) -> list[Path]:
+        """The mesh files the URDF's visual geometry uses (found through Pinocchio)."""
+        return sorted({Path(g.meshPath) for g in self.visual_model.geometryObjects})
+
+    @cached_property
+    def visual_model(self):
+        """Pinocchio's visual GeometryModel (the meshes; the URDF's collision model is only primitives)."""
+        import pinocchio as pin
+
+        return pin.buildGeomFromUrdf(
+            self.model, str(self.urdf_path), pin.GeometryType.VISUAL, package_dirs=[str(self.package_share)]
+        )
+
+
+def _load_spec_file(path: str) -> Hand:
+    return Hand(HandSpec.from_file(path))

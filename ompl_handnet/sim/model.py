@@ -1,0 +1,139 @@
+"""Build a MuJoCo model of a hand from its URDF and the ground truth's convex hulls.
+
+MuJoCo parses the URDF itself (its own kinematics, an independent check of ours); the URDF's
+geometry is dropped and every :class:`~ompl_handnet.geometry.CollisionBody` is added as a mesh geom
+whose vertices are the hull's, so MuJoCo collides exactly the bodies the ground truth measures.
+Joints are position-controlled (one ``position`` actuator per joint, range = joint limits).
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+import xml.etree.ElementTree as ET
+
+import numpy as np
+
+from ..geometry import HandGeometry
+from ..hand import Hand
+
+__all__ = ["build_mjcf", "load_model", "joint_qpos_index", "PROBE_BODY"]
+
+#: mocap body carrying a tiny sphere, used to measure point distances with mj_geomDistance
+PROBE_BODY = "probe"
+PROBE_RADIUS = 1e-4  # m; added back to every probe distance
+
+_GROUP_RGBA = {
+    "palm": "0.55 0.55 0.6 1",
+    "thumb": "0.85 0.45 0.3 1",
+    "index": "0.3 0.6 0.85 1",
+    "middle": "0.35 0.75 0.45 1",
+    "ring": "0.8 0.7 0.3 1",
+}
+
+
+def _urdf_without_geometry(hand: Hand) -> str:
+    root = ET.fromstring(hand.urdf_path.read_text())
+    for link in root.iter("link"):
+        for tag in ("visual", "collision"):
+            for el in link.findall(tag):
+                link.remove(el)
+    mj = ET.SubElement(root, "mujoco")
+    # balanceinertia: some URDF inertias violate the triangle inequality MuJoCo enforces
+    ET.SubElement(mj, "compiler", discardvisual="true", fusestatic="false", strippath="true", angle="radian",
+                  balanceinertia="true")
+    return ET.tostring(root, encoding="unicode")
+
+
+def build_mjcf(
+    hand: Hand,
+    geometry: HandGeometry | None = None,
+    kp: float = 20.0,
+    damping: float = 0.5,
+    timestep: float = 0.001,
+) -> str:
+    """MJCF text of the hand: URDF kinematics, hull geoms, position actuators, a point probe.
+
+    Parameters
+    ----------
+    kp : position gain of each joint actuator (N m / rad).
+    damping : joint damping (N m s / rad).
+    timestep : simulation step (s).
+    """
+    import mujoco
+
+    geometry = geometry or HandGeometry(hand)
+    m0 = mujoco.MjModel.from_xml_string(_urdf_without_geometry(hand))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "hand.xml")
+        mujoco.mj_saveLastXML(path, m0)
+        root = ET.parse(path).getroot()
+
+    root.set("model", hand.name)
+    compiler = root.find("compiler")
+    if compiler is None:
+        compiler = ET.SubElement(root, "compiler")
+    compiler.set("balanceinertia", "true")
+    opt = root.find("option")
+    if opt is None:
+        opt = ET.SubElement(root, "option")
+    opt.set("timestep", repr(timestep))
+    opt.set("gravity", "0 0 0")  # the hand is position-controlled; gravity only adds a steady-state error
+    asset = root.find("asset")
+    if asset is None:
+        asset = ET.SubElement(root, "asset")
+    bodies = {b.get("name"): b for b in root.iter("body")}
+    for k, body in enumerate(geometry.bodies):
+        if body.link not in bodies:
+            raise ValueError(f"MuJoCo model of {hand.name!r} has no body named {body.link!r}")
+        mesh = f"hull_{k}"
+        ET.SubElement(asset, "mesh", name=mesh, vertex=" ".join(f"{v:.9g}" for v in body.vertices.ravel()))
+        ET.SubElement(
+            bodies[body.link], "geom", name=body.name, type="mesh", mesh=mesh,
+            rgba=_GROUP_RGBA.get(body.group, "0.7 0.7 0.7 1"), group="0",
+        )
+    for j in root.iter("joint"):
+        j.set("damping", repr(damping))
+    # contacts: same-group bodies and the hand's excluded pairs never collide (as in the ground truth)
+    contact = ET.SubElement(root, "contact")
+    names = [b.link for b in geometry.bodies]
+    skip = set()
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            a, b = names[i], names[j]
+            if a != b and (geometry.bodies[i].group == geometry.bodies[j].group):
+                skip.add(tuple(sorted((a, b))))
+    for a, b in geometry.excluded_pairs:
+        la, lb = a.split("#")[0], b.split("#")[0]
+        skip.add(tuple(sorted((la, lb))))
+    for a, b in sorted(skip):
+        ET.SubElement(contact, "exclude", body1=a, body2=b)
+    act = ET.SubElement(root, "actuator")
+    for name, lo, hi in zip(hand.joint_names, hand.lower, hand.upper):
+        ET.SubElement(act, "position", name=name, joint=name, kp=repr(kp), ctrlrange=f"{float(lo):.9g} {float(hi):.9g}", ctrllimited="true")
+    world = root.find("worldbody")
+    probe = ET.SubElement(world, "body", name=PROBE_BODY, mocap="true", pos="1 1 1")
+    ET.SubElement(probe, "geom", name=PROBE_BODY, type="sphere", size=repr(PROBE_RADIUS),
+                  contype="0", conaffinity="0", rgba="1 0 0 1", group="3")
+    ET.SubElement(world, "light", pos="0.3 0 0.5", dir="-0.5 0 -1", directional="true")
+    return ET.tostring(root, encoding="unicode")
+
+
+def load_model(hand: Hand | str = "allegro_left", geometry: HandGeometry | None = None, **kwargs):
+    """Compile :func:`build_mjcf` into a ``mujoco.MjModel``."""
+    import mujoco
+
+    hand = hand if isinstance(hand, Hand) else Hand.load(hand)
+    return mujoco.MjModel.from_xml_string(build_mjcf(hand, geometry, **kwargs))
+
+
+def joint_qpos_index(model, hand: Hand) -> np.ndarray:
+    """``idx[i]``: MuJoCo qpos address of the hand's canonical joint i (``qpos[idx] = q``), by name."""
+    import mujoco
+
+    idx = []
+    for name in hand.joint_names:
+        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if jid < 0:
+            raise ValueError(f"MuJoCo model has no joint {name!r}")
+        idx.append(model.jnt_qposadr[jid])
+    return np.array(idx)

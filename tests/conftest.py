@@ -1,0 +1,33 @@
+import numpy as np
+import pytest
+
+from ompl_handnet.groundtruth import GroundTruth
+from ompl_handnet.hand import Hand
+
+
+@pytest.fixture(scope="session")
+def hand() -> Hand:
+    return Hand.load("allegro_left")
+
+
+@pytest.fixture(scope="session")
+def right_hand() -> Hand:
+    return Hand.load("allegro_right")
+
+
+@pytest.fixture(scope="session")
+def gt(hand) -> GroundTruth:
+    """Single-process ground truth (workers=0) for the left hand."""
+    g = GroundTruth(hand, workers=0)
+    yield g
+    g.close()
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
+
+
+def points_near_hand(rng, n: int) -> np.ndarray:
+    """Points in a box around the hand (base frame, m): many near or inside the fingers."""
+    return rng.uniform([-0.04, -0.09, -0.1], [0.12, 0.09, 0.24], size=(n, 3))
