@@ -81,15 +81,22 @@ def build_mjcf(
     asset = root.find("asset")
     if asset is None:
         asset = ET.SubElement(root, "asset")
+    # a light backdrop for rendering (no effect on physics)
+    ET.SubElement(asset, "texture", name="sky", type="skybox", builtin="gradient",
+                  rgb1="1 1 1", rgb2="0.82 0.85 0.9", width="64", height="64")
     bodies = {b.get("name"): b for b in root.iter("body")}
+    pieces: dict[str, int] = {}
     for k, body in enumerate(geometry.bodies):
         if body.link not in bodies:
             raise ValueError(f"MuJoCo model of {hand.name!r} has no body named {body.link!r}")
         mesh = f"hull_{k}"
         ET.SubElement(asset, "mesh", name=mesh, vertex=" ".join(f"{v:.9g}" for v in body.vertices.ravel()))
+        rgba = np.array(_GROUP_RGBA.get(body.group, "0.7 0.7 0.7 1").split(), dtype=float)
+        piece = pieces[body.link] = pieces.get(body.link, -1) + 1
+        rgba[:3] = np.clip(rgba[:3] + 0.12 * piece, 0, 1)  # slabs of a cut link in lighter shades
         ET.SubElement(
             bodies[body.link], "geom", name=body.name, type="mesh", mesh=mesh,
-            rgba=_GROUP_RGBA.get(body.group, "0.7 0.7 0.7 1"), group="0",
+            rgba=" ".join(f"{c:.3g}" for c in rgba), group="0",
         )
     for j in root.iter("joint"):
         j.set("damping", repr(damping))
