@@ -41,6 +41,160 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_dataset(args: argparse.Namespace) -> int:
+    from .data import DatasetSpec, generate, load
+
+    spec = DatasetSpec(
+        kind=args.kind, n=args.n, seed=args.seed, hand=args.hand, model=args.model,
+        balance=None if args.balance in (None, 0) else args.balance, shard_size=args.shard_size,
+    )
+    folder = generate(spec, root=args.root, workers=args.workers, progress=not args.quiet)
+    d = load(folder)
+    free = float((d.targets.min(axis=1) > 0).mean())
+    print(f"{folder}: {len(d)} samples, inputs {d.inputs.shape[1]} ({', '.join(d.metadata['inputs'])}), "
+          f"targets {d.targets.shape[1]}, collision-free {free:.1%}")
+    return 0
+
+
+def _dataset_folder(data: str, hand: str):
+    from pathlib import Path
+
+    from .resources import cache_dir
+
+    p = Path(data)
+    if p.is_dir():
+        return p
+    q = cache_dir("datasets") / hand / data
+    if q.is_dir():
+        return q
+    raise ValueError(f"dataset {data!r} not found (not a folder, nor {q})")
+
+
+def _models_folder(args) -> "Path":
+    from .resources import cache_dir
+
+    from pathlib import Path
+
+    return Path(args.out) if args.out else cache_dir("models", args.hand)
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    import shlex
+
+    from .data import load
+    from .hand import Hand
+    from .learn.components import component_name
+    from .learn.train import TrainConfig, train_net
+
+    hand = Hand.load(args.hand)
+    if args.kind == "object" and not args.model:
+        raise ValueError("train object needs --model (e.g. index)")
+    data = load(_dataset_folder(args.data, args.hand), hand)
+    kind = data.metadata["spec"]["kind"]
+    if kind != args.kind or (kind == "object" and data.metadata["spec"]["model"] != args.model):
+        raise ValueError(f"dataset {args.data} is a {kind} dataset of model {data.metadata['spec'].get('model')}, "
+                         f"not {args.kind} {args.model or ''}")
+    cfg = TrainConfig(hidden=args.hidden or ([350, 175, 90] if kind == "self" else [250, 130, 50]),
+                      epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                      loss_weights=tuple(args.w), seed=args.seed, max_samples=args.max_samples, device=args.device)
+    name = component_name(kind, args.model)
+    out = _models_folder(args)
+    net, report = train_net(data, cfg, hand, out, name, progress=not args.quiet)
+    report["command"] = "ompl-handnet " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    import json
+
+    (out / f"{name}_report.json").write_text(json.dumps(report, indent=1, default=str))
+    last = report["history"][report["best_epoch"] - 1]
+    print(f"{out / name}.pt: best epoch {report['best_epoch']}, validation accuracy {last['val_accuracy']:.4f}, "
+          f"FP {last['val_fp']:.4f}, FN {last['val_fn']:.4f}, mean |error| {last['val_mae_mm']:.3f} mm, "
+          f"{report['train_time_s']:.0f} s")
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from .hand import Hand
+    from .learn.components import assemble
+
+    from .resources import cache_dir
+
+    hand = Hand.load(args.hand)
+    model = assemble(hand, args.models or cache_dir("models", hand.name))
+    path = model.save(args.weights)
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from .data import load
+    from .groundtruth import GroundTruth
+    from .learn.evaluate import PAPER, evaluate_component
+    from .learn.figures import FIST, cspace_slice
+    from .learn.model import DistanceModel
+
+    model = DistanceModel.load(args.weights)
+    hand = model.hand
+    data = {"self": args.self_data}
+    for item in args.object_data or []:
+        if "=" not in item:
+            raise ValueError(f"--object-data takes MODEL=DATASET, got {item!r}")
+        m, d = item.split("=", 1)
+        data[f"object.{m}"] = d
+    results = {}
+    for comp, name in data.items():
+        ds = load(_dataset_folder(name, hand.name), hand)
+        results[comp] = evaluate_component(model, comp, ds)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    margin = max(r["margin_fp_1e-4"] for r in results.values())
+    figures = {}
+    if args.figures:
+        gt = GroundTruth(hand)
+        (out / "images").mkdir(exist_ok=True)
+        for label, joints in [("middle", (4, 5)), ("thumb", (12, 14))]:
+            f = out / "images" / f"cspace_{label}.png"
+            figures[label] = cspace_slice(model, gt, FIST, joints, f,
+                                          title=f"self-collision C-space slice around the closed hand: {label} "
+                                                f"{hand.joint_names[joints[0]]} / {hand.joint_names[joints[1]]}")
+            figures[label]["file"] = str(f.relative_to(out))
+    report = {"weights": str(args.weights), "hand": hand.name, "results": results, "paper": PAPER,
+              "safety_margin": margin, "cspace_slices": figures}
+    (out / "model_evaluation.json").write_text(json.dumps(report, indent=1))
+    (out / "model_evaluation.md").write_text(_evaluation_markdown(report))
+    print(_evaluation_markdown(report))
+    if args.store:
+        model.save(args.weights, {"evaluation": results, "safety_margin": margin})
+        print(f"stored evaluation and safety margin {margin * 1e3:.2f} mm in {args.weights}")
+    return 0
+
+
+def _evaluation_markdown(report: dict) -> str:
+    pct = lambda v: f"{100 * v:.3g} %"
+    lines = [f"# Learned model evaluation: {report['hand']}", "",
+             "Generated by `ompl-handnet evaluate` on held-out datasets never used in training "
+             "(positive = collision-free; FP = predicted free but colliding; rates are fractions of all samples; "
+             "error = mean (std) |predicted - true| over every output distance).", ""]
+    lines += ["| model | samples | accuracy | FP | FN | error mm | FP 3 mm margin | FP 5 mm margin | margin for FP <= 0.01 % |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for comp, r in report["results"].items():
+        p = report["paper"].get(comp, {})
+        lines.append(f"| {comp} (ours) | {r['n']:,} | {pct(r['accuracy'])} | {pct(r['fp'])} | {pct(r['fn'])} | "
+                     f"{r['mae_mm']:.2f} ({r['std_mm']:.2f}) | {pct(r['fp_3mm'])} | {pct(r['fp_5mm'])} | "
+                     f"{r['margin_fp_1e-4'] * 1e3:.2f} mm |")
+        if p:
+            lines.append(f"| {comp} (paper) | | {pct(p['accuracy'])} | {pct(p['fp'])} | {pct(p['fn'])} | "
+                         f"{p['mae_mm']:.2f} ({p['std_mm']:.2f}) | {pct(p['fp_3mm']) if 'fp_3mm' in p else '-'} | "
+                         f"{pct(p['fp_5mm'])} | - |")
+    lines += ["", f"Calibrated safety margin (largest over the models): **{report['safety_margin'] * 1e3:.2f} mm**.", ""]
+    for label, f in report.get("cspace_slices", {}).items():
+        lines += [f"![{label} slice]({f['file']})", "",
+                  f"{label}: {f['joints'][0]} / {f['joints'][1]}, mean |error| {f['mae_mm']:.2f} mm, "
+                  f"max {f['max_abs_error_mm']:.2f} mm, boundary disagreement {100 * f['boundary_disagreement']:.2f} % of the slice.", ""]
+    return "\n".join(lines)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ompl-handnet", description="Collision-free finger motion planning for multi-fingered hands.")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -48,6 +202,58 @@ def build_parser() -> argparse.ArgumentParser:
     info = sub.add_parser("info", help="print the hand: joints, limits, groups, collision bodies, excluded pairs, files")
     info.add_argument("hand", nargs="?", default="allegro_left", help="hand name or path to a hand.toml (default: allegro_left)")
     info.set_defaults(func=_cmd_info)
+
+    ds = sub.add_parser("dataset", help="generate a dataset of exact distances (resumable; cache folder)",
+                        description="Generate a dataset of exact signed distances into the cache folder "
+                                    "($OMPL_HANDNET_CACHE or ~/.cache/ompl_handnet). Rerunning the same "
+                                    "command resumes an interrupted generation.")
+    ds.add_argument("kind", choices=["self", "object"], help="self-collision or hand-object")
+    ds.add_argument("--n", type=int, required=True, help="number of samples")
+    ds.add_argument("--seed", type=int, default=0, help="base seed (use another seed for a held-out set)")
+    ds.add_argument("--model", help="object model: a key of the hand's object_models (palm, thumb, index)")
+    ds.add_argument("--hand", default="allegro_left")
+    ds.add_argument("--balance", type=float, default=0.5, help="self: fraction of collision-free samples (0: none)")
+    ds.add_argument("--shard-size", type=int, default=50_000)
+    ds.add_argument("--root", help="dataset root folder (default: the cache folder)")
+    ds.add_argument("--workers", type=int, help="worker processes (default: all cores)")
+    ds.add_argument("--quiet", action="store_true", help="no progress bar")
+    ds.set_defaults(func=_cmd_dataset)
+
+    tr = sub.add_parser("train", help="train one distance network (self or one object model)",
+                        description="Train a network on a dataset (a folder or a dataset name in the cache). "
+                                    "Writes <component>.pt, a JSON report and a PNG of the curves to --out "
+                                    "(default: the cache's models/<hand>/).")
+    tr.add_argument("kind", choices=["self", "object"])
+    tr.add_argument("--data", required=True, help="dataset folder or name (e.g. self-n2000000-s0)")
+    tr.add_argument("--model", help="object model (palm, thumb, index)")
+    tr.add_argument("--hand", default="allegro_left")
+    tr.add_argument("--hidden", type=int, nargs="+", help="hidden widths (default: self 350 175 90, object 250 130 50)")
+    tr.add_argument("--epochs", type=int, default=100)
+    tr.add_argument("--batch-size", type=int, default=4096)
+    tr.add_argument("--lr", type=float, default=2e-3, help="peak learning rate (one-cycle schedule)")
+    tr.add_argument("--w", type=float, nargs=3, default=[0.1, 6.0, 4.0], metavar=("W1", "W2", "W3"),
+                    help="loss weights of the paper's Table II")
+    tr.add_argument("--max-samples", type=int, help="train on a random subset")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
+    tr.add_argument("--out", help="model folder")
+    tr.add_argument("--quiet", action="store_true")
+    tr.set_defaults(func=_cmd_train)
+
+    ex = sub.add_parser("export", help="assemble trained components into one weights file")
+    ex.add_argument("--hand", default="allegro_left")
+    ex.add_argument("--models", help="model folder (default: the cache's models/<hand>/)")
+    ex.add_argument("--weights", required=True, help="output .safetensors file")
+    ex.set_defaults(func=_cmd_export)
+
+    ev = sub.add_parser("evaluate", help="evaluate a DistanceModel on held-out data (paper Tables III-IV)")
+    ev.add_argument("--weights", default="allegro_left", help="hand name (shipped weights) or weights file")
+    ev.add_argument("--self-data", required=True, help="held-out self-collision dataset")
+    ev.add_argument("--object-data", nargs="*", metavar="MODEL=DATASET", help="held-out object datasets")
+    ev.add_argument("--out", default="docs", help="folder for model_evaluation.{json,md} and images/")
+    ev.add_argument("--figures", action="store_true", help="also draw the C-space slices")
+    ev.add_argument("--store", action="store_true", help="store the figures and safety margin in the weights file")
+    ev.set_defaults(func=_cmd_evaluate)
     return p
 
 

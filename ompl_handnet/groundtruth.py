@@ -199,29 +199,40 @@ class _Kernel:
             out[sel] = _plane_values(x[sel], P).max(-1)
         return out
 
+    def _exact_points(self, xl: np.ndarray, h: np.ndarray, rows: np.ndarray, cands: np.ndarray) -> np.ndarray:
+        """Exact signed distance of points ``xl[rows, cands]`` (body frames) to bodies ``cands``."""
+        coal = self.coal
+        out = np.empty(len(rows))
+        pts = np.ascontiguousarray(xl[rows, cands])
+        maybe = np.flatnonzero(h[rows, cands] <= 0)  # possibly inside: the full face set decides
+        out[maybe] = self._inside_depth(pts[maybe], cands[maybe])
+        inside = np.zeros(len(rows), dtype=bool)
+        inside[maybe] = out[maybe] <= 0
+        conv, tf, eye, pt, req, res = self.convex, self.tf, self.eye, self.point, self.req, self.res
+        for k in np.flatnonzero(~inside):  # outside: GJK
+            tf.setTranslation(pts[k])
+            res.clear()
+            out[k] = coal.distance(conv[cands[k]], eye, pt, tf, req, res)
+        return out
+
     def point_distances(self, q: np.ndarray, X: np.ndarray) -> np.ndarray:
         B, N = X.shape[:2]
         M = len(self.g.bodies)
         xl = self._local_points(q, X).reshape(B * N, M, 3)
         h = self._plane_bounds(xl)
-        coal = self.coal
-
-        def exact(rows, cands):
-            out = np.empty(len(rows))
-            pts = np.ascontiguousarray(xl[rows, cands])
-            maybe = np.flatnonzero(h[rows, cands] <= 0)  # possibly inside: the full face set decides
-            out[maybe] = self._inside_depth(pts[maybe], cands[maybe])
-            inside = np.zeros(len(rows), dtype=bool)
-            inside[maybe] = out[maybe] <= 0
-            conv, tf, eye, pt, req, res = self.convex, self.tf, self.eye, self.point, self.req, self.res
-            for k in np.flatnonzero(~inside):  # outside: GJK
-                tf.setTranslation(pts[k])
-                res.clear()
-                out[k] = coal.distance(conv[cands[k]], eye, pt, tf, req, res)
-            return out
-
+        exact = lambda rows, cands: self._exact_points(xl, h, rows, cands)
         d = _grouped_min(h, self.g.body_group, self.body_table, exact)
         return d.reshape(B, N, -1)
+
+    def body_point_distances(self, q: np.ndarray, X: np.ndarray, bodies: np.ndarray) -> np.ndarray:
+        """Signed distance of each point to each of the given bodies (no minimum), ``(B, N, len(bodies))``."""
+        B, N = X.shape[:2]
+        M = len(self.g.bodies)
+        xl = self._local_points(q, X).reshape(B * N, M, 3)
+        h = self._plane_bounds(xl)
+        rows = np.repeat(np.arange(B * N), len(bodies))
+        cands = np.tile(np.asarray(bodies), B * N)
+        return self._exact_points(xl, h, rows, cands).reshape(B, N, len(bodies))
 
     # ---------------------------------------------------------------- exact-mesh point distances
     def _meshes(self):
@@ -275,11 +286,19 @@ class _Kernel:
 
 # ------------------------------------------------------------------------------ worker processes
 _WORKER: _Kernel | None = None
+_KERNELS: dict[str, _Kernel] = {}
+
+
+def process_kernel(spec_path: str) -> _Kernel:
+    """This process's kernel for the hand described by ``spec_path`` (built once per process)."""
+    if spec_path not in _KERNELS:
+        _KERNELS[spec_path] = _Kernel(HandGeometry(Hand(HandSpec.from_file(spec_path))))
+    return _KERNELS[spec_path]
 
 
 def _worker_init(spec_path: str) -> None:
     global _WORKER
-    _WORKER = _Kernel(HandGeometry(Hand(HandSpec.from_file(spec_path))))
+    _WORKER = process_kernel(spec_path)
 
 
 def _worker_run(kind: str, q: np.ndarray, X: np.ndarray | None) -> np.ndarray:

@@ -47,6 +47,7 @@ class HandSpec:
     groups: dict[str, tuple[str, ...]]
     cuts: tuple[Cut, ...] = ()
     exclude: tuple[tuple[str, str], ...] = ()
+    object_models: dict[str, tuple[str, ...]] = field(default_factory=dict)
     source: Path | None = field(default=None, compare=False)
 
     @classmethod
@@ -85,6 +86,11 @@ class HandSpec:
             if not (isinstance(pair, list) and len(pair) == 2 and all(isinstance(s, str) for s in pair)):
                 raise ValueError(f"{path}: 'self_collision.exclude' entries must be pairs of names, got {pair!r}")
             excl.append((pair[0], pair[1]))
+        object_models = {}
+        for name, served in raw.get("object_models", {}).items():
+            if not (isinstance(served, list) and served and all(g in groups for g in served)):
+                raise ValueError(f"{path}: 'object_models.{name}' must list groups among {list(groups)}")
+            object_models[name] = tuple(served)
         joints = need(raw, "joints", list, "")
         if len(set(joints)) != len(joints):
             raise ValueError(f"{path}: 'joints' lists a joint twice")
@@ -97,6 +103,7 @@ class HandSpec:
             groups=groups,
             cuts=tuple(cuts),
             exclude=tuple(excl),
+            object_models=object_models,
             source=path.resolve(),
         )
 
@@ -119,6 +126,12 @@ class Hand:
         Every link that carries geometry, in group order.
     joint_groups : list[str]
         The group each canonical joint moves.
+    group_joints : dict[str, np.ndarray]
+        Canonical indices of each group's joints, in chain order (empty for the palm).
+    group_base : dict[str, np.ndarray]
+        Fixed pose ``(4, 4)`` of each group's base frame (its first joint at q = 0) in the hand frame.
+    object_model_of : dict[str, str]
+        The hand-object model serving each group (``"middle" -> "index"``).
     model : pinocchio.Model
         The Pinocchio model (its own joint order; use :attr:`pin_q_index` to map).
     """
@@ -169,6 +182,61 @@ class Hand:
         #: group moved by each canonical joint (e.g. "index" for joint_0.0)
         self.joint_groups: list[str | None] = [self.link_group.get(child.get(pin_joints[n], "")) for n in self.joint_names]
         self.root_link = self.model.frames[1].name if len(self.model.frames) > 1 else "universe"
+        self._init_group_frames(pin_joints)
+
+    def _init_group_frames(self, pin_joints: dict[str, int]) -> None:
+        """Per group: its joints (chain order) and the fixed base frame the object models use."""
+        self.group_joints: dict[str, np.ndarray] = {}
+        self.group_base: dict[str, np.ndarray] = {}
+        for g in self.groups:
+            idx = [i for i in range(self.dof) if self.joint_groups[i] == g]
+            idx.sort(key=lambda i: pin_joints[self.joint_names[i]])  # Pinocchio: parents first
+            self.group_joints[g] = np.array(idx, dtype=np.int64)
+            if not idx:
+                self.group_base[g] = np.eye(4)
+                continue
+            first = pin_joints[self.joint_names[idx[0]]]
+            if self.model.parents[first] != 0:
+                raise ValueError(f"{self.spec.source}: group {g!r} is not mounted on the root link")
+            self.group_base[g] = self.model.jointPlacements[first].homogeneous.copy()
+        #: object model serving each group (e.g. middle -> "index")
+        self.object_model_of: dict[str, str] = {}
+        for name, served in self.spec.object_models.items():
+            for g in served:
+                self.object_model_of[g] = name
+                if g != served[0]:
+                    self._check_same_finger(served[0], g)
+
+    def _check_same_finger(self, a: str, b: str) -> None:
+        """Raise unless groups ``a`` and ``b`` are identical in their own base frames."""
+        ja, jb = self.group_joints[a], self.group_joints[b]
+        why = None
+        if len(ja) != len(jb) or len(self.spec.groups[a]) != len(self.spec.groups[b]):
+            why = "different numbers of joints or links"
+        elif not (np.allclose(self.lower[ja], self.lower[jb]) and np.allclose(self.upper[ja], self.upper[jb])):
+            why = "different joint limits"
+        else:
+            pid = lambda i: self.model.getJointId(self.joint_names[i])
+            for x, y in zip(ja[1:], jb[1:]):
+                if not np.allclose(self.model.jointPlacements[pid(x)].homogeneous,
+                                   self.model.jointPlacements[pid(y)].homogeneous, atol=1e-9):
+                    why = f"different placements of {self.joint_names[x]} and {self.joint_names[y]}"
+            for x, y in zip(ja, jb):
+                if self.model.joints[pid(x)].shortname() != self.model.joints[pid(y)].shortname():
+                    why = f"different joint types of {self.joint_names[x]} and {self.joint_names[y]}"
+            vis = {self.model.frames[o.parentFrame].name: o for o in self.visual_model.geometryObjects}
+            for la, lb in zip(self.spec.groups[a], self.spec.groups[b]):
+                fa, fb = (self.model.frames[self._frame_ids[l]] for l in (la, lb))
+                va, vb = vis.get(la), vis.get(lb)
+                if not np.allclose(fa.placement.homogeneous, fb.placement.homogeneous, atol=1e-9):
+                    why = f"different frame placements of {la} and {lb}"
+                elif va is None or vb is None or Path(va.meshPath).read_bytes() != Path(vb.meshPath).read_bytes() \
+                        or not np.allclose(va.placement.homogeneous, vb.placement.homogeneous, atol=1e-9):
+                    why = f"different meshes of {la} and {lb}"
+        if why:
+            raise ValueError(
+                f"{self.spec.source}: object model reuse {a} -> {b} is not valid: {why}; give {b} its own model"
+            )
 
     # ------------------------------------------------------------------ construction
     @classmethod

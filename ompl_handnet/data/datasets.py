@@ -1,0 +1,265 @@
+"""Datasets of exact signed distances, generated in worker processes, resumable, with metadata.
+
+Two kinds:
+
+- ``self``: configurations ``q`` uniform within the joint limits, labelled by
+  :meth:`GroundTruth.self_distances` (``(n, 10)`` m), balanced so that a fraction ``balance`` (the
+  paper: one half) is collision-free (every group pair > 0).
+- ``object``: for one hand-object model (``palm``, ``thumb``, ``index``; see ``object_models`` in
+  the hand description): the group's joints at random, a point drawn uniformly in the cuboid hull of
+  one of its bodies scaled 1.1, 2 or 5 times (the paper), and the signed distance from the point to
+  each of the group's bodies. Inputs are ``[q_group, x]`` with ``x`` in the group's base frame.
+
+A dataset is a folder of shards (``shard_00000.npz`` ...) and a ``metadata.json`` (hand, geometry
+hash, sampling settings, seed, package version). Shard k is drawn from seed ``(seed, k)``, so an
+interrupted generation resumes where it stopped and gives the same data. Loading checks the geometry
+hash against the current hand: data labelled on other geometry is refused.
+"""
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..geometry import HandGeometry
+from ..hand import Hand
+from ..resources import cache_dir
+
+__all__ = ["DatasetSpec", "Dataset", "dataset_path", "generate", "load"]
+
+_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    """What to generate.
+
+    Parameters
+    ----------
+    kind : "self" or "object"
+    n : number of samples
+    seed : base seed
+    hand : hand name or path
+    model : for ``object``: the hand-object model (a key of the hand's ``object_models``)
+    balance : for ``self``: fraction of collision-free samples (None: no balancing)
+    scales : for ``object``: cuboid hull scale factors, each drawn with equal probability
+    shard_size : samples per shard (the unit of work and of resumption)
+    """
+
+    kind: str
+    n: int
+    seed: int = 0
+    hand: str = "allegro_left"
+    model: str | None = None
+    balance: float | None = 0.5
+    scales: tuple[float, ...] = (1.1, 2.0, 5.0)
+    shard_size: int = 50_000
+
+    def __post_init__(self):
+        if self.kind not in ("self", "object"):
+            raise ValueError(f"dataset kind must be 'self' or 'object', got {self.kind!r}")
+        if self.n <= 0 or self.shard_size <= 0:
+            raise ValueError("n and shard_size must be positive")
+        if self.kind == "object" and not self.model:
+            raise ValueError("an object dataset needs a model (e.g. 'index')")
+        if self.balance is not None and not 0 < self.balance < 1:
+            raise ValueError("balance must be in (0, 1) or None")
+
+    @property
+    def name(self) -> str:
+        kind = self.kind if self.kind == "self" else f"object-{self.model}"
+        return f"{kind}-n{self.n}-s{self.seed}"
+
+
+@dataclass
+class Dataset:
+    """A loaded dataset: ``inputs`` ``(n, d_in)``, ``targets`` ``(n, d_out)`` (m), and its metadata."""
+
+    inputs: np.ndarray
+    targets: np.ndarray
+    metadata: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.inputs)
+
+
+def dataset_path(spec: DatasetSpec, root: str | os.PathLike | None = None) -> Path:
+    """Folder of a dataset: ``<root or cache>/datasets/<hand>/<name>``."""
+    hand = Path(spec.hand).stem if spec.hand.endswith(".toml") else spec.hand
+    base = Path(root) if root is not None else cache_dir("datasets")
+    return base / hand / spec.name
+
+
+def _metadata(spec: DatasetSpec, hand: Hand, geometry: HandGeometry) -> dict:
+    meta = {
+        "format": _FORMAT,
+        "spec": asdict(spec),
+        "hand": hand.name,
+        "geometry_hash": geometry.hash,
+        "package_version": __version__,
+        "joint_names": hand.joint_names,
+    }
+    if spec.kind == "self":
+        meta["inputs"] = hand.joint_names
+        meta["targets"] = [f"{a}-{b}" for a, b in hand.group_pairs]
+    else:
+        g = hand.spec.object_models[spec.model][0]
+        meta["group"] = g
+        meta["inputs"] = [hand.joint_names[i] for i in hand.group_joints[g]] + ["x", "y", "z"]
+        meta["targets"] = [b.name for b in geometry.bodies if b.group == g]
+        meta["frame"] = f"{g} base frame"
+    return meta
+
+
+# ------------------------------------------------------------------------------ sampling (one shard)
+def _self_shard(kernel, hand: Hand, rng: np.random.Generator, n: int, balance: float | None):
+    if balance is None:
+        q = hand.sample(n, rng)
+        return q, kernel.self_distances(q)
+    want = {True: int(round(n * balance)), False: n - int(round(n * balance))}
+    got = {True: [], False: []}
+    count = {True: 0, False: 0}
+    while count[True] < want[True] or count[False] < want[False]:
+        q = hand.sample(4096, rng)
+        d = kernel.self_distances(q)
+        free = d.min(axis=1) > 0
+        for cls in (True, False):
+            sel = free == cls
+            if count[cls] < want[cls] and sel.any():
+                got[cls].append((q[sel], d[sel]))
+                count[cls] += int(sel.sum())
+    parts = [(np.concatenate([a for a, _ in got[c]])[: want[c]], np.concatenate([b for _, b in got[c]])[: want[c]])
+             for c in (True, False)]
+    q = np.concatenate([p[0] for p in parts])
+    d = np.concatenate([p[1] for p in parts])
+    perm = rng.permutation(len(q))
+    return q[perm], d[perm]
+
+
+def _object_shard(kernel, hand: Hand, rng: np.random.Generator, n: int, model: str, scales):
+    g = hand.spec.object_models[model][0]
+    geo = kernel.g
+    bodies = np.flatnonzero(geo.body_group == hand.groups.index(g))
+    joints = hand.group_joints[g]
+    q = np.tile((hand.lower + hand.upper) / 2, (n, 1))
+    q[:, joints] = rng.uniform(hand.lower[joints], hand.upper[joints], size=(n, len(joints)))
+    which = bodies[rng.integers(len(bodies), size=n)]
+    scale = np.asarray(scales)[rng.integers(len(scales), size=n)]
+    lo = np.stack([geo.bodies[b].vertices.min(0) for b in range(len(geo.bodies))])
+    hi = np.stack([geo.bodies[b].vertices.max(0) for b in range(len(geo.bodies))])
+    c, half = (lo + hi) / 2, (hi - lo) / 2
+    local = c[which] + (rng.uniform(-1, 1, size=(n, 3)) * half[which]) * scale[:, None]
+    T = geo.body_poses(q)[np.arange(n), which]  # pose of the chosen body
+    x_world = np.einsum("nij,nj->ni", T[:, :3, :3], local) + T[:, :3, 3]
+    d = kernel.body_point_distances(q, x_world[:, None, :], bodies)[:, 0]
+    base = hand.group_base[g]
+    x_base = (x_world - base[:3, 3]) @ base[:3, :3]  # R^T (x - p)
+    return np.concatenate([q[:, joints], x_base], axis=1), d
+
+
+def _make_shard(spec: DatasetSpec, spec_path: str, k: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    from ..groundtruth import process_kernel
+
+    kernel = process_kernel(spec_path)
+    hand = kernel.g.hand
+    rng = np.random.default_rng([spec.seed, k])
+    if spec.kind == "self":
+        return _self_shard(kernel, hand, rng, n, spec.balance)
+    return _object_shard(kernel, hand, rng, n, spec.model, spec.scales)
+
+
+def _write_shard(folder: Path, k: int, inputs: np.ndarray, targets: np.ndarray) -> None:
+    tmp = folder / f".shard_{k:05d}.tmp.npz"
+    np.savez(tmp, inputs=inputs.astype(np.float32), targets=targets.astype(np.float32))
+    tmp.rename(folder / f"shard_{k:05d}.npz")  # atomic: a shard is either whole or absent
+
+
+def generate(
+    spec: DatasetSpec,
+    root: str | os.PathLike | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+) -> Path:
+    """Generate (or finish generating) a dataset; returns its folder.
+
+    Shards already on disk are kept. A folder holding a dataset of other settings or geometry is
+    refused rather than mixed.
+    """
+    from tqdm.auto import tqdm
+
+    hand = Hand.load(spec.hand)
+    geometry = HandGeometry(hand)
+    if spec.kind == "object" and spec.model not in hand.spec.object_models:
+        raise ValueError(f"hand {hand.name!r} has no object model {spec.model!r}; it has {list(hand.spec.object_models)}")
+    folder = dataset_path(spec, root)
+    folder.mkdir(parents=True, exist_ok=True)
+    meta = _metadata(spec, hand, geometry)
+    meta_file = folder / "metadata.json"
+    if meta_file.exists():
+        old = json.loads(meta_file.read_text())
+        same_spec = old.get("spec") == json.loads(json.dumps(meta["spec"]))  # tuples come back as lists
+        if not same_spec or old.get("geometry_hash") != meta["geometry_hash"]:
+            raise ValueError(f"{folder} holds a dataset with other settings or geometry; remove it or choose another root")
+    else:
+        meta["created"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+        meta_file.write_text(json.dumps(meta, indent=1))
+    sizes = [min(spec.shard_size, spec.n - s) for s in range(0, spec.n, spec.shard_size)]
+    todo = [k for k in range(len(sizes)) if not (folder / f"shard_{k:05d}.npz").exists()]
+    bar = tqdm(total=spec.n, initial=spec.n - sum(sizes[k] for k in todo), unit="sample",
+               desc=f"dataset {spec.name}", disable=not progress, smoothing=0.05)
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    spec_path = str(hand.spec.source)
+    try:
+        if workers <= 1:
+            for k in todo:
+                _write_shard(folder, k, *_make_shard(spec, spec_path, k, sizes[k]))
+                bar.update(sizes[k])
+        else:
+            ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+            with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+                futs = {pool.submit(_make_shard, spec, spec_path, k, sizes[k]): k for k in todo}
+                from concurrent.futures import as_completed
+
+                for f in as_completed(futs):
+                    k = futs[f]
+                    _write_shard(folder, k, *f.result())
+                    bar.update(sizes[k])
+    finally:
+        bar.close()
+    return folder
+
+
+def load(path: str | os.PathLike, hand: Hand | str | None = None, check: bool = True) -> Dataset:
+    """Load a dataset folder. With ``check``, refuse it unless it is complete and labelled on the
+    current geometry of ``hand`` (default: the hand named in its metadata)."""
+    folder = Path(path)
+    meta_file = folder / "metadata.json"
+    if not meta_file.exists():
+        raise ValueError(f"{folder} is not a dataset (no metadata.json)")
+    meta = json.loads(meta_file.read_text())
+    spec = DatasetSpec(**{**meta["spec"], "scales": tuple(meta["spec"]["scales"])})
+    shards = sorted(folder.glob("shard_*.npz"))
+    n_shards = -(-spec.n // spec.shard_size)
+    if check:
+        h = hand if isinstance(hand, Hand) else Hand.load(hand or meta["spec"]["hand"])
+        current = HandGeometry(h).hash
+        if meta["geometry_hash"] != current:
+            raise ValueError(
+                f"dataset {folder} was labelled on other geometry (hash {meta['geometry_hash'][:12]}, "
+                f"current {h.name} {current[:12]}): regenerate it"
+            )
+        if len(shards) != n_shards:
+            raise ValueError(f"dataset {folder} is incomplete ({len(shards)} of {n_shards} shards): run generate again")
+    parts = [np.load(s) for s in shards]
+    return Dataset(
+        inputs=np.concatenate([p["inputs"] for p in parts]),
+        targets=np.concatenate([p["targets"] for p in parts]),
+        metadata=meta,
+    )

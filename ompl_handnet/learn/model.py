@@ -1,0 +1,270 @@
+"""DistanceModel: the learned distance field planners use (same conventions as GroundTruth).
+
+One self-collision network ``q (16) -> d1 (10)`` and one network per hand-object model
+``[q_group (4), x (3)] -> distances to the group's bodies``; middle and ring reuse the index
+network through their own base frames (see ``object_models`` in the hand description). Group
+distances are the minimum over a group's bodies.
+
+numpy in -> numpy out; torch in -> torch out on the input's device. Metres and radians.
+Weights are a single safetensors file with the metadata (hand, geometry hash, normalisation
+bounds, training command and figures) in its header.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..hand import Hand
+from .networks import DistanceNet
+
+__all__ = ["DistanceModel", "shipped_weights"]
+
+_META_KEY = "ompl_handnet"
+
+
+def shipped_weights(hand: str) -> Path:
+    """Path of the weights shipped inside the package for ``hand``."""
+    return Path(__file__).resolve().parent.parent / "weights" / f"{hand}.safetensors"
+
+
+class DistanceModel:
+    """Learned signed distances of a hand.
+
+    Parameters
+    ----------
+    hand : Hand
+    self_net : DistanceNet, 16 -> 10 (columns = ``hand.group_pairs``)
+    object_nets : dict model name -> DistanceNet (``[q_group, x] -> body distances``; palm: ``x``)
+    metadata : dict stored with the weights
+    device : torch device for numpy inputs (default: CUDA if available, else CPU)
+    dtype : torch dtype for numpy inputs (default float32). Torch inputs are computed in their own
+        floating dtype (float64 in, float64 out) on their own device.
+    """
+
+    def __init__(self, hand: Hand, self_net: DistanceNet, object_nets: dict[str, DistanceNet],
+                 metadata: dict | None = None, device: str | torch.device | None = None,
+                 dtype: torch.dtype = torch.float32):
+        self.hand = hand
+        self.metadata = metadata or {}
+        missing = [m for m in hand.spec.object_models if m not in object_nets]
+        if missing:
+            raise ValueError(f"object networks missing for models {missing}")
+        self.device = torch.device(device) if device else torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        self.dtype = dtype
+        self._nets = {"self": self_net.eval(), **{f"object.{k}": v.eval() for k, v in object_nets.items()}}
+        for n in self._nets.values():
+            n.requires_grad_(False)
+        self._on_device: dict[str, dict[str, DistanceNet]] = {}
+        # per object model: (served groups, group joint indices (G, J), base rotations (G,3,3), origins (G,3))
+        self._object_plan = []
+        for model, served in hand.spec.object_models.items():
+            J = np.stack([hand.group_joints[g] for g in served]) if len(hand.group_joints[served[0]]) else None
+            T = np.stack([hand.group_base[g] for g in served])
+            self._object_plan.append((model, [hand.groups.index(g) for g in served], J,
+                                      torch.as_tensor(T[:, :3, :3], dtype=torch.float32),
+                                      torch.as_tensor(T[:, :3, 3], dtype=torch.float32)))
+
+    # ------------------------------------------------------------------ persistence
+    @classmethod
+    def load(cls, name_or_path: str | os.PathLike = "allegro_left", hand: Hand | str | None = None,
+             device: str | torch.device | None = None, dtype: torch.dtype = torch.float32) -> "DistanceModel":
+        """Load shipped weights by hand name (``"allegro_left"``) or any weights file.
+
+        Raises ``ValueError`` if the weights were trained for another hand or geometry than ``hand``
+        (default: the hand named in the file).
+        """
+        from safetensors import safe_open
+
+        p = Path(name_or_path)
+        if not p.suffix and not p.exists():
+            p = shipped_weights(str(name_or_path))
+            if not p.exists():
+                raise ValueError(f"no shipped weights for {name_or_path!r} (looked for {p})")
+        if not p.is_file():
+            raise ValueError(f"weights file {p} does not exist")
+        try:
+            with safe_open(str(p), framework="pt") as f:
+                header = f.metadata() or {}
+                tensors = {k: f.get_tensor(k) for k in f.keys()}
+        except Exception as e:  # safetensors raises its own error types for non-safetensors files
+            raise ValueError(f"{p} is not a safetensors weights file: {e}") from e
+        if _META_KEY not in header:
+            raise ValueError(f"{p} has no ompl_handnet metadata: not a DistanceModel weights file")
+        meta = json.loads(header[_META_KEY])
+        h = hand if isinstance(hand, Hand) else Hand.load(hand or meta["hand"])
+        if meta["hand"] != h.name:
+            raise ValueError(f"{p} holds weights for hand {meta['hand']!r}, not {h.name!r}")
+        from ..geometry import HandGeometry
+
+        current = HandGeometry(h).hash
+        if meta["geometry_hash"] != current:
+            raise ValueError(f"{p} was trained on other geometry of {h.name} (hash {meta['geometry_hash'][:12]}, "
+                             f"current {current[:12]}): retrain it (docs/models.md)")
+        nets = {}
+        for key, arch in meta["nets"].items():
+            state = {k[len(key) + 1:]: v for k, v in tensors.items() if k.startswith(key + ".")}
+            net = DistanceNet(np.zeros(arch["d_in"]), np.ones(arch["d_in"]), np.ones(arch["d_out"]),
+                              np.ones(arch["d_out"]), arch["hidden"])
+            net.load_state_dict(state)
+            nets[key] = net
+        objects = {k.split(".", 1)[1]: v for k, v in nets.items() if k.startswith("object.")}
+        return cls(h, nets["self"], objects, meta, device, dtype)
+
+    def save(self, path: str | os.PathLike, metadata: dict | None = None) -> Path:
+        """Write the weights and metadata (merged with ``metadata``) to a safetensors file."""
+        from safetensors.torch import save_file
+
+        from ..geometry import HandGeometry
+
+        meta = {**self.metadata, **(metadata or {})}
+        meta["hand"] = self.hand.name
+        meta["geometry_hash"] = HandGeometry(self.hand).hash
+        meta["nets"] = {k: {"d_in": n.d_in, "d_out": n.d_out, "hidden": n.hidden} for k, n in self._nets.items()}
+        meta["bounds"] = {k: {"in_center": n.in_center.tolist(), "in_scale": n.in_scale.tolist(),
+                              "out_up": n.out_up.tolist(), "out_low": n.out_low.tolist()}
+                          for k, n in self._nets.items()}
+        tensors = {f"{k}.{name}": t.detach().cpu().contiguous() for k, n in self._nets.items()
+                   for name, t in n.state_dict().items()}
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_file(tensors, str(path), metadata={_META_KEY: json.dumps(meta)})
+        self.metadata = meta
+        return path
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def groups(self) -> list[str]:
+        return self.hand.groups
+
+    @property
+    def group_pairs(self) -> list[tuple[str, str]]:
+        return self.hand.group_pairs
+
+    @property
+    def safety_margin(self) -> float | None:
+        """Calibrated margin (m): the smallest d_safe with held-out FP <= 0.01 % (from evaluation)."""
+        return self.metadata.get("safety_margin")
+
+    def nets(self, device: torch.device | None = None, dtype: torch.dtype | None = None) -> dict[str, DistanceNet]:
+        """The networks on ``device`` in ``dtype`` (copies cached per device and dtype)."""
+        device, dtype = device or self.device, dtype or self.dtype
+        key = f"{device}/{dtype}"
+        if key not in self._on_device:
+            import copy
+
+            with torch.inference_mode(False):  # copies made inside inference mode could not be differentiated
+                self._on_device[key] = {k: copy.deepcopy(n).to(device=device, dtype=dtype) for k, n in self._nets.items()}
+        return self._on_device[key]
+
+    # ------------------------------------------------------------------ input handling
+    def _q(self, Q):
+        """-> (float32 tensor (B, dof) on the compute device, single, numpy_out, out_device)."""
+        if isinstance(Q, torch.Tensor):
+            if Q.ndim not in (1, 2) or Q.shape[-1] != self.hand.dof:
+                raise ValueError(f"q must have shape ({self.hand.dof},) or (B, {self.hand.dof}), got {tuple(Q.shape)}")
+            if not torch.isfinite(Q).all():
+                raise ValueError("q contains NaN or inf")
+            single = Q.ndim == 1
+            dt = Q.dtype if Q.dtype.is_floating_point else self.dtype
+            return (Q[None] if single else Q).to(dt), single, False, Q.device
+        q, single = self.hand.check_q(Q)
+        return torch.as_tensor(q, dtype=self.dtype, device=self.device), single, True, None
+
+    def _x(self, X, q: torch.Tensor) -> torch.Tensor:
+        B = len(q)
+        if isinstance(X, torch.Tensor):
+            x = X.to(device=q.device, dtype=q.dtype)
+        else:
+            try:
+                x = torch.as_tensor(np.asarray(X, dtype=np.float64), dtype=q.dtype, device=q.device)
+            except (TypeError, ValueError) as e:
+                raise ValueError(f"X must be numeric, got {type(X).__name__}") from e
+        if x.ndim == 1 and x.shape == (3,):
+            x = x[None]
+        if x.ndim == 2 and x.shape[1] == 3:
+            x = x.expand(B, *x.shape)
+        if x.ndim != 3 or x.shape[2] != 3 or x.shape[0] != B:
+            raise ValueError(f"X must have shape (N, 3) or ({B}, N, 3), got {tuple(X.shape)}")
+        if not torch.isfinite(x).all():
+            raise ValueError("X contains NaN or inf")
+        return x
+
+    # ------------------------------------------------------------------ core (torch)
+    def _self(self, q: torch.Tensor) -> torch.Tensor:
+        return self.nets(q.device, q.dtype)["self"](q)
+
+    def _points(self, q: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """(B, dof), (B, N, 3) -> (B, N, G) group distances."""
+        B, N = x.shape[:2]
+        nets = self.nets(q.device, q.dtype)
+        cols: list[torch.Tensor | None] = [None] * len(self.hand.groups)
+        for model, group_idx, J, R, p in self._object_plan:
+            R, p = R.to(x.device, x.dtype), p.to(x.device, x.dtype)
+            # every group served by this model in one batched call: x in each group's base frame
+            xb = torch.einsum("gji,gbnj->gbni", R, x[None] - p[:, None, None, :])  # R^T (x - p), (G, B, N, 3)
+            if J is None:
+                inp = xb
+            else:
+                qg = q[:, torch.as_tensor(J, device=q.device)].permute(1, 0, 2)  # (G, B, J)
+                inp = torch.cat([qg[:, :, None, :].expand(-1, -1, N, -1), xb], dim=-1)
+            d = nets[f"object.{model}"](inp).amin(dim=-1)  # minimum over the group's bodies, (G, B, N)
+            for k, g in enumerate(group_idx):
+                cols[g] = d[k]
+        return torch.stack(cols, dim=-1)
+
+    # ------------------------------------------------------------------ public API
+    def self_distances(self, Q):
+        """``(B, 10)`` predicted signed group-pair distances (m), columns = :attr:`group_pairs`."""
+        q, single, to_np, dev = self._q(Q)
+        with torch.inference_mode():
+            d = self._self(q)
+        return self._out(d, single, to_np, dev)
+
+    def point_distances(self, Q, X):
+        """``(B, N, 5)`` predicted signed point-to-group distances (m), columns = :attr:`groups`."""
+        q, single, to_np, dev = self._q(Q)
+        x = self._x(X, q)
+        with torch.inference_mode():
+            d = self._points(q, x) if x.shape[1] else x.new_empty((len(q), 0, len(self.groups)))
+        return self._out(d, single, to_np, dev)
+
+    def min_distance(self, Q, X=None, grad: bool = False):
+        """The paper's d_min ``(B,)``; with ``grad``, also ∂d/∂q ``(B, 16)`` (m/rad) and ∂d/∂x ``(B, N, 3)``.
+
+        ∂d/∂x is ``None`` when ``X`` is None. Gradients are with respect to the raw joint angles and
+        raw points (every normalisation is inside the networks).
+        """
+        q, single, to_np, dev = self._q(Q)
+        x = None if X is None else self._x(X, q)
+        has_pts = x is not None and x.shape[1] > 0
+        if not grad:
+            with torch.inference_mode():
+                d = self._self(q).amin(dim=1)
+                if has_pts:
+                    d = torch.minimum(d, self._points(q, x).amin(dim=(1, 2)))
+            return self._out(d, single, to_np, dev)
+        with torch.enable_grad():
+            q = q.detach().requires_grad_(True)
+            if x is not None:
+                x = x.detach().clone().requires_grad_(True)
+            d = self._self(q).amin(dim=1)
+            if has_pts:
+                d = torch.minimum(d, self._points(q, x).amin(dim=(1, 2)))
+            inputs = [q] + ([x] if has_pts else [])
+            grads = torch.autograd.grad(d.sum(), inputs)  # rows are independent: per-sample gradients
+        gq = grads[0]
+        gx = grads[1] if has_pts else (None if x is None else torch.zeros_like(x))
+        return (self._out(d.detach(), single, to_np, dev), self._out(gq, single, to_np, dev),
+                None if gx is None else self._out(gx, single, to_np, dev))
+
+    @staticmethod
+    def _out(t: torch.Tensor, single: bool, to_np: bool, dev):
+        t = t[0] if single else t
+        if to_np:
+            a = t.detach().cpu().numpy().astype(np.float64)
+            return float(a) if a.ndim == 0 else a
+        return t.to(dev)
