@@ -87,6 +87,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from .learn.train import TrainConfig, train_net
 
     hand = Hand.load(args.hand)
+    if args.search:
+        return _run_search(args, hand)
+    if args.kind is None:
+        raise ValueError("train needs a kind (self or object), or --search")
     if args.kind == "object" and not args.model:
         raise ValueError("train object needs --model (e.g. index)")
     data = load(_dataset_folder(args.data, args.hand), hand)
@@ -108,6 +112,34 @@ def _cmd_train(args: argparse.Namespace) -> int:
     print(f"{out / name}.pt: best epoch {report['best_epoch']}, validation accuracy {last['val_accuracy']:.4f}, "
           f"FP {last['val_fp']:.4f}, FN {last['val_fn']:.4f}, mean |error| {last['val_mae_mm']:.3f} mm, "
           f"{report['train_time_s']:.0f} s")
+    return 0
+
+
+def _run_search(args: argparse.Namespace, hand) -> int:
+    import json
+    from pathlib import Path
+
+    from .data import load
+    from .learn.search import search_weights, search_widths
+
+    data = load(_dataset_folder(args.data, hand.name), hand)
+    if data.metadata["spec"]["kind"] != "self":
+        raise ValueError("the searches run on a self-collision dataset")
+    out = Path(args.out or "docs/images")
+    out.mkdir(parents=True, exist_ok=True)
+    n = args.max_samples or 200_000
+    result = {}
+    if args.search in ("widths", "both"):
+        result["widths"] = search_widths(data, hand, out, n=n, progress=not args.quiet)
+        best = max(result["widths"], key=lambda k: result["widths"][k]["mean"])
+        print(f"widths: best mean accuracy {result['widths'][best]['mean']:.4f} with {best}; "
+              + ", ".join(f"{k}: {v['mean']:.4f}±{v['std']:.4f}" for k, v in result["widths"].items()))
+    if args.search in ("weights", "both"):
+        result["weights"] = search_weights(data, hand, out, n=n, progress=not args.quiet)
+        b = result["weights"]["best"]
+        print(f"loss weights: lowest held-out FP {100 * b['fp']:.3f} % at w2 = {b['w2']}, w3 = {b['w3']}")
+    (out / f"search_{args.search}.json").write_text(json.dumps(result, indent=1))
+    print(f"figures and search_{args.search}.json written to {out}")
     return 0
 
 
@@ -223,7 +255,9 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Train a network on a dataset (a folder or a dataset name in the cache). "
                                     "Writes <component>.pt, a JSON report and a PNG of the curves to --out "
                                     "(default: the cache's models/<hand>/).")
-    tr.add_argument("kind", choices=["self", "object"])
+    tr.add_argument("kind", nargs="?", choices=["self", "object"])
+    tr.add_argument("--search", choices=["widths", "weights", "both"],
+                    help="run the paper's layer-width and/or loss-weight search (reduced budget) instead")
     tr.add_argument("--data", required=True, help="dataset folder or name (e.g. self-n2000000-s0)")
     tr.add_argument("--model", help="object model (palm, thumb, index)")
     tr.add_argument("--hand", default="allegro_left")

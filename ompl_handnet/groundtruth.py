@@ -407,9 +407,10 @@ class GroundTruth:
             d = self._run("mesh" if exact_mesh else "points", q, P, len(q) * P.shape[1])
         return d[0] if single else d
 
-    def min_distance(self, Q, X=None) -> np.ndarray:
+    def min_distance(self, Q, X=None, radii=None) -> np.ndarray:
         """The paper's d_min: minimum over the self pairs and, if given, all points to all groups.
 
+        ``radii`` ``(N,)`` (m) makes the points spheres (their distances minus the radius).
         Returns ``(B,)`` (or a float for a single configuration), metres.
         """
         q, single = self.hand.check_q(Q)
@@ -417,6 +418,8 @@ class GroundTruth:
         if X is not None:
             pd = self.point_distances(q, X)
             if pd.shape[1]:
+                if radii is not None:
+                    pd = pd - np.broadcast_to(np.asarray(radii, dtype=float), (pd.shape[1],))[None, :, None]
                 d = np.minimum(d, pd.min(axis=(1, 2)))
         return float(d[0]) if single else d
 

@@ -43,11 +43,12 @@ class DistanceModel:
     device : torch device for numpy inputs (default: CUDA if available, else CPU)
     dtype : torch dtype for numpy inputs (default float32). Torch inputs are computed in their own
         floating dtype (float64 in, float64 out) on their own device.
+    precision : "float32", or "bfloat16" to run float32 CPU inputs under bfloat16 autocast (AMX)
     """
 
     def __init__(self, hand: Hand, self_net: DistanceNet, object_nets: dict[str, DistanceNet],
                  metadata: dict | None = None, device: str | torch.device | None = None,
-                 dtype: torch.dtype = torch.float32):
+                 dtype: torch.dtype = torch.float32, precision: str = "float32"):
         self.hand = hand
         self.metadata = metadata or {}
         missing = [m for m in hand.spec.object_models if m not in object_nets]
@@ -55,13 +56,22 @@ class DistanceModel:
             raise ValueError(f"object networks missing for models {missing}")
         self.device = torch.device(device) if device else torch.device("cuda" if torch.cuda.is_available() else "cpu")
         self.dtype = dtype
+        if precision not in ("float32", "bfloat16"):
+            raise ValueError(f"precision must be 'float32' or 'bfloat16', got {precision!r}")
+        self.precision = precision
         self._nets = {"self": self_net.eval(), **{f"object.{k}": v.eval() for k, v in object_nets.items()}}
         for n in self._nets.values():
             n.requires_grad_(False)
         self._on_device: dict[str, dict[str, DistanceNet]] = {}
         # per object model: (served groups, group joint indices (G, J), base rotations (G,3,3), origins (G,3))
         self._object_plan = []
+        self._group_plan: dict[int, tuple] = {}
         for model, served in hand.spec.object_models.items():
+            for g in served:
+                Tg = hand.group_base[g]
+                Jg = hand.group_joints[g] if len(hand.group_joints[g]) else None
+                self._group_plan[hand.groups.index(g)] = (model, Jg, torch.as_tensor(Tg[:3, :3], dtype=torch.float32),
+                                                          torch.as_tensor(Tg[:3, 3], dtype=torch.float32))
             J = np.stack([hand.group_joints[g] for g in served]) if len(hand.group_joints[served[0]]) else None
             T = np.stack([hand.group_base[g] for g in served])
             self._object_plan.append((model, [hand.groups.index(g) for g in served], J,
@@ -71,7 +81,8 @@ class DistanceModel:
     # ------------------------------------------------------------------ persistence
     @classmethod
     def load(cls, name_or_path: str | os.PathLike = "allegro_left", hand: Hand | str | None = None,
-             device: str | torch.device | None = None, dtype: torch.dtype = torch.float32) -> "DistanceModel":
+             device: str | torch.device | None = None, dtype: torch.dtype = torch.float32,
+             precision: str = "float32") -> "DistanceModel":
         """Load shipped weights by hand name (``"allegro_left"``) or any weights file.
 
         Raises ``ValueError`` if the weights were trained for another hand or geometry than ``hand``
@@ -112,7 +123,7 @@ class DistanceModel:
             net.load_state_dict(state)
             nets[key] = net
         objects = {k.split(".", 1)[1]: v for k, v in nets.items() if k.startswith("object.")}
-        return cls(h, nets["self"], objects, meta, device, dtype)
+        return cls(h, nets["self"], objects, meta, device, dtype, precision)
 
     def save(self, path: str | os.PathLike, metadata: dict | None = None) -> Path:
         """Write the weights and metadata (merged with ``metadata``) to a safetensors file."""
@@ -220,46 +231,87 @@ class DistanceModel:
     def self_distances(self, Q):
         """``(B, 10)`` predicted signed group-pair distances (m), columns = :attr:`group_pairs`."""
         q, single, to_np, dev = self._q(Q)
-        with torch.inference_mode():
-            d = self._self(q)
+        with torch.inference_mode(), self._precision(q):
+            d = self._self(q).to(q.dtype)
         return self._out(d, single, to_np, dev)
 
     def point_distances(self, Q, X):
         """``(B, N, 5)`` predicted signed point-to-group distances (m), columns = :attr:`groups`."""
         q, single, to_np, dev = self._q(Q)
         x = self._x(X, q)
-        with torch.inference_mode():
-            d = self._points(q, x) if x.shape[1] else x.new_empty((len(q), 0, len(self.groups)))
+        with torch.inference_mode(), self._precision(q):
+            d = self._points(q, x).to(q.dtype) if x.shape[1] else x.new_empty((len(q), 0, len(self.groups)))
         return self._out(d, single, to_np, dev)
 
-    def min_distance(self, Q, X=None, grad: bool = False):
+    def min_distance(self, Q, X=None, grad: bool = False, radii=None):
         """The paper's d_min ``(B,)``; with ``grad``, also ∂d/∂q ``(B, 16)`` (m/rad) and ∂d/∂x ``(B, N, 3)``.
 
-        ∂d/∂x is ``None`` when ``X`` is None. Gradients are with respect to the raw joint angles and
-        raw points (every normalisation is inside the networks).
+        ``radii`` ``(N,)`` (m) makes the points spheres: their distances minus the radius.
+
+        ∂d/∂x is ``None`` when ``X`` is None; only the point that attains the minimum has a non-zero
+        row. Gradients are with respect to the raw joint angles and raw points (every normalisation
+        is inside the networks).
+
+        With ``grad``, a first pass without autograd finds which network output attains each row's
+        minimum; the second pass differentiates only that network on that row, instead of
+        back-propagating through every network for every point.
         """
         q, single, to_np, dev = self._q(Q)
         x = None if X is None else self._x(X, q)
         has_pts = x is not None and x.shape[1] > 0
-        if not grad:
-            with torch.inference_mode():
-                d = self._self(q).amin(dim=1)
-                if has_pts:
-                    d = torch.minimum(d, self._points(q, x).amin(dim=(1, 2)))
-            return self._out(d, single, to_np, dev)
-        with torch.enable_grad():
-            q = q.detach().requires_grad_(True)
-            if x is not None:
-                x = x.detach().clone().requires_grad_(True)
-            d = self._self(q).amin(dim=1)
+        G = len(self.hand.groups)
+        r = None
+        if has_pts and radii is not None:
+            r = torch.as_tensor(np.broadcast_to(np.asarray(radii, dtype=np.float64), (x.shape[1],)).copy(),
+                                dtype=torch.float32, device=q.device)
+        with torch.inference_mode(), self._precision(q):
+            d = self._self(q).float().amin(dim=1)
             if has_pts:
-                d = torch.minimum(d, self._points(q, x).amin(dim=(1, 2)))
-            inputs = [q] + ([x] if has_pts else [])
-            grads = torch.autograd.grad(d.sum(), inputs)  # rows are independent: per-sample gradients
+                dp = self._points(q, x).float()
+                if r is not None:
+                    dp = dp - r[None, :, None]
+                dp = dp.flatten(1)  # (B, N * G)
+                p_min, p_arg = dp.min(dim=1)
+                win_pts = p_min < d
+                d = torch.minimum(d, p_min)
+        if not grad:
+            return self._out(d.to(q.dtype), single, to_np, dev)
+        q2 = q.detach().clone().requires_grad_(True)
+        x2 = x.detach().clone().requires_grad_(True) if has_pts else None
+        with torch.enable_grad(), self._precision(q):
+            d2 = torch.zeros(len(q), dtype=q.dtype, device=q.device)
+            rows = torch.nonzero(~win_pts)[:, 0] if has_pts else torch.arange(len(q), device=q.device)
+            if len(rows):
+                d2 = d2.index_put((rows,), self._self(q2[rows]).amin(dim=1).to(q.dtype))
+            if has_pts:
+                n_idx, g_idx = torch.div(p_arg, G, rounding_mode="floor"), p_arg % G
+                for g in range(G):  # at most one pass per group, each batched over its rows
+                    if len(rg := torch.nonzero(win_pts & (g_idx == g))[:, 0]):
+                        dg = self._group(q2[rg], x2[rg, n_idx[rg]], g).to(q.dtype)
+                        if r is not None:
+                            dg = dg - r[n_idx[rg]].to(q.dtype)
+                        d2 = d2.index_put((rg,), dg)
+            grads = torch.autograd.grad(d2.sum(), [q2] + ([x2] if has_pts else []))
         gq = grads[0]
         gx = grads[1] if has_pts else (None if x is None else torch.zeros_like(x))
-        return (self._out(d.detach(), single, to_np, dev), self._out(gq, single, to_np, dev),
+        return (self._out(d2.detach(), single, to_np, dev), self._out(gq, single, to_np, dev),
                 None if gx is None else self._out(gx, single, to_np, dev))
+
+    def _group(self, q: torch.Tensor, x: torch.Tensor, g: int) -> torch.Tensor:
+        """Distance ``(R,)`` of one point per row ``x`` ``(R, 3)`` to group ``g`` at configurations ``q``."""
+        model, J, R, p = self._group_plan[g]
+        R, p = R.to(x.device, x.dtype), p.to(x.device, x.dtype)
+        xb = (x - p) @ R  # R^T (x - p), row-wise
+        inp = xb if J is None else torch.cat([q[:, torch.as_tensor(J, device=q.device)], xb], dim=-1)
+        return self.nets(q.device, q.dtype)[f"object.{model}"](inp).amin(dim=-1)
+
+    def _precision(self, q: torch.Tensor):
+        """bfloat16 autocast on CPU when the model runs in bfloat16 and the input is float32."""
+        import contextlib
+
+        if self.precision == "bfloat16" and q.device.type == "cpu" and q.dtype == torch.float32:
+            return torch.autocast("cpu", dtype=torch.bfloat16)
+        return contextlib.nullcontext()
 
     @staticmethod
     def _out(t: torch.Tensor, single: bool, to_np: bool, dev):

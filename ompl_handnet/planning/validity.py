@@ -1,0 +1,194 @@
+"""The hand's distances as OMPL validity checkers, clearance(-gradient) providers and a batched
+motion validator.
+
+- :class:`HandValidityChecker`: the learned :class:`~ompl_handnet.learn.DistanceModel`.
+- :class:`ExactValidityChecker`: the same interface on :class:`~ompl_handnet.groundtruth.GroundTruth`
+  (verification, and the baseline a user would otherwise write).
+
+A state is valid iff ``d_min(q, X) > d_safe``; ``clearance = d_min - d_safe`` (m). Batched
+``distances(S)`` / ``gradients(S)`` / ``valid(S)`` take reduced states ``(B, dim)`` of the
+:class:`~ompl_handnet.planning.space.HandSpace`, for Python planners: no OMPL round trip per state.
+
+Exceptions inside callbacks that OMPL's C++ code calls (``isValid``, ``clearance``, ``checkMotion``)
+are caught and logged, and the state or motion is treated as invalid: an exception escaping into
+OMPL would abort a solve or a whole benchmark.
+"""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from ompl import base as ob
+
+from .scene import Scene
+from .space import HandSpace, StateBuffer
+
+__all__ = ["HandValidityChecker", "ExactValidityChecker", "BatchMotionValidator"]
+
+log = logging.getLogger("ompl_handnet")
+
+
+class _Checker(ob.StateValidityChecker):
+    """Shared logic; subclasses provide ``_min_distance(Q_full)`` and ``_gradient(Q_full)``."""
+
+    def __init__(self, si, space: HandSpace, scene: Scene | None, d_safe: float):
+        super().__init__(si)
+        if si.getStateDimension() != space.dim:
+            raise ValueError(f"space information has dimension {si.getStateDimension()}, the hand space {space.dim}")
+        if not np.isfinite(d_safe):
+            raise ValueError("d_safe must be finite")
+        self.space = space
+        self.scene = scene if scene is not None else Scene()
+        self.d_safe = float(d_safe)
+        self._buf = StateBuffer(space.space, space.dim)
+        self.state_checks = 0  # states evaluated (single and batched)
+        self.errors = 0
+
+    # -------------------------------------------------------------- batched API (reduced states)
+    def distances(self, S) -> np.ndarray:
+        """``d_min`` ``(B,)`` (m) of reduced states ``S`` ``(B, dim)`` (or ``(dim,)`` -> float)."""
+        s, single = self.space.check(S)
+        self.state_checks += len(s)
+        d = self._min_distance(self.space.to_full(s))
+        return float(d[0]) if single else d
+
+    def gradients(self, S) -> np.ndarray:
+        """∂d_min/∂s ``(B, dim)`` (m/rad) of reduced states (the active joints' columns)."""
+        s, single = self.space.check(S)
+        self.state_checks += len(s)
+        g = self._gradient(self.space.to_full(s))[:, self.space.joints]
+        return g[0] if single else g
+
+    def valid(self, S) -> np.ndarray:
+        """``d_min > d_safe`` for each reduced state, bool ``(B,)``."""
+        return np.asarray(self.distances(np.atleast_2d(S))) > self.d_safe
+
+    # -------------------------------------------------------------- OMPL callbacks (one state)
+    def _read(self, state) -> np.ndarray | None:
+        s = self._buf.read(state)
+        return s.copy() if np.isfinite(s).all() else None
+
+    def isValid(self, state) -> bool:
+        try:
+            s = self._read(state)
+            return bool(s is not None and self.distances(s[None])[0] > self.d_safe)  # a Python bool for OMPL
+        except Exception:  # never let an exception reach OMPL's C++ code
+            self.errors += 1
+            log.exception("isValid failed; the state is treated as invalid")
+            return False
+
+    def clearance(self, state) -> float:
+        try:
+            s = self._read(state)
+            return -np.inf if s is None else float(self.distances(s[None])[0] - self.d_safe)
+        except Exception:
+            self.errors += 1
+            log.exception("clearance failed")
+            return -np.inf
+
+    def clearance_gradient(self, state) -> np.ndarray:
+        """∂clearance/∂s ``(dim,)`` at an OMPL state (m/rad)."""
+        s = self._read(state)
+        if s is None:
+            raise ValueError("state contains NaN or inf")
+        return self.gradients(s[None])[0]
+
+    def set_scene(self, scene: Scene) -> None:
+        self.scene = scene
+
+
+class HandValidityChecker(_Checker):
+    """Validity from the learned :class:`DistanceModel`.
+
+    Parameters
+    ----------
+    si : ompl.base.SpaceInformation of ``space.space``
+    model : DistanceModel
+    scene : Scene, optional (None or empty: self-collision only)
+    d_safe : float
+        Safety margin (m): valid iff d_min > d_safe.
+    space : HandSpace
+        The joint space ``si`` was built on.
+    """
+
+    def __init__(self, si, model, scene: Scene | None = None, d_safe: float = 0.005, space: HandSpace | None = None):
+        if space is None:
+            raise ValueError("HandValidityChecker needs the HandSpace the SpaceInformation was built from")
+        if model.hand.name != space.hand.name:
+            raise ValueError(f"the model is for hand {model.hand.name!r}, the space for {space.hand.name!r}")
+        super().__init__(si, space, scene, d_safe)
+        self.model = model
+
+    def _pts(self):
+        sc = self.scene
+        return (None, None) if sc.empty else (sc.points, sc.radii)
+
+    def _min_distance(self, Q: np.ndarray) -> np.ndarray:
+        X, r = self._pts()
+        return np.atleast_1d(self.model.min_distance(Q, X, radii=r))
+
+    def _gradient(self, Q: np.ndarray) -> np.ndarray:
+        X, r = self._pts()
+        _, g, _ = self.model.min_distance(Q, X, grad=True, radii=r)
+        return np.atleast_2d(g)
+
+
+class ExactValidityChecker(_Checker):
+    """Validity from the exact :class:`GroundTruth` (same interface as :class:`HandValidityChecker`).
+
+    Gradients are central finite differences of the exact distance (step ``fd_step`` rad): 2 x dim
+    extra evaluations per state.
+    """
+
+    def __init__(self, si, groundtruth, scene: Scene | None = None, d_safe: float = 0.005,
+                 space: HandSpace | None = None, fd_step: float = 1e-4):
+        if space is None:
+            raise ValueError("ExactValidityChecker needs the HandSpace the SpaceInformation was built from")
+        if groundtruth.hand.name != space.hand.name:
+            raise ValueError(f"the ground truth is for hand {groundtruth.hand.name!r}, the space for {space.hand.name!r}")
+        super().__init__(si, space, scene, d_safe)
+        self.groundtruth = groundtruth
+        self.fd_step = fd_step
+
+    def _min_distance(self, Q: np.ndarray) -> np.ndarray:
+        sc = self.scene
+        return np.atleast_1d(self.groundtruth.min_distance(Q, None if sc.empty else sc.points,
+                                                           None if sc.empty else sc.radii))
+
+    def _gradient(self, Q: np.ndarray) -> np.ndarray:
+        B, n = Q.shape
+        E = np.eye(n) * self.fd_step
+        Qp = (Q[:, None, :] + E[None]).reshape(-1, n)
+        Qm = (Q[:, None, :] - E[None]).reshape(-1, n)
+        d = self._min_distance(np.concatenate([Qp, Qm]))
+        return ((d[: B * n] - d[B * n:]) / (2 * self.fd_step)).reshape(B, n)
+
+
+class BatchMotionValidator(ob.MotionValidator):
+    """Checks all states of an edge in one batched call, the same states as OMPL's default
+    discrete validator at the space's resolution (``validSegmentCount`` equal steps, start excluded).
+
+    Set with ``si.setMotionValidator(BatchMotionValidator(si, checker))``.
+    """
+
+    def __init__(self, si, checker: _Checker):
+        super().__init__(si)
+        self.checker = checker  # holds the HandSpace, not si (a reference to si would make a cycle)
+        self._a = StateBuffer(checker.space.space, checker.space.dim)
+        self._b = StateBuffer(checker.space.space, checker.space.dim)
+        self.motions = 0
+        self.states = 0
+
+    def checkMotion(self, s1, s2) -> bool:
+        try:
+            a, b = self._a.read(s1).copy(), self._b.read(s2).copy()
+            if not (np.isfinite(a).all() and np.isfinite(b).all()):
+                return False
+            S = self.checker.space.motion_states(a, b)
+            self.motions += 1
+            self.states += len(S)
+            return bool(self.checker.valid(S).all())
+        except Exception:
+            self.checker.errors += 1
+            log.exception("checkMotion failed; the motion is treated as invalid")
+            return False
