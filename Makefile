@@ -8,7 +8,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv test demo bench clean
+.PHONY: venv test demo bench clean weights
 
 $(STAMP): setup.cfg pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -29,3 +29,22 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) build *.egg-info demo_out
+
+# Reproduce the shipped weights (about 45 min on 2 cores; data goes to the cache folder, see docs/models.md)
+OH := $(VENV)/bin/ompl-handnet
+weights: $(STAMP)
+	$(OH) dataset self --n 2000000 --seed 0
+	$(OH) dataset self --n 200000 --seed 1
+	for m in palm thumb index; do \
+	  $(OH) dataset object --model $$m --n 1000000 --seed 0 && \
+	  $(OH) dataset object --model $$m --n 200000 --seed 1 || exit 1; \
+	done
+	$(OH) train self --data self-n2000000-s0 --epochs 150
+	$(OH) train object --model index --data object-index-n1000000-s0 --hidden 320 160 80 --epochs 200
+	for m in thumb palm; do \
+	  $(OH) train object --model $$m --data object-$$m-n1000000-s0 --hidden 256 128 64 --epochs 100 || exit 1; \
+	done
+	$(OH) export --weights ompl_handnet/weights/allegro_left.safetensors
+	$(OH) evaluate --weights ompl_handnet/weights/allegro_left.safetensors --self-data self-n200000-s1 \
+	  --object-data palm=object-palm-n200000-s1 thumb=object-thumb-n200000-s1 index=object-index-n200000-s1 \
+	  --out docs --figures --store

@@ -4,7 +4,8 @@ Time per batch of 1, 10, 100, 1k, 10k, 100k and 1M configurations, each with one
 (self-collision plus one point, as the paper counts), for:
 
 - the exact ground truth (GroundTruth, all cores; batches >= 100k are timed on 10k and scaled);
-- the learned DistanceModel on CPU in float32 and in bfloat16 (where the CPU has AMX/AVX512-BF16), and
+- the learned DistanceModel on CPU in float32 and in bfloat16 (where the CPU has AMX/AVX512-BF16; the
+  default precision "auto" is bfloat16 from 8,192 network rows on, i.e. from ~1,400 configurations), and
   on the GPU if there is one; each without and with gradients (∂d/∂q and ∂d/∂x).
 
 Medians of repeated runs; the last column is the ratio learned (float32, no gradients) / exact.
@@ -47,7 +48,7 @@ def main() -> None:
     ap.add_argument("--max-batch", type=int, default=1_000_000)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    models = {"cpu fp32": DistanceModel.load(args.weights, device="cpu")}
+    models = {"cpu fp32": DistanceModel.load(args.weights, device="cpu", precision="float32")}
     models["cpu bf16"] = DistanceModel.load(args.weights, device="cpu", precision="bfloat16")
     if torch.cuda.is_available():
         models["gpu fp32"] = DistanceModel.load(args.weights, device="cuda")

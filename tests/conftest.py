@@ -1,8 +1,13 @@
 import numpy as np
 import pytest
 
+from ompl import util as ou
+
 from ompl_handnet.groundtruth import GroundTruth
 from ompl_handnet.hand import Hand
+
+
+ou.RNG.setSeed(1)  # OMPL's sampling is seeded once per process
 
 
 @pytest.fixture(scope="session")

@@ -36,13 +36,13 @@ def cspace_slice(model: DistanceModel, gt: GroundTruth, q0: np.ndarray, joints: 
     pred = model.self_distances(Q).min(axis=1).reshape(n, n) * 1e3
     true = gt.self_distances(Q).min(axis=1).reshape(n, n) * 1e3
     err = pred - true
-    fig, ax = plt.subplots(1, 3, figsize=(14, 4.2))
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.6))
     lim = np.nanmax(np.abs(true))
     for k, (Z, name) in enumerate([(pred, "network"), (true, "ground truth")]):
         im = ax[k].contourf(A, Bg, Z, levels=np.linspace(-lim, lim, 41), cmap="RdBu")
         ax[k].contour(A, Bg, Z, levels=[0], colors="k", linewidths=2)
         ax[k].contour(A, Bg, true if k == 0 else pred, levels=[0], colors="y", linewidths=1, linestyles="--")
-        ax[k].set_title(f"{name}: d_min (mm); black: its boundary, yellow: the other's")
+        ax[k].set_title(f"{name}: d_min (mm)")
         fig.colorbar(im, ax=ax[k])
     e = np.nanmax(np.abs(err))
     im = ax[2].contourf(A, Bg, err, levels=np.linspace(-e, e, 41), cmap="PiYG")
@@ -53,7 +53,8 @@ def cspace_slice(model: DistanceModel, gt: GroundTruth, q0: np.ndarray, joints: 
         x.plot(q0[i], q0[j], "o", color="tab:blue", ms=8)
         x.set_xlabel(f"{hand.joint_names[i]} (rad)")
         x.set_ylabel(f"{hand.joint_names[j]} (rad)")
-    fig.suptitle(title)
+    fig.suptitle(f"{title}\nblack: the panel's collision boundary (d_min = 0), yellow dashed: the other panel's; "
+                 f"dot: the closed hand")
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)

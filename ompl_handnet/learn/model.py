@@ -26,6 +26,21 @@ __all__ = ["DistanceModel", "shipped_weights"]
 _META_KEY = "ompl_handnet"
 
 
+def _cpu_has_bf16() -> bool:
+    """Whether this CPU has bfloat16 matrix units (AMX-BF16 or AVX512-BF16); read once."""
+    global _BF16
+    if _BF16 is None:
+        try:
+            flags = open("/proc/cpuinfo").read()
+            _BF16 = " amx_bf16" in flags or " avx512_bf16" in flags
+        except OSError:
+            _BF16 = False
+    return _BF16
+
+
+_BF16: bool | None = None
+
+
 def shipped_weights(hand: str) -> Path:
     """Path of the weights shipped inside the package for ``hand``."""
     return Path(__file__).resolve().parent.parent / "weights" / f"{hand}.safetensors"
@@ -43,12 +58,16 @@ class DistanceModel:
     device : torch device for numpy inputs (default: CUDA if available, else CPU)
     dtype : torch dtype for numpy inputs (default float32). Torch inputs are computed in their own
         floating dtype (float64 in, float64 out) on their own device.
-    precision : "float32", or "bfloat16" to run float32 CPU inputs under bfloat16 autocast (AMX)
+    precision : "auto" (default), "float32" or "bfloat16". bfloat16 runs float32 CPU inputs under
+        bfloat16 autocast (AMX / AVX512-BF16 matrix units, about 4x faster; the held-out accuracy
+        figures are the same, docs/models.md). "auto" uses it for batches of at least
+        :attr:`bf16_min_rows` network rows on CPUs that have those units, float32 otherwise, so that
+        small batches (OMPL's per-state and per-edge checks) all see the same float32 arithmetic.
     """
 
     def __init__(self, hand: Hand, self_net: DistanceNet, object_nets: dict[str, DistanceNet],
                  metadata: dict | None = None, device: str | torch.device | None = None,
-                 dtype: torch.dtype = torch.float32, precision: str = "float32"):
+                 dtype: torch.dtype = torch.float32, precision: str = "auto"):
         self.hand = hand
         self.metadata = metadata or {}
         missing = [m for m in hand.spec.object_models if m not in object_nets]
@@ -56,8 +75,8 @@ class DistanceModel:
             raise ValueError(f"object networks missing for models {missing}")
         self.device = torch.device(device) if device else torch.device("cuda" if torch.cuda.is_available() else "cpu")
         self.dtype = dtype
-        if precision not in ("float32", "bfloat16"):
-            raise ValueError(f"precision must be 'float32' or 'bfloat16', got {precision!r}")
+        if precision not in ("auto", "float32", "bfloat16"):
+            raise ValueError(f"precision must be 'auto', 'float32' or 'bfloat16', got {precision!r}")
         self.precision = precision
         self._nets = {"self": self_net.eval(), **{f"object.{k}": v.eval() for k, v in object_nets.items()}}
         for n in self._nets.values():
@@ -82,7 +101,7 @@ class DistanceModel:
     @classmethod
     def load(cls, name_or_path: str | os.PathLike = "allegro_left", hand: Hand | str | None = None,
              device: str | torch.device | None = None, dtype: torch.dtype = torch.float32,
-             precision: str = "float32") -> "DistanceModel":
+             precision: str = "auto") -> "DistanceModel":
         """Load shipped weights by hand name (``"allegro_left"``) or any weights file.
 
         Raises ``ValueError`` if the weights were trained for another hand or geometry than ``hand``
@@ -191,7 +210,7 @@ class DistanceModel:
             x = X.to(device=q.device, dtype=q.dtype)
         else:
             try:
-                x = torch.as_tensor(np.asarray(X, dtype=np.float64), dtype=q.dtype, device=q.device)
+                x = torch.as_tensor(np.array(X, dtype=np.float64), dtype=q.dtype, device=q.device)
             except (TypeError, ValueError) as e:
                 raise ValueError(f"X must be numeric, got {type(X).__name__}") from e
         if x.ndim == 1 and x.shape == (3,):
@@ -231,7 +250,7 @@ class DistanceModel:
     def self_distances(self, Q):
         """``(B, 10)`` predicted signed group-pair distances (m), columns = :attr:`group_pairs`."""
         q, single, to_np, dev = self._q(Q)
-        with torch.inference_mode(), self._precision(q):
+        with torch.inference_mode(), self._precision(q, len(q)):
             d = self._self(q).to(q.dtype)
         return self._out(d, single, to_np, dev)
 
@@ -239,7 +258,7 @@ class DistanceModel:
         """``(B, N, 5)`` predicted signed point-to-group distances (m), columns = :attr:`groups`."""
         q, single, to_np, dev = self._q(Q)
         x = self._x(X, q)
-        with torch.inference_mode(), self._precision(q):
+        with torch.inference_mode(), self._precision(q, len(q) * x.shape[1] * len(self.groups)):
             d = self._points(q, x).to(q.dtype) if x.shape[1] else x.new_empty((len(q), 0, len(self.groups)))
         return self._out(d, single, to_np, dev)
 
@@ -256,6 +275,13 @@ class DistanceModel:
         minimum; the second pass differentiates only that network on that row, instead of
         back-propagating through every network for every point.
         """
+        if not grad and not isinstance(Q, torch.Tensor) and not isinstance(X, torch.Tensor):
+            qn, single = self.hand.check_q(Q)
+            n_pts = 0 if X is None else int(np.prod(np.shape(X)[:-1])) // (len(qn) if np.ndim(X) == 3 else 1)
+            if len(qn) * (1 + 5 * n_pts) <= self.numpy_max_rows and self.precision != "bfloat16":
+                Xn = None if X is None else self._np_points(X, len(qn))
+                d = self._np_min_distance(qn, Xn, radii)
+                return float(d[0]) if single else d
         q, single, to_np, dev = self._q(Q)
         x = None if X is None else self._x(X, q)
         has_pts = x is not None and x.shape[1] > 0
@@ -263,11 +289,12 @@ class DistanceModel:
         r = None
         if has_pts and radii is not None:
             r = torch.as_tensor(np.broadcast_to(np.asarray(radii, dtype=np.float64), (x.shape[1],)).copy(),
-                                dtype=torch.float32, device=q.device)
-        with torch.inference_mode(), self._precision(q):
-            d = self._self(q).float().amin(dim=1)
+                                dtype=q.dtype, device=q.device)
+        rows = len(q) * (1 + (x.shape[1] * G if has_pts else 0))
+        with torch.inference_mode(), self._precision(q, rows):
+            d = self._self(q).to(q.dtype).amin(dim=1)
             if has_pts:
-                dp = self._points(q, x).float()
+                dp = self._points(q, x).to(q.dtype)
                 if r is not None:
                     dp = dp - r[None, :, None]
                 dp = dp.flatten(1)  # (B, N * G)
@@ -278,7 +305,7 @@ class DistanceModel:
             return self._out(d.to(q.dtype), single, to_np, dev)
         q2 = q.detach().clone().requires_grad_(True)
         x2 = x.detach().clone().requires_grad_(True) if has_pts else None
-        with torch.enable_grad(), self._precision(q):
+        with torch.enable_grad(), self._precision(q, rows):
             d2 = torch.zeros(len(q), dtype=q.dtype, device=q.device)
             rows = torch.nonzero(~win_pts)[:, 0] if has_pts else torch.arange(len(q), device=q.device)
             if len(rows):
@@ -291,7 +318,12 @@ class DistanceModel:
                         if r is not None:
                             dg = dg - r[n_idx[rg]].to(q.dtype)
                         d2 = d2.index_put((rg,), dg)
-            grads = torch.autograd.grad(d2.sum(), [q2] + ([x2] if has_pts else []))
+            inputs = [q2] + ([x2] if has_pts else [])
+            if d2.requires_grad:
+                grads = torch.autograd.grad(d2.sum(), inputs, allow_unused=True)
+            else:  # nothing to differentiate (an empty batch)
+                grads = [None] * len(inputs)
+        grads = [torch.zeros_like(t) if g is None else g for g, t in zip(grads, inputs)]
         gq = grads[0]
         gx = grads[1] if has_pts else (None if x is None else torch.zeros_like(x))
         return (self._out(d2.detach(), single, to_np, dev), self._out(gq, single, to_np, dev),
@@ -305,11 +337,62 @@ class DistanceModel:
         inp = xb if J is None else torch.cat([q[:, torch.as_tensor(J, device=q.device)], xb], dim=-1)
         return self.nets(q.device, q.dtype)[f"object.{model}"](inp).amin(dim=-1)
 
-    def _precision(self, q: torch.Tensor):
-        """bfloat16 autocast on CPU when the model runs in bfloat16 and the input is float32."""
+    # ------------------------------------------------------------------ small-batch numpy path
+    #: numpy inputs with at most this many network rows go through plain numpy (float32): torch's
+    #: per-operation overhead (~10 µs) dominates tiny batches such as OMPL's one-state isValid calls.
+    numpy_max_rows = 64
+    #: "auto" precision: batches with at least this many network rows run in bfloat16 (if supported)
+    bf16_min_rows = 8192
+
+    @property
+    def _np_layers(self) -> dict[str, tuple]:
+        if not hasattr(self, "_np_cache"):
+            cache = {}
+            for k, n in self._nets.items():
+                lin = [m for m in n.mlp if isinstance(m, torch.nn.Linear)]
+                f = lambda t: t.detach().cpu().numpy().astype(np.float32)
+                cache[k] = ([(f(m.weight).T.copy(), f(m.bias)) for m in lin], f(n.in_center), f(n.in_scale),
+                            f(n.out_up), f(n.out_low))
+            self._np_cache = cache
+        return self._np_cache
+
+    def _np_net(self, name: str, x: np.ndarray) -> np.ndarray:
+        layers, c, sc, up, low = self._np_layers[name]
+        h = (x - c) * sc
+        for W, b in layers[:-1]:
+            h = np.maximum(h @ W + b, 0.0)
+        y = h @ layers[-1][0] + layers[-1][1]
+        return np.where(y >= 0, y * up, y * low)
+
+    def _np_min_distance(self, q: np.ndarray, X: np.ndarray | None, radii) -> np.ndarray:
+        q = q.astype(np.float32)
+        d = self._np_net("self", q).min(axis=1)
+        if X is not None and len(X):
+            X = np.asarray(X, dtype=np.float32)
+            for g, (model, J, R, p) in self._group_plan.items():
+                xb = (X - p.numpy()) @ R.numpy()  # (N, 3) or (B, N, 3)
+                xb = np.broadcast_to(xb, (len(q),) + xb.shape[-2:])
+                inp = xb if J is None else np.concatenate(
+                    [np.broadcast_to(q[:, None, J], xb.shape[:2] + (len(J),)), xb], axis=-1)
+                dg = self._np_net(f"object.{model}", inp).min(axis=-1)  # (B, N)
+                if radii is not None:
+                    dg = dg - np.asarray(radii, dtype=np.float32)
+                d = np.minimum(d, dg.min(axis=1))
+        return d.astype(np.float64)
+
+    @staticmethod
+    def _np_points(X, B: int) -> np.ndarray:
+        from ..validation import as_points
+
+        return as_points(X, B)
+
+    def _precision(self, q: torch.Tensor, rows: int | None = None):
+        """bfloat16 autocast for float32 CPU inputs when the model's precision asks for it."""
         import contextlib
 
-        if self.precision == "bfloat16" and q.device.type == "cpu" and q.dtype == torch.float32:
+        use = self.precision == "bfloat16" or (
+            self.precision == "auto" and _cpu_has_bf16() and rows is not None and rows >= self.bf16_min_rows)
+        if use and q.device.type == "cpu" and q.dtype == torch.float32:
             return torch.autocast("cpu", dtype=torch.bfloat16)
         return contextlib.nullcontext()
 

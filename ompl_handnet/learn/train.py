@@ -169,7 +169,7 @@ def plot_curves(history: list[dict], path: Path, title: str = "") -> None:
     import matplotlib.pyplot as plt
 
     ep = [h["epoch"] for h in history]
-    fig, ax = plt.subplots(1, 3, figsize=(13, 3.6))
+    fig, ax = plt.subplots(1, 3, figsize=(15, 3.8))
     ax[0].semilogy(ep, [h["train_loss"] for h in history], label="train")
     ax[0].semilogy(ep, [h["val_loss"] for h in history], label="validation")
     ax[0].set(xlabel="epoch", ylabel="weighted loss (normalised)", title="loss")
@@ -184,6 +184,6 @@ def plot_curves(history: list[dict], path: Path, title: str = "") -> None:
     ax[2].plot(ep, [h["val_mae_mm"] for h in history])
     ax[2].set(xlabel="epoch", ylabel="mm", title="validation mean |error|")
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(w_pad=4)
     fig.savefig(path, dpi=90)
     plt.close(fig)

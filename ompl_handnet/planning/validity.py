@@ -59,6 +59,14 @@ class _Checker(ob.StateValidityChecker):
         g = self._gradient(self.space.to_full(s))[:, self.space.joints]
         return g[0] if single else g
 
+    def distances_and_gradients(self, S) -> tuple[np.ndarray, np.ndarray]:
+        """Both at once (one model call): ``(B,)`` m and ``(B, dim)`` m/rad."""
+        s, single = self.space.check(S)
+        self.state_checks += len(s)
+        d, g = self._distance_gradient(self.space.to_full(s))
+        g = g[:, self.space.joints]
+        return (float(d[0]), g[0]) if single else (d, g)
+
     def valid(self, S) -> np.ndarray:
         """``d_min > d_safe`` for each reduced state, bool ``(B,)``."""
         return np.asarray(self.distances(np.atleast_2d(S))) > self.d_safe
@@ -127,10 +135,13 @@ class HandValidityChecker(_Checker):
         X, r = self._pts()
         return np.atleast_1d(self.model.min_distance(Q, X, radii=r))
 
-    def _gradient(self, Q: np.ndarray) -> np.ndarray:
+    def _distance_gradient(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         X, r = self._pts()
-        _, g, _ = self.model.min_distance(Q, X, grad=True, radii=r)
-        return np.atleast_2d(g)
+        d, g, _ = self.model.min_distance(Q, X, grad=True, radii=r)
+        return np.atleast_1d(d), np.atleast_2d(g)
+
+    def _gradient(self, Q: np.ndarray) -> np.ndarray:
+        return self._distance_gradient(Q)[1]
 
 
 class ExactValidityChecker(_Checker):
@@ -155,6 +166,9 @@ class ExactValidityChecker(_Checker):
         return np.atleast_1d(self.groundtruth.min_distance(Q, None if sc.empty else sc.points,
                                                            None if sc.empty else sc.radii))
 
+    def _distance_gradient(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self._min_distance(Q), self._gradient(Q)
+
     def _gradient(self, Q: np.ndarray) -> np.ndarray:
         B, n = Q.shape
         E = np.eye(n) * self.fd_step
@@ -168,8 +182,12 @@ class BatchMotionValidator(ob.MotionValidator):
     """Checks all states of an edge in one batched call, the same states as OMPL's default
     discrete validator at the space's resolution (``validSegmentCount`` equal steps, start excluded).
 
-    Set with ``si.setMotionValidator(BatchMotionValidator(si, checker))``.
+    Set with ``si.setMotionValidator(BatchMotionValidator(si, checker))``. Long edges are checked
+    coarse to fine (every ``stride``-th state first, like OMPL's bisection order finds collisions
+    early): the answer is the same, invalid edges cost less.
     """
+
+    stride = 8
 
     def __init__(self, si, checker: _Checker):
         super().__init__(si)
@@ -186,6 +204,14 @@ class BatchMotionValidator(ob.MotionValidator):
                 return False
             S = self.checker.space.motion_states(a, b)
             self.motions += 1
+            if len(S) > 2 * self.stride:
+                coarse = np.zeros(len(S), dtype=bool)
+                coarse[self.stride - 1 :: self.stride] = True
+                coarse[-1] = True
+                self.states += int(coarse.sum())
+                if not self.checker.valid(S[coarse]).all():
+                    return False
+                S = S[~coarse]
             self.states += len(S)
             return bool(self.checker.valid(S).all())
         except Exception:

@@ -1,0 +1,83 @@
+"""Dynamical-system (DS) modulation for obstacle avoidance in joint space (the paper's DS section).
+
+Nominal system ``f(q) = A (q - q_g)`` with ``A`` negative definite. Near the boundary of the collision
+region the velocity is modulated, ``q̇ = E D E⁻¹ f(q)``, with ``E``'s first column the normal
+``n = ∂Γ/∂q`` and the others spanning the tangent space, ``D = diag(λ_n, λ_t, …, λ_t)``,
+
+    Γ = α₁ (d_min − d_safe) + 1,   λ_n = 1 − 1/|Γ|^{1/ρ},   λ_t = 1 + 1/|Γ|^{1/ρ}.
+
+For *any* such basis, ``E D E⁻¹ = λ_t I + (λ_n − λ_t) n nᵀ / ‖n‖²``: O(d) per state, batched, no
+inverse and no tangent basis to build (the authors' explicit basis breaks when n's first component is
+0). Tail effect: when ``f`` points away from the boundary (``n·f ≥ 0``) there is no modulation.
+At Γ = 1 (d_min = d_safe) the normal component vanishes; inside (Γ < 1) it is reversed, pushing the
+state back out; far away (Γ → ∞) ``q̇ → f(q)``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["modulate", "nominal_velocity", "ds_velocity"]
+
+
+def modulate(f: np.ndarray, n: np.ndarray, gamma: np.ndarray, rho: float = 1.0, tail: bool = True) -> np.ndarray:
+    """Modulated velocities ``(B, d)`` of nominal velocities ``f`` ``(B, d)``.
+
+    Parameters
+    ----------
+    f : (B, d) nominal velocities
+    n : (B, d) boundary normals (∂Γ/∂q; any positive scale)
+    gamma : (B,) Γ values
+    rho : reactivity (> 0): smaller is sharper
+    tail : no modulation where ``n · f >= 0``
+    """
+    f, n = np.atleast_2d(f), np.atleast_2d(n)
+    gamma = np.atleast_1d(np.asarray(gamma, dtype=float))
+    if rho <= 0:
+        raise ValueError("rho must be > 0")
+    inv = 1.0 / np.maximum(np.abs(gamma), 1e-12) ** (1.0 / rho)
+    lam_n, lam_t = 1.0 - inv, 1.0 + inv
+    nn = np.einsum("bi,bi->b", n, n)
+    nf = np.einsum("bi,bi->b", n, f)
+    ok = nn > 1e-24  # no normal (zero gradient): nothing to modulate
+    coef = np.where(ok, (lam_n - lam_t) * nf / np.where(ok, nn, 1.0), 0.0)
+    out = lam_t[:, None] * f + coef[:, None] * n
+    if tail:
+        away = (nf >= 0) | ~ok
+        out[away] = f[away]
+    return out
+
+
+def nominal_velocity(Q: np.ndarray, q_goal: np.ndarray, A=2.0, max_speed: float | None = None) -> np.ndarray:
+    """``f(q) = A (q − q_g)`` for ``A`` a matrix (negative definite) or ``-A·I`` for a scalar gain ``A > 0``.
+
+    ``max_speed`` (rad/s) caps ‖f‖ (the authors cap it at 2)."""
+    Q = np.atleast_2d(Q)
+    e = Q - np.asarray(q_goal, dtype=float)
+    if np.ndim(A) == 0:
+        if A <= 0:
+            raise ValueError("a scalar gain A must be > 0 (f = -A (q - q_g))")
+        f = -float(A) * e
+    else:
+        A = np.asarray(A, dtype=float)
+        if np.any(np.linalg.eigvalsh((A + A.T) / 2) >= 0):
+            raise ValueError("A must be negative definite")
+        f = e @ A.T
+    if max_speed is not None:
+        s = np.linalg.norm(f, axis=1, keepdims=True)
+        f = f * np.minimum(1.0, max_speed / np.maximum(s, 1e-12))
+    return f
+
+
+def ds_velocity(S, s_goal, checker, A=2.0, alpha1: float = 100.0, rho: float = 1.0, max_speed: float | None = 2.0,
+                tail: bool = True) -> np.ndarray:
+    """The modulated DS velocity ``(B, dim)`` (rad/s) at reduced states ``S`` ``(B, dim)``.
+
+    ``checker`` is a :class:`HandValidityChecker` (or :class:`ExactValidityChecker`): it supplies
+    d_min and ∂d_min/∂s (one batched call), the scene and d_safe.
+    """
+    S = np.atleast_2d(np.asarray(S, dtype=float))
+    f = nominal_velocity(S, s_goal, A, max_speed)
+    d, g = checker.distances_and_gradients(S)
+    d, g = np.atleast_1d(d), np.atleast_2d(g)
+    gamma = alpha1 * (d - checker.d_safe) + 1.0
+    return modulate(f, alpha1 * g, gamma, rho, tail)

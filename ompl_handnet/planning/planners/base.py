@@ -1,0 +1,103 @@
+"""Common anatomy of ompl_handnet's Python planners (OMPL's ``setup``/``solve``/``clear``).
+
+A planner gets the batched distance API from the space information's validity checker, which must
+be a :class:`~ompl_handnet.planning.validity.HandValidityChecker` (or the exact one): that is where
+the hand space, the scene and d_safe live. ``solve`` never raises into OMPL: any exception is
+logged and reported as ``PlannerStatus.CRASH``.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+from ompl import base as ob
+from ompl import geometric as og
+
+__all__ = ["HandPlanner", "status"]
+
+log = logging.getLogger("ompl_handnet")
+
+
+def status(kind: str) -> "ob.PlannerStatus":
+    return ob.PlannerStatus(getattr(ob.PlannerStatus, kind))
+
+
+class HandPlanner(ob.Planner):
+    """Base class. Subclasses implement :meth:`_solve` (numpy in, numpy out) and may extend
+    :meth:`setup` / :meth:`clear`. Parameters are constructor keyword arguments stored in
+    :attr:`params_dict` (OMPL's parameter interface cannot be declared from Python)."""
+
+    #: default parameters, overridden per subclass
+    defaults: dict = {}
+
+    def __init__(self, si, name: str | None = None, **params):
+        super().__init__(si, name or type(self).__name__)
+        unknown = set(params) - set(self.defaults)
+        if unknown:
+            raise ValueError(f"{type(self).__name__} has no parameters {sorted(unknown)}; it has {sorted(self.defaults)}")
+        self.params_dict = {**self.defaults, **params}
+        for k, v in self.params_dict.items():
+            setattr(self, k, v)
+        self.counters: dict = {}
+        self._si = si
+
+    # -------------------------------------------------------------- OMPL anatomy
+    def setup(self):
+        super().setup()
+
+    def clear(self):
+        super().clear()
+        self.counters = {}
+
+    def solve(self, ptc):
+        try:
+            chk = self._si.getStateValidityChecker()
+            if not hasattr(chk, "distances_and_gradients"):
+                raise ValueError(f"{self.getName()} needs an ompl_handnet validity checker on the space information")
+            self.checker = chk
+            self.space = chk.space
+            pdef = self.getProblemDefinition()
+            pis = self.getPlannerInputStates()
+            starts = []
+            while (s := pis.nextStart()) is not None:
+                starts.append(self.space.read(s))
+            if not starts:
+                return status("INVALID_START")
+            goal = pdef.getGoal()
+            try:
+                q_goal = self.space.read(goal.getState())
+            except AttributeError:
+                return status("UNRECOGNIZED_GOAL_TYPE")
+            tol = float(goal.getThreshold()) if hasattr(goal, "getThreshold") else 1e-3
+            t0 = time.perf_counter()
+            path, exact = self._solve(np.asarray(starts[0]), q_goal, tol, ptc)
+            self.counters["time_s"] = time.perf_counter() - t0
+            if path is None:
+                return status("TIMEOUT")
+            ok = exact and np.linalg.norm(path[-1] - q_goal) <= tol + 1e-12 and self._path_valid(path)
+            self._publish(path, approximate=not ok, q_goal=q_goal)
+            return status("EXACT_SOLUTION" if ok else "APPROXIMATE_SOLUTION")
+        except Exception:
+            log.exception("%s.solve failed", self.getName())
+            return status("CRASH")
+
+    # -------------------------------------------------------------- helpers
+    def _path_valid(self, path: np.ndarray) -> bool:
+        """Every state the motion validator would check on every segment is valid (one batched call)."""
+        S = np.concatenate([path[:1]] + [self.space.motion_states(a, b) for a, b in zip(path[:-1], path[1:])])
+        return bool(self.checker.valid(S).all())
+
+    def _publish(self, path: np.ndarray, approximate: bool, q_goal: np.ndarray) -> None:
+        si = self._si
+        p = og.PathGeometric(si)
+        s = si.allocState()
+        for row in path:
+            self.space.write(s, row)
+            p.append(s)  # append copies the state
+        diff = float(np.linalg.norm(path[-1] - q_goal))
+        self.getProblemDefinition().addSolutionPath(p, approximate, diff, self.getName())
+
+    def _solve(self, q_start: np.ndarray, q_goal: np.ndarray, tol: float, ptc):
+        """Return ``(path (K, dim), exact)`` or ``(None, False)`` if nothing was found."""
+        raise NotImplementedError

@@ -1,0 +1,210 @@
+"""DS-guided RRT* (the paper's Algorithms 1-3), static planning through OMPL's ``solve``.
+
+Each iteration draws a batch of samples (goal-biased), extends the nearest tree nodes by the
+variable step of the paper's Eq. (rrt::step) — the full step ``dq_u`` when the sample direction
+increases the distance, otherwise the step at which the first-order distance model keeps
+``alpha2 * d + dq * n·∇d > d_safe``, bounded to ``[dq_l, dq_u]`` — chooses RRT*-style the cheapest
+collision-free parent among the near nodes, and rewires. The solution check integrates the
+modulated DS from the new nodes (and from earlier DS candidates) for ``K`` steps of ``dt``; a node
+whose DS trajectory stays valid and ends within ``ds_connect`` of the goal (then joined by a checked
+straight segment) yields a path: tree path to the node, DS curve, goal. Distances and gradients of
+all candidate nodes and edges are batched model queries.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..ds import modulate, nominal_velocity
+from .base import HandPlanner
+
+__all__ = ["DSRRTstar"]
+
+
+class DSRRTstar(HandPlanner):
+    """DS-guided RRT*.
+
+    Parameters (keyword arguments; the paper's values where it gives them)
+    ----------
+    alpha2 : 0.5, the step coefficient of Eq. (rrt::step)
+    dq_u, dq_l : 0.5, 0.1 rad, step bounds
+    i_max : 1000 tree nodes at most
+    batch : 8 samples per iteration
+    goal_bias : 0.1
+    rewire_radius : 1.0 rad (near-node radius for choose-parent and rewiring)
+    ds_probability : 1.0, probability of running the DS solution check per iteration (the paper:
+        "with 10 % probability" on top of each iteration's new nodes; 1.0 checks every batch)
+    K, dt : 50 steps of 0.01 s for the DS check; ``ds_gain`` (f = -ds_gain (q - q_g)),
+        ``ds_speed`` (rad/s cap), ``alpha1`` (Γ scale, 1/m), ``rho``
+    ds_connect : 0.1 rad, distance to the goal at which a DS trajectory is joined to it straight
+    seed : RNG seed (None: random)
+    """
+
+    defaults = dict(alpha2=0.5, dq_u=0.5, dq_l=0.1, i_max=1000, batch=8, goal_bias=0.1, rewire_radius=1.0,
+                    ds_probability=1.0, K=50, dt=0.01, ds_gain=2.0, ds_speed=2.0, alpha1=100.0, rho=1.0,
+                    ds_connect=0.1, seed=None)
+
+    def clear(self):
+        super().clear()
+        self.nodes = None
+
+    # -------------------------------------------------------------- tree
+    def _init_tree(self, q0: np.ndarray) -> None:
+        d, g = self.checker.distances_and_gradients(q0[None])
+        self.nodes = q0[None].copy()
+        self.parent = np.array([-1])
+        self.cost = np.array([0.0])
+        self.d = np.asarray(d, dtype=float).reshape(1)
+        self.grad = np.asarray(g, dtype=float).reshape(1, -1)
+        self.ds_candidates = np.zeros(0, dtype=np.int64)
+
+    def _edges_valid(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """Validity of every straight edge A[i] -> B[i] (all interpolated states, one batched call)."""
+        if len(A) == 0:
+            return np.zeros(0, dtype=bool)
+        counts = np.maximum(self.space.segment_count(A, B), 1)
+        idx = np.repeat(np.arange(len(A)), counts)
+        t = (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + 1) / np.repeat(counts, counts)
+        S = A[idx] + t[:, None] * (B[idx] - A[idx])
+        ok = self.checker.valid(S)
+        return np.logical_and.reduceat(ok, np.r_[0, np.cumsum(counts)[:-1]])
+
+    def _variable_step(self, near: np.ndarray, direction: np.ndarray, gap: np.ndarray) -> np.ndarray:
+        slope = np.einsum("bi,bi->b", direction, self.grad[near])
+        d = self.d[near]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            allowed = (self.alpha2 * d - self.checker.d_safe) / (-slope)
+        step = np.where(slope >= 0, self.dq_u, np.clip(allowed, self.dq_l, self.dq_u))
+        return np.minimum(step, gap)
+
+    def _path_to(self, i: int) -> np.ndarray:
+        out = []
+        while i >= 0:
+            out.append(self.nodes[i])
+            i = self.parent[i]
+        return np.array(out[::-1])
+
+    def _propagate(self, i: int, delta: float) -> None:
+        stack = [i]
+        while stack:  # descendants of a rewired node get the same cost change
+            k = stack.pop()
+            self.cost[k] += delta
+            stack.extend(np.flatnonzero(self.parent == k).tolist())
+
+    # -------------------------------------------------------------- DS solution check (Algorithm 2)
+    def _ds_check(self, idx: np.ndarray, q_goal: np.ndarray):
+        """Integrate the modulated DS from nodes ``idx``; return (node, trajectory) of the cheapest success."""
+        if len(idx) == 0:
+            return None
+        Q = self.nodes[idx].copy()
+        traj = [Q.copy()]
+        alive = np.ones(len(Q), dtype=bool)
+        reached = np.zeros(len(Q), dtype=bool)
+        for _ in range(self.K):
+            live = np.flatnonzero(alive & ~reached)
+            if len(live) == 0:
+                break
+            d, g = self.checker.distances_and_gradients(Q[live])
+            d, g = np.atleast_1d(d), np.atleast_2d(g)
+            alive[live[d <= self.checker.d_safe]] = False
+            f = nominal_velocity(Q[live], q_goal, self.ds_gain, self.ds_speed)
+            v = modulate(f, self.alpha1 * g, self.alpha1 * (d - self.checker.d_safe) + 1.0, self.rho)
+            Qn = Q.copy()
+            Qn[live] = np.clip(Q[live] + v * self.dt, self.space.lower, self.space.upper)
+            Q = Qn
+            traj.append(Q.copy())
+            reached |= alive & (np.linalg.norm(Q - q_goal, axis=1) <= self.ds_connect)
+            self.counters["ds_steps"] = self.counters.get("ds_steps", 0) + len(live)
+        cand = np.flatnonzero(reached & alive)
+        if len(cand) == 0:
+            return None
+        T = np.stack(traj, axis=1)  # (n, K+1, dim)
+        best, best_cost, best_path = None, np.inf, None
+        for c in cand[np.argsort(self.cost[idx[cand]])]:  # cheapest first; stop at the first verified one
+            k = int(np.argmax(np.linalg.norm(T[c] - q_goal, axis=1) <= self.ds_connect))
+            curve = np.concatenate([T[c, 1 : k + 1], q_goal[None]])
+            seg_ok = self._edges_valid(np.concatenate([T[c, :1], curve[:-1]]), curve).all()
+            if seg_ok:
+                cost = self.cost[idx[c]] + np.linalg.norm(np.diff(np.concatenate([T[c, :1], curve]), axis=0), axis=1).sum()
+                if cost < best_cost:
+                    best, best_cost, best_path = idx[c], cost, curve
+                break
+        self.ds_candidates = np.unique(np.r_[self.ds_candidates, idx[cand]])
+        return None if best is None else (best, best_path)
+
+    # -------------------------------------------------------------- main loop (Algorithm 1, static)
+    def _solve(self, q_start, q_goal, tol, ptc):
+        rng = np.random.default_rng(self.seed)
+        self._init_tree(q_start)
+        if not self.checker.valid(q_start[None])[0]:
+            return None, False
+        lo, hi = self.space.lower, self.space.upper
+        it = 0
+        while not ptc() and len(self.nodes) < self.i_max:
+            it += 1
+            # sample and extend
+            S = rng.uniform(lo, hi, size=(self.batch, len(lo)))
+            S[rng.random(self.batch) < self.goal_bias] = q_goal
+            free = np.flatnonzero(self.d > self.checker.d_safe)
+            dist = np.linalg.norm(S[:, None, :] - self.nodes[None, free], axis=2)
+            near = free[dist.argmin(axis=1)]
+            vec = S - self.nodes[near]
+            gap = np.linalg.norm(vec, axis=1)
+            keep = gap > 1e-9
+            near, vec, gap = near[keep], vec[keep], gap[keep]
+            if len(near) == 0:
+                continue
+            direction = vec / gap[:, None]
+            step = self._variable_step(near, direction, gap)
+            Qn = self.nodes[near] + step[:, None] * direction
+            dn, gn = self.checker.distances_and_gradients(Qn)
+            dn, gn = np.atleast_1d(dn), np.atleast_2d(gn)
+            ok = dn > self.checker.d_safe
+            Qn, dn, gn, near = Qn[ok], dn[ok], gn[ok], near[ok]
+            new_idx = []
+            for q, dq, gq, nr in zip(Qn, dn, gn, near):  # a handful per iteration; edge checks batched inside
+                nd = np.linalg.norm(self.nodes - q, axis=1)
+                cands = np.flatnonzero((nd <= self.rewire_radius) & (self.d > self.checker.d_safe))
+                if nr not in cands:
+                    cands = np.r_[cands, nr]
+                order = cands[np.argsort(self.cost[cands] + nd[cands])]
+                valid = self._edges_valid(self.nodes[order], np.repeat(q[None], len(order), axis=0))
+                if not valid.any():
+                    continue
+                par = order[np.argmax(valid)]
+                self.nodes = np.vstack([self.nodes, q])
+                self.parent = np.r_[self.parent, par]
+                self.cost = np.r_[self.cost, self.cost[par] + nd[par]]
+                self.d = np.r_[self.d, dq]
+                self.grad = np.vstack([self.grad, gq])
+                i = len(self.nodes) - 1
+                new_idx.append(i)
+                # rewire: near nodes that get cheaper through the new node
+                others = order[order != par]
+                better = others[self.cost[i] + nd[others] < self.cost[others]]
+                if len(better):
+                    vb = self._edges_valid(np.repeat(q[None], len(better), axis=0), self.nodes[better])
+                    for k in better[vb]:
+                        # never make a node its own ancestor
+                        a, cyc = i, False
+                        while a >= 0:
+                            if a == k:
+                                cyc = True
+                                break
+                            a = self.parent[a]
+                        if cyc:
+                            continue
+                        delta = self.cost[i] + nd[k] - self.cost[k]
+                        self.parent[k] = i
+                        self._propagate(k, delta)
+                        self.counters["rewires"] = self.counters.get("rewires", 0) + 1
+            self.counters["iterations"] = it
+            self.counters["nodes"] = len(self.nodes)
+            # DS-based solution check
+            if new_idx and rng.random() < self.ds_probability:
+                hit = self._ds_check(np.unique(np.r_[self.ds_candidates, new_idx]), q_goal)
+                if hit is not None:
+                    node, curve = hit
+                    return np.concatenate([self._path_to(node), curve]), True
+        # no solution: the node closest to the goal, as an approximate path
+        best = int(np.argmin(np.linalg.norm(self.nodes - q_goal, axis=1)))
+        return self._path_to(best), False

@@ -1,0 +1,130 @@
+"""DistanceModel with the shipped weights: conventions, gradients, errors, agreement with GroundTruth."""
+import numpy as np
+import pytest
+import torch
+
+from ompl_handnet.learn.model import DistanceModel, shipped_weights
+
+from conftest import points_near_hand
+
+
+@pytest.fixture(scope="module")
+def model():
+    return DistanceModel.load("allegro_left")
+
+
+def test_shapes_and_types(model, rng):
+    Q = model.hand.sample(6, rng)
+    X = points_near_hand(rng, 4)
+    assert model.self_distances(Q).shape == (6, 10)
+    assert model.point_distances(Q, X).shape == (6, 4, 5)
+    assert model.point_distances(Q, np.broadcast_to(X, (6, 4, 3))).shape == (6, 4, 5)
+    assert model.self_distances(Q[0]).shape == (10,)
+    assert isinstance(model.min_distance(Q[0]), float)
+    d, gq, gx = model.min_distance(Q, X, grad=True)
+    assert d.shape == (6,) and gq.shape == (6, 16) and gx.shape == (6, 4, 3)
+    assert isinstance(d, np.ndarray) and d.dtype == np.float64
+    d, gq, gx = model.min_distance(Q, grad=True)
+    assert gx is None
+    t = torch.as_tensor(Q, dtype=torch.float32)
+    out = model.min_distance(t, torch.as_tensor(X), grad=True)
+    assert all(isinstance(o, torch.Tensor) for o in out) and out[0].device == t.device
+    assert model.point_distances(Q, np.zeros((0, 3))).shape == (6, 0, 5)
+
+
+def test_matches_its_own_parts(model, rng):
+    Q = model.hand.sample(50, rng)
+    X = points_near_hand(rng, 3)
+    d = model.min_distance(Q, X)
+    ref = np.minimum(model.self_distances(Q).min(1), model.point_distances(Q, X).min(axis=(1, 2)))
+    np.testing.assert_allclose(d, ref, atol=1e-6)
+    d2, _, _ = model.min_distance(Q, X, grad=True)
+    np.testing.assert_allclose(d2, d, atol=1e-6)
+
+
+def test_gradients_match_finite_differences(model, rng):
+    """∂d/∂q and ∂d/∂x against central differences of the model itself (float64), 1e-4 relative."""
+    Qn = model.hand.sample(20, rng)
+    tips = model.hand.fk(Qn, ["link_3.0_tip", "link_7.0_tip", "link_15.0_tip"])[..., :3, 3]  # (20, 3, 3)
+    Q = torch.as_tensor(Qn, dtype=torch.float64)
+    X = torch.as_tensor(tips + rng.normal(scale=0.01, size=tips.shape), dtype=torch.float64)  # near the fingers
+    d, gq, gx = model.min_distance(Q, X, grad=True)
+    eps = 1e-6
+    fq = torch.stack([(model.min_distance(Q + eps * e, X) - model.min_distance(Q - eps * e, X)) / (2 * eps)
+                      for e in torch.eye(16, dtype=torch.float64)], dim=1)
+    fx = torch.zeros_like(gx)
+    for n in range(3):
+        for k in range(3):
+            E = torch.zeros_like(X)
+            E[:, n, k] = eps
+            fx[:, n, k] = (model.min_distance(Q, X + E) - model.min_distance(Q, X - E)) / (2 * eps)
+    # rows where the minimum switches between outputs within eps have no derivative: skip them
+    ok = torch.isclose(torch.linalg.norm(fq, dim=1), torch.linalg.norm(gq, dim=1), rtol=1e-3)
+    assert ok.float().mean() > 0.9
+    ds, dp = model.self_distances(Q).amin(1), model.point_distances(Q, X).amin((1, 2))
+    assert (dp < ds).sum() >= 5 and (gx.abs().sum((1, 2)) > 0).sum() >= 5  # object-net gradients are tested too
+    scale = gq[ok].abs().max()
+    assert (gq[ok] - fq[ok]).abs().max() <= 1e-4 * scale
+    assert (gx[ok] - fx[ok]).abs().max() <= 1e-4 * max(gx[ok].abs().max(), 1e-12)
+
+
+def test_agrees_with_ground_truth(model, gt, rng):
+    Q = gt.hand.sample(1000, rng)
+    p, t = model.self_distances(Q), gt.self_distances(Q)
+    acc = ((p.min(1) > 0) == (t.min(1) > 0)).mean()
+    assert acc > 0.93
+    assert np.median(np.abs(p - t)) < 0.002
+    X = points_near_hand(rng, 5)
+    pp, tp = model.point_distances(Q[:200], X), gt.point_distances(Q[:200], X)
+    assert ((pp > 0) == (tp > 0)).mean() > 0.95
+    assert np.median(np.abs(pp - tp)) < 0.003
+
+
+def test_metadata(model):
+    m = model.metadata
+    assert m["hand"] == "allegro_left" and len(m["geometry_hash"]) == 64
+    assert set(m["nets"]) == {"self", "object.palm", "object.thumb", "object.index"}
+    assert m["nets"]["self"]["hidden"] == [350, 175, 90]
+    assert "training" in m and all(v.get("command") for v in m["training"].values())
+    assert model.safety_margin is not None and 0 <= model.safety_margin < 0.02
+    assert shipped_weights("allegro_left").stat().st_size < 5e6
+
+
+def test_wrong_hand_or_geometry_is_refused(tmp_path, model):
+    with pytest.raises(ValueError, match="for hand 'allegro_left', not 'allegro_right'"):
+        DistanceModel.load("allegro_left", hand="allegro_right")
+    with pytest.raises(ValueError, match="no shipped weights"):
+        DistanceModel.load("shadow_hand")
+    bad = tmp_path / "other.safetensors"
+    model.save(bad)
+    import json
+
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    with safe_open(str(bad), framework="pt") as f:
+        meta = json.loads(f.metadata()["ompl_handnet"])
+        tensors = {k: f.get_tensor(k) for k in f.keys()}
+    meta["geometry_hash"] = "f" * 64
+    save_file(tensors, str(bad), metadata={"ompl_handnet": json.dumps(meta)})
+    with pytest.raises(ValueError, match="other geometry"):
+        DistanceModel.load(bad)
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"not a weights file")
+    with pytest.raises(ValueError, match="not a safetensors"):
+        DistanceModel.load(junk)
+
+
+@pytest.mark.parametrize("bad, msg", [(np.zeros(15), "shape"), (np.full((2, 16), np.nan), "NaN")])
+def test_bad_inputs(model, bad, msg):
+    with pytest.raises(ValueError, match=msg):
+        model.min_distance(bad)
+    with pytest.raises(ValueError, match=msg):
+        model.min_distance(torch.as_tensor(bad))
+
+
+def test_bad_points(model):
+    with pytest.raises(ValueError, match="shape"):
+        model.point_distances(np.zeros(16), np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="NaN"):
+        model.min_distance(np.zeros(16), np.array([[np.nan, 0, 0]]))

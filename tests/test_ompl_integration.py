@@ -1,0 +1,177 @@
+"""OMPL integration: the learned checker inside OMPL's planners, Benchmark, and bad input."""
+import numpy as np
+import pytest
+from ompl import base as ob
+from ompl import geometric as og
+from ompl import tools as ot
+from ompl import util as ou
+
+from ompl_handnet.groundtruth import GroundTruth
+from ompl_handnet.learn.model import DistanceModel
+from ompl_handnet.planning import (BatchMotionValidator, ExactValidityChecker, HandValidityChecker, Scene,
+                                   make_space, verify_path)
+from ompl_handnet.planning.problems import open_hand_to_fist
+
+from conftest import points_near_hand
+
+
+@pytest.fixture(scope="module")
+def model():
+    return DistanceModel.load("allegro_left")
+
+
+def setup(hand, model, problem, batch=True, resolution=0.03):
+    # 0.03 rad between checked states while planning; verify_path re-checks every path at 0.01 rad
+    space = make_space(hand, resolution=resolution)
+    ss = og.SimpleSetup(space.space)
+    si = ss.getSpaceInformation()
+    chk = HandValidityChecker(si, model, problem.scene, problem.d_safe, space=space)
+    ss.setStateValidityChecker(chk)
+    if batch:
+        si.setMotionValidator(BatchMotionValidator(si, chk))
+    ss.setStartAndGoalStates(space.new_state(si, problem.start), space.new_state(si, problem.goal), 1e-3)
+    return ss, si, space, chk
+
+
+@pytest.mark.parametrize("planner", ["RRTConnect", "RRTstar"])
+def test_ompl_planners_solve_open_hand_to_fist(hand, model, gt, planner):
+    problem = open_hand_to_fist()
+    ss, si, space, chk = setup(hand, model, problem)
+    assert not chk.valid(space.motion_states(problem.start, problem.goal)).all()  # the straight line is blocked
+    p = getattr(og, planner)(si)
+    p.setRange(0.5)
+    if planner == "RRTstar":  # stop at the first solution (any cost satisfies)
+        obj = ob.PathLengthOptimizationObjective(si)
+        obj.setCostThreshold(ob.Cost(float("inf")))
+        ss.setOptimizationObjective(obj)
+    ss.setPlanner(p)
+    status = ss.solve(60.0)
+    assert ss.haveExactSolutionPath(), status
+    path = og.PathGeometric(ss.getSolutionPath())
+    check = verify_path(path, gt, problem.scene, resolution=0.01, space=space)
+    assert check.collision_free, check.min_distance
+    assert chk.errors == 0
+
+
+def test_prmstar_and_simple_setup(hand, model, gt):
+    from ompl_handnet.planning.problems import middle_finger_2d
+
+    problem = middle_finger_2d()
+    space = make_space(hand, joints=problem.joints, fixed=problem.start)
+    ss = og.SimpleSetup(space.space)
+    si = ss.getSpaceInformation()
+    chk = HandValidityChecker(si, model, problem.scene, problem.d_safe, space=space)
+    ss.setStateValidityChecker(chk)
+    si.setMotionValidator(BatchMotionValidator(si, chk))
+    ss.setStartAndGoalStates(space.new_state(si, problem.start[problem.joints]),
+                             space.new_state(si, problem.goal[problem.joints]), 1e-3)
+    ss.setPlanner(og.PRMstar(si))
+    ss.solve(2.0)
+    assert ss.haveExactSolutionPath()
+    check = verify_path(og.PathGeometric(ss.getSolutionPath()), gt, problem.scene, space=space)
+    assert check.collision_free
+
+
+def test_benchmark_runs_with_the_checker(hand, model, tmp_path):
+    problem = open_hand_to_fist()
+    ss, si, space, chk = setup(hand, model, problem)
+    b = ot.Benchmark(ss, "checker")
+    b.addPlanner(og.RRTConnect(si))
+    b.benchmark(ot.Request(5.0, 1024.0, 2, 0.05, False, False, False))
+    log = tmp_path / "bench.log"
+    b.saveResultsToFile(str(log))
+    text = log.read_text()
+    assert "geometric_RRTConnect" in text and "2 runs" in text
+    assert chk.errors == 0
+
+
+def test_checker_agrees_with_ground_truth(hand, model, gt, rng):
+    space = make_space(hand)
+    si = ob.SpaceInformation(space.space)
+    X = points_near_hand(rng, 4)
+    scene = Scene(X, 0.004)
+    chk = HandValidityChecker(si, model, scene, 0.0, space=space)
+    S = hand.sample(10_000, rng)
+    learned = chk.valid(S)
+    exact = gt.min_distance(S, X, np.full(4, 0.004)) > 0
+    assert (learned == exact).mean() >= 0.97
+
+
+def test_batched_motion_validator_matches_the_default(hand, model, rng):
+    space = make_space(hand, resolution=0.02)
+    default_si = ob.SpaceInformation(space.space)
+    batched_si = ob.SpaceInformation(space.space)
+    scene = Scene(points_near_hand(rng, 3), 0.005)
+    c1 = HandValidityChecker(default_si, model, scene, 0.005, space=space)
+    c2 = HandValidityChecker(batched_si, model, scene, 0.005, space=space)
+    default_si.setStateValidityChecker(c1)
+    batched_si.setStateValidityChecker(c2)
+    batched_si.setMotionValidator(BatchMotionValidator(batched_si, c2))
+    default_si.setup()
+    batched_si.setup()
+    a, b = default_si.allocState(), default_si.allocState()
+    agree, valid = 0, 0
+    A = hand.sample(1000, rng)
+    B = A + rng.normal(scale=0.06, size=A.shape)
+    B = np.clip(B, hand.lower, hand.upper)
+    for x, y in zip(A, B):
+        space.write(a, x)
+        space.write(b, y)
+        r1, r2 = default_si.checkMotion(a, b), batched_si.checkMotion(a, b)
+        agree += r1 == r2
+        valid += r1
+    assert agree == 1000
+    assert 50 < valid < 950  # both outcomes occur
+
+
+def test_exact_checker_interface(hand, gt, rng):
+    space = make_space(hand)
+    si = ob.SpaceInformation(space.space)
+    problem = open_hand_to_fist()
+    chk = ExactValidityChecker(si, gt, problem.scene, 0.005, space=space)
+    s = space.new_state(si, problem.start)
+    assert chk.isValid(s)
+    assert chk.clearance(s) == pytest.approx(gt.min_distance(problem.start, problem.scene.points, problem.scene.radii) - 0.005)
+    g = chk.clearance_gradient(s)
+    assert g.shape == (16,) and np.isfinite(g).all()
+    S = hand.sample(5, rng)
+    assert chk.distances(S).shape == (5,) and chk.gradients(S).shape == (5, 16)
+
+
+def test_bad_input(hand, model, right_hand):
+    space = make_space(hand)
+    si = ob.SpaceInformation(space.space)
+    chk = HandValidityChecker(si, model, None, 0.005, space=space)  # empty scene: self-collision only
+    with pytest.raises(ValueError, match="shape"):
+        chk.distances(np.zeros((3, 15)))
+    with pytest.raises(ValueError, match="NaN"):
+        chk.distances(np.full(16, np.nan))
+    with pytest.raises(ValueError, match="shape"):
+        space.write(si.allocState(), np.zeros(3))
+    s = si.allocState()
+    space._buffer.write(s, np.full(16, np.nan))  # a NaN state reaching the callback from OMPL
+    assert chk.isValid(s) is False and chk.clearance(s) == -np.inf
+    with pytest.raises(ValueError, match="hand 'allegro_left'"):
+        HandValidityChecker(ob.SpaceInformation(make_space(right_hand).space), model, None, 0.005,
+                            space=make_space(right_hand))
+    small = make_space(hand, joints=[5, 6])
+    with pytest.raises(ValueError, match="dimension"):
+        HandValidityChecker(si, model, None, 0.005, space=small)
+    with pytest.raises(ValueError, match=r"points must have shape \(N, 3\)"):
+        Scene(np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="joints"):
+        make_space(hand, joints=[3, 3])
+
+
+def test_exceptions_inside_callbacks_do_not_reach_ompl(hand, model):
+    problem = open_hand_to_fist()
+    ss, si, space, chk = setup(hand, model, problem, batch=False)
+
+    def boom(Q):
+        raise RuntimeError("model crashed")
+
+    chk._min_distance = boom
+    ss.setPlanner(og.RRTConnect(si))
+    status = ss.solve(0.5)  # every state invalid: no solution, but no exception either
+    assert not ss.haveExactSolutionPath()
+    assert chk.errors > 0
