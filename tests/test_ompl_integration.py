@@ -159,6 +159,10 @@ def test_bad_input(hand, model, right_hand):
         HandValidityChecker(si, model, None, 0.005, space=small)
     with pytest.raises(ValueError, match=r"points must have shape \(N, 3\)"):
         Scene(np.zeros((4, 2)))
+    with pytest.raises(ValueError, match=r"points must have shape \(N, 3\)"):
+        Scene([])  # a malformed empty cloud; an explicit (0, 3) cloud is "self-collision only"
+    empty = HandValidityChecker(si, model, Scene(np.zeros((0, 3))), 0.005, space=space)
+    assert empty.distances(np.zeros(16)) == pytest.approx(chk.distances(np.zeros(16)))
     with pytest.raises(ValueError, match="joints"):
         make_space(hand, joints=[3, 3])
 

@@ -11,6 +11,7 @@ bounds, training command and figures) in its header.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -58,8 +59,8 @@ class DistanceModel:
     device : torch device for numpy inputs (default: CUDA if available, else CPU)
     dtype : torch dtype for numpy inputs (default float32). Torch inputs are computed in their own
         floating dtype (float64 in, float64 out) on their own device.
-    precision : "auto" (default), "float32" or "bfloat16". bfloat16 runs float32 CPU inputs under
-        bfloat16 autocast (AMX / AVX512-BF16 matrix units, about 4x faster; the held-out accuracy
+    precision : "auto" (default), "float32" or "bfloat16". bfloat16 runs float32 CPU inputs through
+        bfloat16 copies of the layers (AMX / AVX512-BF16 matrix units; the held-out accuracy
         figures are the same, docs/models.md). "auto" uses it for batches of at least
         :attr:`bf16_min_rows` network rows on CPUs that have those units, float32 otherwise, so that
         small batches (OMPL's per-state and per-edge checks) all see the same float32 arithmetic.
@@ -180,14 +181,19 @@ class DistanceModel:
         return self.metadata.get("safety_margin")
 
     def nets(self, device: torch.device | None = None, dtype: torch.dtype | None = None) -> dict[str, DistanceNet]:
-        """The networks on ``device`` in ``dtype`` (copies cached per device and dtype)."""
+        """The networks on ``device`` in ``dtype`` (copies cached per device and dtype); inside
+        :meth:`_precision`'s bfloat16 context, copies whose layers are bfloat16."""
         device, dtype = device or self.device, dtype or self.dtype
-        key = f"{device}/{dtype}"
+        bf16 = self._bf16_active and dtype == torch.float32
+        key = f"{device}/{dtype}/{'bf16' if bf16 else ''}"
         if key not in self._on_device:
             import copy
 
             with torch.inference_mode(False):  # copies made inside inference mode could not be differentiated
-                self._on_device[key] = {k: copy.deepcopy(n).to(device=device, dtype=dtype) for k, n in self._nets.items()}
+                nets = {k: copy.deepcopy(n).to(device=device, dtype=dtype) for k, n in self._nets.items()}
+                if bf16:
+                    nets = {k: n.with_layer_dtype(torch.bfloat16) for k, n in nets.items()}
+                self._on_device[key] = nets
         return self._on_device[key]
 
     # ------------------------------------------------------------------ input handling
@@ -271,9 +277,9 @@ class DistanceModel:
         row. Gradients are with respect to the raw joint angles and raw points (every normalisation
         is inside the networks).
 
-        With ``grad``, a first pass without autograd finds which network output attains each row's
-        minimum; the second pass differentiates only that network on that row, instead of
-        back-propagating through every network for every point.
+        Gradients are back-propagated by hand (no autograd graph) and only through the network
+        output that attains each row's minimum: the self network's in the same pass as its values,
+        an object network's only for the rows whose minimum is one of its points.
         """
         if not grad and not isinstance(Q, torch.Tensor) and not isinstance(X, torch.Tensor):
             qn, single = self.hand.check_q(Q)
@@ -292,7 +298,11 @@ class DistanceModel:
                                 dtype=q.dtype, device=q.device)
         rows = len(q) * (1 + (x.shape[1] * G if has_pts else 0))
         with torch.inference_mode(), self._precision(q, rows):
-            d = self._self(q).to(q.dtype).amin(dim=1)
+            if grad:  # self net: value and the gradient of each row's minimum in one pass
+                ds, _, gq = self.nets(q.device, q.dtype)["self"].value_and_input_grad(q)
+                d = ds.amin(dim=1)
+            else:
+                d = self._self(q).to(q.dtype).amin(dim=1)
             if has_pts:
                 dp = self._points(q, x).to(q.dtype)
                 if r is not None:
@@ -301,46 +311,34 @@ class DistanceModel:
                 p_min, p_arg = dp.min(dim=1)
                 win_pts = p_min < d
                 d = torch.minimum(d, p_min)
-        if not grad:
-            return self._out(d.to(q.dtype), single, to_np, dev)
-        q2 = q.detach().clone().requires_grad_(True)
-        x2 = x.detach().clone().requires_grad_(True) if has_pts else None
-        with torch.enable_grad(), self._precision(q, rows):
-            d2 = torch.zeros(len(q), dtype=q.dtype, device=q.device)
-            rows = torch.nonzero(~win_pts)[:, 0] if has_pts else torch.arange(len(q), device=q.device)
-            if len(rows):
-                d2 = d2.index_put((rows,), self._self(q2[rows]).amin(dim=1).to(q.dtype))
-            if has_pts:
+            if not grad:
+                return self._out(d.to(q.dtype), single, to_np, dev)
+            gx = torch.zeros_like(x) if x is not None else None
+            if has_pts and win_pts.any():
+                # rows whose minimum is a point: the gradient of that point's group network only
+                gq = gq.clone()
                 n_idx, g_idx = torch.div(p_arg, G, rounding_mode="floor"), p_arg % G
-                for g in range(G):  # at most one pass per group, each batched over its rows
-                    if len(rg := torch.nonzero(win_pts & (g_idx == g))[:, 0]):
-                        dg = self._group(q2[rg], x2[rg, n_idx[rg]], g).to(q.dtype)
-                        if r is not None:
-                            dg = dg - r[n_idx[rg]].to(q.dtype)
-                        d2 = d2.index_put((rg,), dg)
-            inputs = [q2] + ([x2] if has_pts else [])
-            if d2.requires_grad:
-                grads = torch.autograd.grad(d2.sum(), inputs, allow_unused=True)
-            else:  # nothing to differentiate (an empty batch)
-                grads = [None] * len(inputs)
-        grads = [torch.zeros_like(t) if g is None else g for g, t in zip(grads, inputs)]
-        gq = grads[0]
-        gx = grads[1] if has_pts else (None if x is None else torch.zeros_like(x))
-        return (self._out(d2.detach(), single, to_np, dev), self._out(gq, single, to_np, dev),
+                for g in range(G):  # one batched call per group
+                    rg = torch.nonzero(win_pts & (g_idx == g))[:, 0]
+                    if len(rg) == 0:
+                        continue
+                    model, J, R, p = self._group_plan[g]
+                    R, p = R.to(x.device, x.dtype), p.to(x.device, x.dtype)
+                    xs = x[rg, n_idx[rg]]
+                    xb = (xs - p) @ R  # R^T (x - p)
+                    inp = xb if J is None else torch.cat([q[rg][:, torch.as_tensor(J, device=q.device)], xb], dim=-1)
+                    _, _, gi = self.nets(q.device, q.dtype)[f"object.{model}"].value_and_input_grad(inp)
+                    gq[rg] = 0.0
+                    if J is not None:
+                        gq[rg[:, None], torch.as_tensor(J, device=q.device)[None, :]] = gi[:, : len(J)].to(gq.dtype)
+                    gx[rg, n_idx[rg]] = gi[:, -3:].to(gx.dtype) @ R.T  # ∂d/∂x = R ∂d/∂x_base
+        return (self._out(d.to(q.dtype), single, to_np, dev), self._out(gq, single, to_np, dev),
                 None if gx is None else self._out(gx, single, to_np, dev))
-
-    def _group(self, q: torch.Tensor, x: torch.Tensor, g: int) -> torch.Tensor:
-        """Distance ``(R,)`` of one point per row ``x`` ``(R, 3)`` to group ``g`` at configurations ``q``."""
-        model, J, R, p = self._group_plan[g]
-        R, p = R.to(x.device, x.dtype), p.to(x.device, x.dtype)
-        xb = (x - p) @ R  # R^T (x - p), row-wise
-        inp = xb if J is None else torch.cat([q[:, torch.as_tensor(J, device=q.device)], xb], dim=-1)
-        return self.nets(q.device, q.dtype)[f"object.{model}"](inp).amin(dim=-1)
 
     # ------------------------------------------------------------------ small-batch numpy path
     #: numpy inputs with at most this many network rows go through plain numpy (float32): torch's
     #: per-operation overhead (~10 µs) dominates tiny batches such as OMPL's one-state isValid calls.
-    numpy_max_rows = 64
+    numpy_max_rows = 512  # measured crossover with torch: ~600 rows (docs/models.md)
     #: "auto" precision: batches with at least this many network rows run in bfloat16 (if supported)
     bf16_min_rows = 8192
 
@@ -386,15 +384,20 @@ class DistanceModel:
 
         return as_points(X, B)
 
-    def _precision(self, q: torch.Tensor, rows: int | None = None):
-        """bfloat16 autocast for float32 CPU inputs when the model's precision asks for it."""
-        import contextlib
+    _bf16_active = False
 
+    @contextlib.contextmanager
+    def _precision(self, q: torch.Tensor, rows: int | None = None):
+        """Within this context, float32 CPU inputs run through bfloat16 layers when the model's
+        precision asks for it (normalisation, frame changes and outputs stay float32)."""
         use = self.precision == "bfloat16" or (
             self.precision == "auto" and _cpu_has_bf16() and rows is not None and rows >= self.bf16_min_rows)
-        if use and q.device.type == "cpu" and q.dtype == torch.float32:
-            return torch.autocast("cpu", dtype=torch.bfloat16)
-        return contextlib.nullcontext()
+        use = use and q.device.type == "cpu" and q.dtype == torch.float32
+        prev, self._bf16_active = self._bf16_active, use
+        try:
+            yield
+        finally:
+            self._bf16_active = prev
 
     @staticmethod
     def _out(t: torch.Tensor, single: bool, to_np: bool, dev):

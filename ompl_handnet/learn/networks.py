@@ -39,7 +39,7 @@ class DistanceNet(nn.Module):
         sizes = [len(in_lower), *hidden, len(out_up)]
         layers: list[nn.Module] = []
         for a, b in zip(sizes[:-1], sizes[1:]):
-            layers += [nn.Linear(a, b), nn.ReLU()]
+            layers += [nn.Linear(a, b), nn.ReLU(inplace=True)]  # in place: no extra activation copies
         self.mlp = nn.Sequential(*layers[:-1])
         self.hidden = list(hidden)
 
@@ -61,8 +61,53 @@ class DistanceNet(nn.Module):
         return torch.where(y >= 0, y * self.out_up, y * self.out_low)
 
     def forward_normalised(self, x: torch.Tensor) -> torch.Tensor:
-        """Raw inputs -> normalised prediction (what the loss sees)."""
-        return self.mlp(self.normalise_inputs(x))
+        """Raw inputs -> normalised prediction (what the loss sees).
+
+        Normalisation runs in the input's dtype; the layers in their own (bfloat16 weights for fast
+        inference: see :meth:`with_layer_dtype`), and the result comes back in the input's dtype."""
+        h = self.normalise_inputs(x)
+        w = self.mlp[0].weight.dtype
+        return self.mlp(h if h.dtype == w else h.to(w)).to(x.dtype)
+
+    def with_layer_dtype(self, dtype: torch.dtype) -> "DistanceNet":
+        """A copy whose linear layers are in ``dtype`` (normalisation buffers stay as they are)."""
+        import copy
+
+        net = copy.deepcopy(self)
+        for m in net.mlp:
+            if isinstance(m, nn.Linear):
+                m.to(dtype)
+        return net
+
+    def value_and_input_grad(self, x: torch.Tensor, select: torch.Tensor | None = None):
+        """Distances ``(R, d_out)`` (m), the selected column ``k`` ``(R,)`` (default: each row's
+        minimum) and ∂d_k/∂x ``(R, d_in)`` for raw inputs ``x`` ``(R, d_in)``.
+
+        The gradient is back-propagated by hand through the ReLU masks of the same forward pass
+        (no autograd graph, no second forward), in chunks like :meth:`forward`.
+        """
+        if len(x) > self.chunk_rows:
+            parts = [self.value_and_input_grad(x[s : s + self.chunk_rows],
+                                               None if select is None else select[s : s + self.chunk_rows])
+                     for s in range(0, len(x), self.chunk_rows)]
+            return tuple(torch.cat(t) for t in zip(*parts))
+        lin = [m for m in self.mlp if isinstance(m, nn.Linear)]
+        h = self.normalise_inputs(x).to(lin[0].weight.dtype)
+        hidden = []
+        for layer in lin[:-1]:
+            h = layer(h).clamp_min_(0.0)  # ReLU in place; its output doubles as the mask below
+            hidden.append(h)
+        y = lin[-1](h).to(x.dtype)
+        d = self.denormalise(y)
+        k = d.argmin(dim=1) if select is None else select
+        yk = y.gather(1, k[:, None])
+        scale = torch.where(yk >= 0, self.out_up[k][:, None], self.out_low[k][:, None])
+        g = lin[-1].weight.index_select(0, k) * scale.to(lin[-1].weight.dtype)  # ∂d_k/∂(last hidden), (R, H)
+        for layer, a in zip(reversed(lin[:-1]), reversed(hidden)):
+            # through the ReLU (zero where its output is 0: the fused kernel autograd uses), then the layer
+            g = torch.ops.aten.threshold_backward(g, a, 0) @ layer.weight
+        g = g.to(x.dtype) * self.in_scale
+        return d.to(x.dtype), k, g
 
     #: rows per chunk in :meth:`forward`: large batches are evaluated in cache-sized pieces
     #: (measured 2x faster in bfloat16 on this project's CPUs; docs/models.md)

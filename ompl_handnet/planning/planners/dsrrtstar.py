@@ -17,7 +17,7 @@ import numpy as np
 from ..ds import modulate, nominal_velocity
 from .base import HandPlanner
 
-__all__ = ["DSRRTstar"]
+__all__ = ["DSRRTstar", "VariableStepRRTstar"]
 
 
 class DSRRTstar(HandPlanner):
@@ -131,6 +131,12 @@ class DSRRTstar(HandPlanner):
         self.ds_candidates = np.unique(np.r_[self.ds_candidates, idx[cand]])
         return None if best is None else (best, best_path)
 
+    def _solution_check(self, new_idx: np.ndarray, q_goal: np.ndarray, tol: float, rng):
+        """Algorithm 2: the DS check, with probability ``ds_probability`` per iteration."""
+        if rng.random() >= self.ds_probability:
+            return None
+        return self._ds_check(np.unique(np.r_[self.ds_candidates, new_idx]), q_goal)
+
     # -------------------------------------------------------------- main loop (Algorithm 1, static)
     def _solve(self, q_start, q_goal, tol, ptc):
         rng = np.random.default_rng(self.seed)
@@ -199,12 +205,28 @@ class DSRRTstar(HandPlanner):
                         self.counters["rewires"] = self.counters.get("rewires", 0) + 1
             self.counters["iterations"] = it
             self.counters["nodes"] = len(self.nodes)
-            # DS-based solution check
-            if new_idx and rng.random() < self.ds_probability:
-                hit = self._ds_check(np.unique(np.r_[self.ds_candidates, new_idx]), q_goal)
+            # solution check
+            if new_idx:
+                hit = self._solution_check(np.asarray(new_idx), q_goal, tol, rng)
                 if hit is not None:
                     node, curve = hit
                     return np.concatenate([self._path_to(node), curve]), True
         # no solution: the node closest to the goal, as an approximate path
         best = int(np.argmin(np.linalg.norm(self.nodes - q_goal, axis=1)))
         return self._path_to(best), False
+
+
+class VariableStepRRTstar(DSRRTstar):
+    """RRT* with only the paper's variable step (a baseline): no DS check; a solution is a tree
+    node within the goal tolerance (goal-biased samples are reached exactly when the step allows)."""
+
+    defaults = {k: v for k, v in DSRRTstar.defaults.items()
+                if k not in ("ds_probability", "K", "dt", "ds_gain", "ds_speed", "alpha1", "rho", "ds_connect")}
+    ds_probability, K, dt, ds_gain, ds_speed, alpha1, rho, ds_connect = 0.0, 0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0
+
+    def _solution_check(self, new_idx, q_goal, tol, rng):
+        close = new_idx[np.linalg.norm(self.nodes[new_idx] - q_goal, axis=1) <= tol]
+        if len(close) == 0:
+            return None
+        best = close[np.argmin(self.cost[close])]
+        return best, q_goal[None]
