@@ -268,10 +268,11 @@ class DistanceModel:
             d = self._points(q, x).to(q.dtype) if x.shape[1] else x.new_empty((len(q), 0, len(self.groups)))
         return self._out(d, single, to_np, dev)
 
-    def min_distance(self, Q, X=None, grad: bool = False, radii=None):
+    def min_distance(self, Q, X=None, grad: bool = False, radii=None, precision: str | None = None):
         """The paper's d_min ``(B,)``; with ``grad``, also ∂d/∂q ``(B, 16)`` (m/rad) and ∂d/∂x ``(B, N, 3)``.
 
         ``radii`` ``(N,)`` (m) makes the points spheres: their distances minus the radius.
+        ``precision`` overrides the model's precision for this call ("float32", "bfloat16", "auto").
 
         ∂d/∂x is ``None`` when ``X`` is None; only the point that attains the minimum has a non-zero
         row. Gradients are with respect to the raw joint angles and raw points (every normalisation
@@ -281,6 +282,12 @@ class DistanceModel:
         output that attains each row's minimum: the self network's in the same pass as its values,
         an object network's only for the rows whose minimum is one of its points.
         """
+        if precision is not None and precision != self.precision:
+            saved, self.precision = self.precision, precision
+            try:
+                return self.min_distance(Q, X, grad, radii)
+            finally:
+                self.precision = saved
         if not grad and not isinstance(Q, torch.Tensor) and not isinstance(X, torch.Tensor):
             qn, single = self.hand.check_q(Q)
             n_pts = 0 if X is None else int(np.prod(np.shape(X)[:-1])) // (len(qn) if np.ndim(X) == 3 else 1)

@@ -117,15 +117,21 @@ class HandValidityChecker(_Checker):
         Safety margin (m): valid iff d_min > d_safe.
     space : HandSpace
         The joint space ``si`` was built on.
+    precision : str
+        Arithmetic of every query (default "float32"): one precision for single states, edges and
+        whole paths, so that a state never changes validity with the size of the batch it is in
+        (the model's "auto" would switch large batches to bfloat16).
     """
 
-    def __init__(self, si, model, scene: Scene | None = None, d_safe: float = 0.005, space: HandSpace | None = None):
+    def __init__(self, si, model, scene: Scene | None = None, d_safe: float = 0.005, space: HandSpace | None = None,
+                 precision: str = "float32"):
         if space is None:
             raise ValueError("HandValidityChecker needs the HandSpace the SpaceInformation was built from")
         if model.hand.name != space.hand.name:
             raise ValueError(f"the model is for hand {model.hand.name!r}, the space for {space.hand.name!r}")
         super().__init__(si, space, scene, d_safe)
         self.model = model
+        self.precision = precision
 
     def _pts(self):
         sc = self.scene
@@ -133,11 +139,11 @@ class HandValidityChecker(_Checker):
 
     def _min_distance(self, Q: np.ndarray) -> np.ndarray:
         X, r = self._pts()
-        return np.atleast_1d(self.model.min_distance(Q, X, radii=r))
+        return np.atleast_1d(self.model.min_distance(Q, X, radii=r, precision=self.precision))
 
     def _distance_gradient(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         X, r = self._pts()
-        d, g, _ = self.model.min_distance(Q, X, grad=True, radii=r)
+        d, g, _ = self.model.min_distance(Q, X, grad=True, radii=r, precision=self.precision)
         return np.atleast_1d(d), np.atleast_2d(g)
 
     def _gradient(self, Q: np.ndarray) -> np.ndarray:

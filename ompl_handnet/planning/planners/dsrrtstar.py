@@ -173,10 +173,15 @@ class DSRRTstar(HandPlanner):
                 if nr not in cands:
                     cands = np.r_[cands, nr]
                 order = cands[np.argsort(self.cost[cands] + nd[cands])]
-                valid = self._edges_valid(self.nodes[order], np.repeat(q[None], len(order), axis=0))
-                if not valid.any():
+                par = None
+                for s0 in range(0, len(order), 8):  # cheapest first, 8 edges per batched check
+                    chunk = order[s0 : s0 + 8]
+                    valid = self._edges_valid(self.nodes[chunk], np.repeat(q[None], len(chunk), axis=0))
+                    if valid.any():
+                        par = chunk[np.argmax(valid)]
+                        break
+                if par is None:
                     continue
-                par = order[np.argmax(valid)]
                 self.nodes = np.vstack([self.nodes, q])
                 self.parent = np.r_[self.parent, par]
                 self.cost = np.r_[self.cost, self.cost[par] + nd[par]]
