@@ -31,8 +31,12 @@ log = logging.getLogger("ompl_handnet")
 class _Checker(ob.StateValidityChecker):
     """Shared logic; subclasses provide ``_min_distance(Q_full)`` and ``_gradient(Q_full)``."""
 
-    def __init__(self, si, space: HandSpace, scene: Scene | None, d_safe: float):
+    def __init__(self, si, space: HandSpace | None, scene: Scene | None, d_safe: float, hand, source: str):
         super().__init__(si)
+        if space is None:
+            raise ValueError(f"{type(self).__name__} needs the HandSpace the SpaceInformation was built from")
+        if hand.name != space.hand.name:
+            raise ValueError(f"{source} is for hand {hand.name!r}, the space for {space.hand.name!r}")
         if si.getStateDimension() != space.dim:
             raise ValueError(f"space information has dimension {si.getStateDimension()}, the hand space {space.dim}")
         if not np.isfinite(d_safe):
@@ -125,11 +129,7 @@ class HandValidityChecker(_Checker):
 
     def __init__(self, si, model, scene: Scene | None = None, d_safe: float = 0.005, space: HandSpace | None = None,
                  precision: str = "float32"):
-        if space is None:
-            raise ValueError("HandValidityChecker needs the HandSpace the SpaceInformation was built from")
-        if model.hand.name != space.hand.name:
-            raise ValueError(f"the model is for hand {model.hand.name!r}, the space for {space.hand.name!r}")
-        super().__init__(si, space, scene, d_safe)
+        super().__init__(si, space, scene, d_safe, model.hand, "the model")
         self.model = model
         self.precision = precision
 
@@ -159,11 +159,7 @@ class ExactValidityChecker(_Checker):
 
     def __init__(self, si, groundtruth, scene: Scene | None = None, d_safe: float = 0.005,
                  space: HandSpace | None = None, fd_step: float = 1e-4):
-        if space is None:
-            raise ValueError("ExactValidityChecker needs the HandSpace the SpaceInformation was built from")
-        if groundtruth.hand.name != space.hand.name:
-            raise ValueError(f"the ground truth is for hand {groundtruth.hand.name!r}, the space for {space.hand.name!r}")
-        super().__init__(si, space, scene, d_safe)
+        super().__init__(si, space, scene, d_safe, groundtruth.hand, "the ground truth")
         self.groundtruth = groundtruth
         self.fd_step = fd_step
 
