@@ -40,10 +40,8 @@ def test_registry_and_namespace():
 @pytest.mark.parametrize("problem_fn", [middle_finger_2d, open_hand_to_fist])
 def test_planners_solve_and_verify(hand, model, gt, name, problem_fn):
     problem = problem_fn()
-    if problem.name == "open_hand_to_fist":
-        # DSRRTstar solves 1 of 4 seeds within 30 s here so far (the paper: 100 %, 1.6 s); the
-        # variable-step RRT* 17 % in the paper. Tracked in issue 5; not a unit test yet.
-        pytest.skip("16-D planning success of the Python planners is not yet reliable (issue 5)")
+    if name == "VariableStepRRTstar" and problem.name == "open_hand_to_fist":
+        pytest.skip("the paper's variable-step RRT* solves 17 % of the 16-D runs: not a unit test")
     ss, si, space, chk = simple_setup(hand, model, problem)
     ss.setPlannerAllocator(planning.allocator(name, seed=0))
     status = ss.solve(30.0)

@@ -33,14 +33,18 @@ class DSRRTstar(HandPlanner):
     rewire_radius : 1.0 rad (near-node radius for choose-parent and rewiring)
     ds_probability : 1.0, probability of running the DS solution check per iteration (the paper:
         "with 10 % probability" on top of each iteration's new nodes; 1.0 checks every batch)
-    K, dt : 50 steps of 0.01 s for the DS check; ``ds_gain`` (f = -ds_gain (q - q_g)),
-        ``ds_speed`` (rad/s cap), ``alpha1`` (Γ scale, 1/m), ``rho``
+    K, dt : 50 steps of 0.01 s for the DS check (the paper's values); ``ds_gain`` 10
+        (f = -ds_gain (q - q_g)) and ``ds_speed`` 4 rad/s (cap): the DS then moves at constant speed
+        until 0.4 rad from the goal, so one check reaches up to 2 rad. (With the authors' gain 2 and
+        cap 2 the exponential approach covers only ~0.3 rad in K dt = 0.5 s, and 4 of 6 seeds of the
+        16-D problem exhausted 1,000 nodes; with these, 9 of 9 solved, median 5.5 s.)
+        ``alpha1`` (Γ scale, 1/m), ``rho``
     ds_connect : 0.1 rad, distance to the goal at which a DS trajectory is joined to it straight
     seed : RNG seed (None: random)
     """
 
     defaults = dict(alpha2=0.5, dq_u=0.5, dq_l=0.1, i_max=1000, batch=8, goal_bias=0.1, rewire_radius=1.0,
-                    ds_probability=1.0, K=50, dt=0.01, ds_gain=2.0, ds_speed=2.0, alpha1=100.0, rho=1.0,
+                    ds_probability=1.0, K=50, dt=0.01, ds_gain=10.0, ds_speed=4.0, alpha1=100.0, rho=1.0,
                     ds_connect=0.1, seed=None)
 
     def clear(self):
