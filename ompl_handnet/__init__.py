@@ -13,7 +13,7 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-__all__ = ["Hand", "GroundTruth", "__version__"]
+__all__ = ["Hand", "GroundTruth", "plan", "__version__"]
 
 
 def __getattr__(name: str):
@@ -26,4 +26,8 @@ def __getattr__(name: str):
         from .groundtruth import GroundTruth
 
         return GroundTruth
+    if name == "plan":
+        from .planning.api import plan
+
+        return plan
     raise AttributeError(f"module 'ompl_handnet' has no attribute {name!r}")

@@ -227,6 +227,54 @@ def _evaluation_markdown(report: dict) -> str:
     return "\n".join(lines)
 
 
+def _load_problem(args):
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from .planning import Scene
+    from .planning import problems
+
+    if args.problem_file:
+        path = Path(args.problem_file)
+        try:
+            raw = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise ValueError(f"cannot read problem file {path}: {e}") from e
+        for key in ("start", "goal"):
+            if key not in raw:
+                raise ValueError(f"{path}: missing key {key!r} (a list of 16 joint angles, rad)")
+        obs = raw.get("obstacles") or {}
+        scene = Scene(np.asarray(obs.get("points", np.zeros((0, 3))), dtype=float).reshape(-1, 3),
+                      obs.get("radii", 0.0)) if obs else Scene()
+        return raw["start"], raw["goal"], scene, raw.get("joints"), float(raw.get("d_safe", 0.005))
+    builders = {"open_hand_to_fist": problems.open_hand_to_fist, "middle_finger_2d": problems.middle_finger_2d}
+    if args.problem not in builders:
+        raise ValueError(f"unknown problem {args.problem!r}; built-in: {', '.join(builders)}")
+    P = builders[args.problem]()
+    return P.start, P.goal, P.scene, P.joints, P.d_safe
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .planning import plan, planner_names
+
+    if args.planner not in planner_names():
+        raise ValueError(f"unknown planner {args.planner!r}; known: {', '.join(planner_names())}")
+    start, goal, scene, joints, d_safe = _load_problem(args)
+    r = plan(start, goal, scene, planner=args.planner, time_limit=args.time_limit, d_safe=d_safe,
+             joints=joints, seed=args.seed, hand=args.hand)
+    print(f"{r.planner}: {r.status}; solved {r.solved}, verified collision-free on the exact geometry "
+          f"{r.exact_valid} (min exact distance {r.min_exact_distance * 1e3:.2f} mm); {len(r.path)} waypoints, "
+          f"length {r.length:.2f} rad, {r.time:.2f} s")
+    if args.out:
+        np.savetxt(args.out, r.path, delimiter=",", header=",".join(f"joint_{i}.0" for i in range(r.path.shape[1])))
+        print(f"path written to {args.out} (CSV, rad, canonical joint order)")
+    return 0 if r.exact_valid else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ompl-handnet", description="Collision-free finger motion planning for multi-fingered hands.")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -290,6 +338,20 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--precision", default="float32", choices=["float32", "bfloat16"],
                     help="evaluate the model as run in this precision")
     ev.set_defaults(func=_cmd_evaluate)
+
+    pl = sub.add_parser("plan", help="plan a collision-free path (verified on the exact geometry)",
+                        description="Plan from start to goal. A problem file is JSON: {\"start\": [16 rad], "
+                                    "\"goal\": [16 rad], \"obstacles\": {\"points\": [[x, y, z], ...], "
+                                    "\"radii\": [...]}, \"joints\": [active joints, optional], \"d_safe\": 0.005}. "
+                                    "Exit status 0 only for a path verified collision-free.")
+    pl.add_argument("problem_file", nargs="?", help="JSON problem file")
+    pl.add_argument("--problem", default="open_hand_to_fist", help="built-in problem when no file is given")
+    pl.add_argument("--planner", default="DSRRTstar")
+    pl.add_argument("--time-limit", type=float, default=5.0)
+    pl.add_argument("--seed", type=int)
+    pl.add_argument("--hand", default="allegro_left")
+    pl.add_argument("--out", help="write the path as CSV")
+    pl.set_defaults(func=_cmd_plan)
     return p
 
 

@@ -1,0 +1,128 @@
+"""One call from start and goal to a verified path: :func:`plan`."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from ..hand import Hand
+from .scene import Scene
+from .space import make_space
+from .validity import BatchMotionValidator, HandValidityChecker
+from .verify import verify_path
+
+__all__ = ["PlanResult", "plan"]
+
+
+@dataclass
+class PlanResult:
+    """What :func:`plan` found.
+
+    solved : an exact solution under the learned checker
+    exact_valid : the path verified collision-free on the exact ground truth (at 0.01 rad)
+    path : (K, dof) full configurations, canonical joint order (rad)
+    time : planning time (s)
+    length : path length (rad, sum of segment L2 norms)
+    planner : planner name
+    min_exact_distance : smallest exact distance along the path (m)
+    status : OMPL's planner status as text
+    """
+
+    solved: bool
+    exact_valid: bool
+    path: np.ndarray
+    time: float
+    length: float
+    planner: str
+    min_exact_distance: float = float("nan")
+    status: str = ""
+    counters: dict = field(default_factory=dict)
+
+
+_OMPL_SEEDED: list[int] = []
+
+
+def _seed_ompl(seed: int, ou) -> None:
+    """OMPL seeds its sampler once per process, before the first random number is drawn."""
+    import logging
+
+    if not _OMPL_SEEDED:
+        ou.RNG.setSeed(seed)
+        _OMPL_SEEDED.append(seed)
+    elif _OMPL_SEEDED[0] != seed:
+        logging.getLogger("ompl_handnet").warning(
+            "OMPL's sampler was seeded with %d already; OMPL planners cannot be reseeded in this process", _OMPL_SEEDED[0])
+
+
+@lru_cache(maxsize=4)
+def _default_model(hand: str):
+    from ..learn.model import DistanceModel
+
+    return DistanceModel.load(hand)
+
+
+@lru_cache(maxsize=4)
+def _ground_truth(hand: str):
+    from ..groundtruth import GroundTruth
+
+    return GroundTruth(hand)
+
+
+def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: float = 1.0, d_safe: float = 0.005,
+         joints=None, seed: int | None = None, model=None, hand: str | Hand = "allegro_left",
+         resolution: float = 0.03, **planner_params) -> PlanResult:
+    """Plan a collision-free motion of the hand from ``start`` to ``goal``.
+
+    Parameters
+    ----------
+    start, goal : (dof,) full configurations (rad, canonical order)
+    obstacles : Scene, (N, 3) points (m, hand frame), or None (self-collision only)
+    planner : a name from :func:`planner_names` (ours or OMPL's)
+    time_limit : seconds
+    d_safe : safety margin (m)
+    joints : active joints (names or indices); the others stay at ``start``'s values
+    seed : seeds our planners; OMPL's sampler can only be seeded once per process (the first call)
+    model : a DistanceModel (default: the shipped one for ``hand``)
+    resolution : rad between states checked on an edge while planning (the result is re-verified
+        on the exact geometry at 0.01 rad)
+    planner_params : passed to the planner (ours: keyword arguments; OMPL's: setter names)
+    """
+    from ompl import geometric as og
+    from ompl import util as ou
+
+    from .planners import PYTHON_PLANNERS, make_planner
+
+    hand = hand if isinstance(hand, Hand) else Hand.load(hand)
+    model = model or _default_model(hand.name)
+    q0, _ = hand.check_q(start, "start")
+    q1, _ = hand.check_q(goal, "goal")
+    q0, q1 = q0[0], q1[0]
+    scene = obstacles if isinstance(obstacles, Scene) else (Scene() if obstacles is None else Scene(obstacles))
+    space = make_space(hand, joints=joints, fixed=q0, resolution=resolution)
+    ss = og.SimpleSetup(space.space)
+    si = ss.getSpaceInformation()
+    chk = HandValidityChecker(si, model, scene, d_safe, space=space)
+    ss.setStateValidityChecker(chk)
+    si.setMotionValidator(BatchMotionValidator(si, chk))
+    ss.setStartAndGoalStates(space.new_state(si, space.from_full(q0)), space.new_state(si, space.from_full(q1)), 1e-3)
+    if planner in PYTHON_PLANNERS and seed is not None:
+        planner_params.setdefault("seed", seed)
+    elif seed is not None:
+        _seed_ompl(int(seed), ou)
+    p = make_planner(planner, si, **planner_params)
+    ss.setPlanner(p)
+    t = time.perf_counter()
+    status = ss.solve(float(time_limit))
+    elapsed = time.perf_counter() - t
+    solved = bool(ss.haveExactSolutionPath())
+    if ss.haveSolutionPath():
+        sol = og.PathGeometric(ss.getSolutionPath())  # a copy: the setup's path dies with it
+        path = space.to_full(np.array([space.read(sol.getState(i)) for i in range(sol.getStateCount())]))
+    else:
+        path = q0[None].copy()
+    check = verify_path(path, _ground_truth(hand.name), scene)
+    return PlanResult(solved=solved, exact_valid=solved and check.collision_free, path=path, time=elapsed,
+                      length=check.length, planner=planner, min_exact_distance=check.min_distance,
+                      status=status.asString(), counters=dict(getattr(p, "counters", {}) or {}))
