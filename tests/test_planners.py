@@ -29,19 +29,19 @@ def simple_setup(hand, model, problem, resolution=0.03):
 
 def test_registry_and_namespace():
     names = planning.planner_names()
-    for n in ("DSRRTstar", "VariableStepRRTstar", "RRTstar", "PRMstar", "RRTConnect"):
+    for n in ("DSRRTstar", "PRRTstar", "VariableStepRRTstar", "RRTstar", "PRMstar", "RRTConnect"):
         assert n in names
     assert og.DSRRTstar is planning.planners.DSRRTstar
     with pytest.raises(ValueError, match="unknown planner"):
         planning.make_planner("NoSuchPlanner", None)
 
 
-@pytest.mark.parametrize("name", ["DSRRTstar", "VariableStepRRTstar"])
+@pytest.mark.parametrize("name", ["DSRRTstar", "VariableStepRRTstar", "PRRTstar"])
 @pytest.mark.parametrize("problem_fn", [middle_finger_2d, open_hand_to_fist])
 def test_planners_solve_and_verify(hand, model, gt, name, problem_fn):
     problem = problem_fn()
-    if name == "VariableStepRRTstar" and problem.name == "open_hand_to_fist":
-        pytest.skip("the paper's variable-step RRT* solves 17 % of the 16-D runs: not a unit test")
+    if name != "DSRRTstar" and problem.name == "open_hand_to_fist":
+        pytest.skip("the paper's baselines solve 2-17 % of the 16-D runs: not a unit test")
     ss, si, space, chk = simple_setup(hand, model, problem)
     ss.setPlannerAllocator(planning.allocator(name, seed=0))
     status = ss.solve(30.0)

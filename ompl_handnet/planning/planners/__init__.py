@@ -12,12 +12,13 @@ from typing import Callable
 from ompl import geometric as og
 
 from .base import HandPlanner
-from .dsrrtstar import DSRRTstar, VariableStepRRTstar
+from .dsrrtstar import DSRRTstar, PRRTstar, VariableStepRRTstar
 
-__all__ = ["HandPlanner", "DSRRTstar", "VariableStepRRTstar", "PLANNERS", "planner_names", "make_planner", "allocator"]
+__all__ = ["HandPlanner", "DSRRTstar", "PRRTstar", "VariableStepRRTstar", "PLANNERS", "planner_names", "make_planner", "allocator"]
 
 #: our planners (Python classes)
-PYTHON_PLANNERS: dict[str, type] = {"DSRRTstar": DSRRTstar, "VariableStepRRTstar": VariableStepRRTstar}
+PYTHON_PLANNERS: dict[str, type] = {"DSRRTstar": DSRRTstar, "PRRTstar": PRRTstar,
+                                    "VariableStepRRTstar": VariableStepRRTstar}
 #: OMPL's, by name
 OMPL_PLANNERS = ("RRTstar", "PRMstar", "RRTConnect")
 PLANNERS = (*PYTHON_PLANNERS, *OMPL_PLANNERS)

@@ -17,7 +17,7 @@ import numpy as np
 from ..ds import modulate, nominal_velocity
 from .base import HandPlanner
 
-__all__ = ["DSRRTstar", "VariableStepRRTstar"]
+__all__ = ["DSRRTstar", "VariableStepRRTstar", "PRRTstar"]
 
 
 class DSRRTstar(HandPlanner):
@@ -40,12 +40,13 @@ class DSRRTstar(HandPlanner):
         16-D problem exhausted 1,000 nodes; with these, 9 of 9 solved, median 5.5 s.)
         ``alpha1`` (Γ scale, 1/m), ``rho``
     ds_connect : 0.1 rad, distance to the goal at which a DS trajectory is joined to it straight
+    max_parents : 24, candidate parents checked (cheapest first) before a new node is dropped
     seed : RNG seed (None: random)
     """
 
     defaults = dict(alpha2=0.5, dq_u=0.5, dq_l=0.1, i_max=1000, batch=8, goal_bias=0.1, rewire_radius=1.0,
                     ds_probability=1.0, K=50, dt=0.01, ds_gain=10.0, ds_speed=4.0, alpha1=100.0, rho=1.0,
-                    ds_connect=0.1, seed=None)
+                    ds_connect=0.1, max_parents=24, seed=None)
 
     def clear(self):
         super().clear()
@@ -141,6 +142,13 @@ class DSRRTstar(HandPlanner):
             return None
         return self._ds_check(np.unique(np.r_[self.ds_candidates, new_idx]), q_goal)
 
+    def _sample(self, rng, q_goal: np.ndarray) -> np.ndarray:
+        """A batch of samples: uniform in the joint limits, each the goal with probability goal_bias."""
+        lo, hi = self.space.lower, self.space.upper
+        S = rng.uniform(lo, hi, size=(self.batch, len(lo)))
+        S[rng.random(self.batch) < self.goal_bias] = q_goal
+        return S
+
     # -------------------------------------------------------------- main loop (Algorithm 1, static)
     def _solve(self, q_start, q_goal, tol, ptc):
         rng = np.random.default_rng(self.seed)
@@ -152,8 +160,7 @@ class DSRRTstar(HandPlanner):
         while not ptc() and len(self.nodes) < self.i_max:
             it += 1
             # sample and extend
-            S = rng.uniform(lo, hi, size=(self.batch, len(lo)))
-            S[rng.random(self.batch) < self.goal_bias] = q_goal
+            S = self._sample(rng, q_goal)
             free = np.flatnonzero(self.d > self.checker.d_safe)
             dist = np.linalg.norm(S[:, None, :] - self.nodes[None, free], axis=2)
             near = free[dist.argmin(axis=1)]
@@ -178,7 +185,7 @@ class DSRRTstar(HandPlanner):
                     cands = np.r_[cands, nr]
                 order = cands[np.argsort(self.cost[cands] + nd[cands])]
                 par = None
-                for s0 in range(0, len(order), 8):  # cheapest first, 8 edges per batched check
+                for s0 in range(0, min(len(order), self.max_parents), 8):  # cheapest first, 8 edges per batched check
                     chunk = order[s0 : s0 + 8]
                     valid = self._edges_valid(self.nodes[chunk], np.repeat(q[None], len(chunk), axis=0))
                     if valid.any():
@@ -239,3 +246,39 @@ class VariableStepRRTstar(DSRRTstar):
             return None
         best = close[np.argmin(self.cost[close])]
         return best, q_goal[None]
+
+
+class PRRTstar(VariableStepRRTstar):
+    """Potential-guided RRT* (P-RRT*, Qureshi & Ayaz 2016), a baseline.
+
+    Fixed steps of ``dq_u`` (no variable step: ``dq_l = dq_u``). Each random sample is first moved by
+    randomized gradient descent on an attractive (towards the goal) plus repulsive (along ∇d where
+    d < ``d_star``) potential: ``rgd_steps`` steps of ``rgd_step`` rad, stopping early for samples
+    that come within d_safe of collision. All samples of a batch move together (one model query per
+    step).
+    """
+
+    defaults = {**VariableStepRRTstar.defaults, "rgd_steps": 3, "rgd_step": 0.05, "d_star": 0.02}
+
+    def __init__(self, si, name=None, **params):
+        super().__init__(si, name, **params)
+        self.dq_l = self.dq_u  # P-RRT* extends by a fixed step
+
+    def _sample(self, rng, q_goal):
+        S = super()._sample(rng, q_goal)
+        active = ~np.all(S == q_goal, axis=1)  # goal samples stay the goal
+        for _ in range(self.rgd_steps):
+            if not active.any():
+                break
+            d, g = self.checker.distances_and_gradients(S[active])
+            d, g = np.atleast_1d(d), np.atleast_2d(g)
+            att = q_goal - S[active]
+            att /= np.maximum(np.linalg.norm(att, axis=1, keepdims=True), 1e-12)
+            rep = np.where((d < self.d_star)[:, None], g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12), 0.0)
+            F = att + rep
+            F /= np.maximum(np.linalg.norm(F, axis=1, keepdims=True), 1e-12)
+            idx = np.flatnonzero(active)
+            stop = d <= self.checker.d_safe
+            S[idx[~stop]] = np.clip(S[idx[~stop]] + self.rgd_step * F[~stop], self.space.lower, self.space.upper)
+            active[idx[stop]] = False
+        return S
