@@ -51,7 +51,8 @@ def _seed_ompl(seed: int, ou) -> None:
     if not _OMPL_SEEDED:
         ou.RNG.setSeed(seed)
         _OMPL_SEEDED.append(seed)
-    elif _OMPL_SEEDED[0] != seed:
+    elif _OMPL_SEEDED[0] != seed and len(_OMPL_SEEDED) == 1:  # say it once per process
+        _OMPL_SEEDED.append(seed)
         logging.getLogger("ompl_handnet").warning(
             "OMPL's sampler was seeded with %d already; OMPL planners cannot be reseeded in this process", _OMPL_SEEDED[0])
 
