@@ -142,6 +142,57 @@ class DSRRTstar(HandPlanner):
             return None
         return self._ds_check(np.unique(np.r_[self.ds_candidates, new_idx]), q_goal)
 
+    def _insert(self, Qn: np.ndarray, dn: np.ndarray, gn: np.ndarray, near: np.ndarray) -> list[int]:
+        """Add new states with RRT*'s choose-parent and rewiring; the candidate edges of all new
+        states are checked together (cheapest 8 per state per round, at most ``max_parents``)."""
+        free = self.d > self.checker.d_safe
+        plans = []
+        for q, nr in zip(Qn, near):  # candidate parents per new state, cheapest first
+            nd = np.linalg.norm(self.nodes - q, axis=1)
+            cands = np.flatnonzero((nd <= self.rewire_radius) & free)
+            if nr not in cands:
+                cands = np.r_[cands, nr]
+            plans.append((cands[np.argsort(self.cost[cands] + nd[cands])][: self.max_parents], nd))
+        parent = np.full(len(Qn), -1)
+        for s0 in range(0, self.max_parents, 8):  # rounds: one batched check for all open states
+            open_ = [k for k in range(len(Qn)) if parent[k] < 0 and len(plans[k][0]) > s0]
+            if not open_:
+                break
+            chunks = [plans[k][0][s0 : s0 + 8] for k in open_]
+            A = np.concatenate([self.nodes[c] for c in chunks])
+            B = np.concatenate([np.repeat(Qn[k][None], len(c), axis=0) for k, c in zip(open_, chunks)])
+            ok = np.split(self._edges_valid(A, B), np.cumsum([len(c) for c in chunks])[:-1])
+            for k, c, v in zip(open_, chunks, ok):
+                if v.any():
+                    parent[k] = c[np.argmax(v)]
+        new_idx, rewire = [], []
+        for k in np.flatnonzero(parent >= 0):
+            par, (order, nd) = parent[k], plans[k]
+            self.nodes = np.vstack([self.nodes, Qn[k]])
+            self.parent = np.r_[self.parent, par]
+            self.cost = np.r_[self.cost, self.cost[par] + nd[par]]
+            self.d = np.r_[self.d, dn[k]]
+            self.grad = np.vstack([self.grad, gn[k]])
+            i = len(self.nodes) - 1
+            new_idx.append(i)
+            others = order[order != par]
+            rewire += [(i, j, nd[j]) for j in others[self.cost[i] + nd[others] < self.cost[others]]]
+        if rewire:  # one batched check of every rewiring edge of this round
+            vi = self._edges_valid(self.nodes[[i for i, _, _ in rewire]], self.nodes[[j for _, j, _ in rewire]])
+            for (i, j, dij), v in zip(rewire, vi):
+                if not v or self.cost[i] + dij >= self.cost[j]:
+                    continue
+                a = i  # never make a node its own ancestor
+                while a >= 0 and a != j:
+                    a = self.parent[a]
+                if a == j:
+                    continue
+                delta = self.cost[i] + dij - self.cost[j]
+                self.parent[j] = i
+                self._propagate(j, delta)
+                self.counters["rewires"] = self.counters.get("rewires", 0) + 1
+        return new_idx
+
     def _sample(self, rng, q_goal: np.ndarray) -> np.ndarray:
         """A batch of samples: uniform in the joint limits, each the goal with probability goal_bias."""
         lo, hi = self.space.lower, self.space.upper
@@ -177,48 +228,7 @@ class DSRRTstar(HandPlanner):
             dn, gn = np.atleast_1d(dn), np.atleast_2d(gn)
             ok = dn > self.checker.d_safe
             Qn, dn, gn, near = Qn[ok], dn[ok], gn[ok], near[ok]
-            new_idx = []
-            for q, dq, gq, nr in zip(Qn, dn, gn, near):  # a handful per iteration; edge checks batched inside
-                nd = np.linalg.norm(self.nodes - q, axis=1)
-                cands = np.flatnonzero((nd <= self.rewire_radius) & (self.d > self.checker.d_safe))
-                if nr not in cands:
-                    cands = np.r_[cands, nr]
-                order = cands[np.argsort(self.cost[cands] + nd[cands])]
-                par = None
-                for s0 in range(0, min(len(order), self.max_parents), 8):  # cheapest first, 8 edges per batched check
-                    chunk = order[s0 : s0 + 8]
-                    valid = self._edges_valid(self.nodes[chunk], np.repeat(q[None], len(chunk), axis=0))
-                    if valid.any():
-                        par = chunk[np.argmax(valid)]
-                        break
-                if par is None:
-                    continue
-                self.nodes = np.vstack([self.nodes, q])
-                self.parent = np.r_[self.parent, par]
-                self.cost = np.r_[self.cost, self.cost[par] + nd[par]]
-                self.d = np.r_[self.d, dq]
-                self.grad = np.vstack([self.grad, gq])
-                i = len(self.nodes) - 1
-                new_idx.append(i)
-                # rewire: near nodes that get cheaper through the new node
-                others = order[order != par]
-                better = others[self.cost[i] + nd[others] < self.cost[others]]
-                if len(better):
-                    vb = self._edges_valid(np.repeat(q[None], len(better), axis=0), self.nodes[better])
-                    for k in better[vb]:
-                        # never make a node its own ancestor
-                        a, cyc = i, False
-                        while a >= 0:
-                            if a == k:
-                                cyc = True
-                                break
-                            a = self.parent[a]
-                        if cyc:
-                            continue
-                        delta = self.cost[i] + nd[k] - self.cost[k]
-                        self.parent[k] = i
-                        self._propagate(k, delta)
-                        self.counters["rewires"] = self.counters.get("rewires", 0) + 1
+            new_idx = self._insert(Qn, dn, gn, near)
             self.counters["iterations"] = it
             self.counters["nodes"] = len(self.nodes)
             # solution check
