@@ -10,21 +10,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
-import time
 
 import numpy as np
 
 from ompl_handnet import GroundTruth, Hand
-
-
-def _median_time(fn, repeats: int) -> float:
-    ts = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return statistics.median(ts)
+from timing import median_seconds  # benchmarks/timing.py
 
 
 def main() -> None:
@@ -53,8 +43,8 @@ def main() -> None:
             return gt.self_distances(Q) if N == 0 else gt.point_distances(Q, X)
 
         call(parallel)  # start and warm the workers
-        t1 = _median_time(lambda: call(serial), args.repeats)
-        tp = _median_time(lambda: call(parallel), args.repeats)
+        t1 = median_seconds(lambda: call(serial), args.repeats, warmup=False)
+        tp = median_seconds(lambda: call(parallel), args.repeats, warmup=False)
         print(f"{label:<30s} {B / t1:16,.0f} {t1 / B * 1e6:9.1f} {B / tp:18,.0f} {tp / B * 1e6:9.1f} {t1 / tp:8.2f}x")
     parallel.close()
     print("target: >= 1,500 self-distance configurations/s per core (paper's FCL baseline: 11 ms per configuration)")

@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
-import time
 
 import numpy as np
 import torch
 
 from ompl_handnet import GroundTruth
 from ompl_handnet.learn.model import DistanceModel
+from timing import median_seconds  # benchmarks/timing.py
 
 SIZES = [1, 10, 100, 1_000, 10_000, 100_000, 1_000_000]
 PAPER = {1: (11.0, 1.3, 5.4), 10: (110.2, 1.7, 5.4), 100: (238.4, 2.8, 5.8), 1_000: (1167.3, 8.3, 5.8),
@@ -31,15 +30,8 @@ PAPER = {1: (11.0, 1.3, 5.4), 10: (110.2, 1.7, 5.4), 100: (238.4, 2.8, 5.8), 1_0
 
 
 def timed(fn, repeats: int) -> float:
-    fn()  # warm-up
-    ts = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        if torch.cuda.is_available():
-            torch.cuda.synchronize()
-        ts.append(time.perf_counter() - t)
-    return statistics.median(ts) * 1e3
+    """Median time in ms (after one warm-up run)."""
+    return median_seconds(fn, repeats, sync=torch.cuda.synchronize if torch.cuda.is_available() else None) * 1e3
 
 
 def main() -> None:

@@ -70,12 +70,13 @@ def _dataset_folder(data: str, hand: str):
     raise ValueError(f"dataset {data!r} not found (not a folder, nor {q})")
 
 
-def _models_folder(args) -> "Path":
-    from .resources import cache_dir
-
+def _models_folder(folder: str | None, hand: str):
+    """A model folder, by default the cache's models/<hand>/ (where train writes and export reads)."""
     from pathlib import Path
 
-    return Path(args.out) if args.out else cache_dir("models", args.hand)
+    from .resources import cache_dir
+
+    return Path(folder) if folder else cache_dir("models", hand)
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -102,7 +103,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                       epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                       loss_weights=tuple(args.w), seed=args.seed, max_samples=args.max_samples, device=args.device)
     name = component_name(kind, args.model)
-    out = _models_folder(args)
+    out = _models_folder(args.out, args.hand)
     net, report = train_net(data, cfg, hand, out, name, progress=not args.quiet)
     report["command"] = "ompl-handnet " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     import json
@@ -147,10 +148,8 @@ def _cmd_export(args: argparse.Namespace) -> int:
     from .hand import Hand
     from .learn.components import assemble
 
-    from .resources import cache_dir
-
     hand = Hand.load(args.hand)
-    model = assemble(hand, args.models or cache_dir("models", hand.name))
+    model = assemble(hand, _models_folder(args.models, hand.name))
     path = model.save(args.weights)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
     return 0

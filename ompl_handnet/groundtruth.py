@@ -146,6 +146,12 @@ class _Kernel:
         self.link_table = _column_table(self.link_group, len(hand.groups))
         self._bvh = None
 
+    def run(self, kind: str, q: np.ndarray, X: np.ndarray | None) -> np.ndarray:
+        """Dispatch a batch: ``"self"``, ``"points"`` or ``"mesh"`` (exact-mesh points)."""
+        if kind == "self":
+            return self.self_distances(q)
+        return self.point_distances(q, X) if kind == "points" else self.mesh_point_distances(q, X)
+
     # ---------------------------------------------------------------- self-distances
     def self_distances(self, q: np.ndarray) -> np.ndarray:
         g, coal = self.g, self.coal
@@ -303,11 +309,7 @@ def _worker_init(spec_path: str) -> None:
 
 def _worker_run(kind: str, q: np.ndarray, X: np.ndarray | None) -> np.ndarray:
     assert _WORKER is not None
-    if kind == "self":
-        return _WORKER.self_distances(q)
-    if kind == "points":
-        return _WORKER.point_distances(q, X)
-    return _WORKER.mesh_point_distances(q, X)
+    return _WORKER.run(kind, q, X)
 
 
 class GroundTruth:
@@ -450,12 +452,6 @@ class GroundTruth:
             atexit.register(self._pool.shutdown, cancel_futures=True)
         return self._pool
 
-    def _local(self, kind, q, X):
-        k = self._kernel
-        if kind == "self":
-            return k.self_distances(q)
-        return k.point_distances(q, X) if kind == "points" else k.mesh_point_distances(q, X)
-
     def _run(self, kind: str, q: np.ndarray, X: np.ndarray | None, units: int) -> np.ndarray:
         B = len(q)
         per_cfg = max(1, units // max(B, 1))
@@ -464,7 +460,7 @@ class GroundTruth:
         show = self.progress if self.progress is not None else units >= _PROGRESS_MIN_UNITS
         starts = range(0, B, step)
         if not parallel and not show:
-            return self._local(kind, q, X)
+            return self._kernel.run(kind, q, X)
         from tqdm.auto import tqdm
 
         bar = tqdm(total=B, desc=f"exact {kind} distances", unit="cfg", disable=not show, leave=False)
@@ -481,7 +477,7 @@ class GroundTruth:
                     bar.update(min(step, B - s))
             else:
                 for s in starts:
-                    out.append(self._local(kind, q[s : s + step], None if X is None else X[s : s + step]))
+                    out.append(self._kernel.run(kind, q[s : s + step], None if X is None else X[s : s + step]))
                     bar.update(min(step, B - s))
         finally:
             bar.close()

@@ -11,6 +11,7 @@ import torch
 
 from ..data import Dataset
 from .model import DistanceModel
+from .train import classification_metrics
 
 __all__ = ["PAPER", "evaluate_component", "calibrated_margin", "predict_component"]
 
@@ -46,18 +47,14 @@ def evaluate_component(model: DistanceModel, component: str, data: Dataset) -> d
     pred = predict_component(model, component, data.inputs)
     true = data.targets.astype(np.float64)
     pm, tm = pred.min(axis=1), true.min(axis=1)
-    n = len(tm)
     err = np.abs(pred - true)
     res = {
-        "n": int(n),
-        "accuracy": float(((pm > 0) == (tm > 0)).mean()),
-        "fp": float(((pm > 0) & (tm <= 0)).sum() / n),
-        "fn": float(((pm <= 0) & (tm > 0)).sum() / n),
+        **classification_metrics(pred, true),
         "mae_mm": float(err.mean() * 1e3),
         "std_mm": float(err.std() * 1e3),
         "min_mae_mm": float(np.abs(pm - tm).mean() * 1e3),
-        "fp_3mm": float(((pm > 0.003) & (tm <= 0)).sum() / n),
-        "fp_5mm": float(((pm > 0.005) & (tm <= 0)).sum() / n),
+        "fp_3mm": classification_metrics(pred, true, 0.003)["fp"],
+        "fp_5mm": classification_metrics(pred, true, 0.005)["fp"],
         "margin_fp_1e-4": calibrated_margin(pm, tm, 1e-4),
         "collision_fraction": float((tm <= 0).mean()),
         "dataset": data.metadata["spec"],
