@@ -50,13 +50,17 @@ class HandPlanner(ob.Planner):
         super().clear()
         self.counters = {}
 
+    def _bind(self) -> None:
+        """Take the checker (scene, d_safe, hand space) from the space information."""
+        chk = self._si.getStateValidityChecker()
+        if not hasattr(chk, "distances_and_gradients"):
+            raise ValueError(f"{self.getName()} needs an ompl_handnet validity checker on the space information")
+        self.checker = chk
+        self.space = chk.space
+
     def solve(self, ptc):
         try:
-            chk = self._si.getStateValidityChecker()
-            if not hasattr(chk, "distances_and_gradients"):
-                raise ValueError(f"{self.getName()} needs an ompl_handnet validity checker on the space information")
-            self.checker = chk
-            self.space = chk.space
+            self._bind()
             pdef = self.getProblemDefinition()
             pis = self.getPlannerInputStates()
             starts = []
@@ -83,6 +87,30 @@ class HandPlanner(ob.Planner):
             return status("CRASH")
 
     # -------------------------------------------------------------- helpers
+    def _edge_states(self, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The states the motion validator checks on every edge A[i] -> B[i] (start excluded), stacked,
+        and each edge's first row in the stack."""
+        counts = np.maximum(self.space.segment_count(A, B), 1)
+        idx = np.repeat(np.arange(len(A)), counts)
+        first = np.cumsum(counts) - counts
+        t = (np.arange(counts.sum()) - np.repeat(first, counts) + 1) / np.repeat(counts, counts)
+        return A[idx] + t[:, None] * (B[idx] - A[idx]), first
+
+    def _edge_clearance(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """Smallest learned distance (m) over the checked states of every edge A[i] -> B[i] ``(M,)``
+        (one batched query)."""
+        if len(A) == 0:
+            return np.zeros(0)
+        S, first = self._edge_states(np.atleast_2d(A), np.atleast_2d(B))
+        return np.minimum.reduceat(np.atleast_1d(self.checker.distances(S)), first)
+
+    def _edges_valid(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """Validity of every straight edge A[i] -> B[i] (all interpolated states, one batched call)."""
+        if len(A) == 0:
+            return np.zeros(0, dtype=bool)
+        S, first = self._edge_states(np.atleast_2d(A), np.atleast_2d(B))
+        return np.logical_and.reduceat(self.checker.valid(S), first)
+
     def _path_valid(self, path: np.ndarray) -> bool:
         """Every state the motion validator would check on every segment is valid (one batched call)."""
         S = np.concatenate([path[:1]] + [self.space.motion_states(a, b) for a, b in zip(path[:-1], path[1:])])

@@ -9,15 +9,51 @@ modulated DS from the new nodes (and from earlier DS candidates) for ``K`` steps
 whose DS trajectory stays valid and ends within ``ds_connect`` of the goal (then joined by a checked
 straight segment) yields a path: tree path to the node, DS curve, goal. Distances and gradients of
 all candidate nodes and edges are batched model queries.
+
+Dynamic loop (Algorithm 1, lines 2-8) and execution (Algorithm 3), online after ``solve``:
+:meth:`DSRRTstar.update_scene` re-evaluates every node in one batch and the edges that the obstacles'
+motion can have invalidated, cuts the invalid edges and reconnects the detached subtrees;
+:meth:`DSRRTstar.step` takes the robot's joints and the current scene and returns the next waypoint
+and velocity: along the modulated DS when the best DS node is the root, else towards the next tree
+node, re-rooting the tree as the robot reaches it.
+
+Which edges are re-checked: an edge's stored clearance (its smallest distance over the checked
+states) is a lower bound that the obstacles' motion lowers by at most their largest displacement (a
+distance to a point set is 1-Lipschitz in the points; ``lipschitz`` = 1.5 leaves room for the
+learned model). Edges whose bound stays above ``d_safe`` need no query; the others are re-checked
+in one batch. Bounds of unchecked edges are lowered, so the test stays sound over many updates.
 """
 from __future__ import annotations
 
 import numpy as np
 
+import time
+from dataclasses import dataclass
+
 from ..ds import modulate, nominal_velocity
 from .base import HandPlanner
 
-__all__ = ["DSRRTstar", "VariableStepRRTstar", "PRRTstar"]
+__all__ = ["DSRRTstar", "VariableStepRRTstar", "PRRTstar", "StepResult"]
+
+
+@dataclass
+class StepResult:
+    """One control step of :meth:`DSRRTstar.step`.
+
+    feasible : a collision-free path to the goal is known
+    waypoint : (dim,) the next commanded state (rad): ``q_actual + velocity * dt``
+    velocity : (dim,) rad/s (zero when no path is known: the robot stays, Algorithm 3)
+    path : (K, dim) from ``q_actual`` to the goal, or None
+    latency : s spent in this call (scene update and replanning included)
+    replanned : the previous path was invalid (or there was none) and a new one was searched
+    """
+
+    feasible: bool
+    waypoint: np.ndarray
+    velocity: np.ndarray
+    path: np.ndarray | None
+    latency: float
+    replanned: bool
 
 
 class DSRRTstar(HandPlanner):
@@ -31,8 +67,9 @@ class DSRRTstar(HandPlanner):
     batch : 8 samples per iteration
     goal_bias : 0.1
     rewire_radius : 1.0 rad (near-node radius for choose-parent and rewiring)
-    ds_probability : 1.0, probability of running the DS solution check per iteration (the paper:
-        "with 10 % probability" on top of each iteration's new nodes; 1.0 checks every batch)
+    ds_probability : 0.1, probability of running the DS solution check in an iteration (the paper's
+        10 %), on every node added since the last check (16-D, 6 seeds, 5 s: 4 solved, median 3.4 s;
+        with 1.0: 4 solved, median 4.4 s)
     K, dt : 50 steps of 0.01 s for the DS check (the paper's values); ``ds_gain`` 10
         (f = -ds_gain (q - q_g)) and ``ds_speed`` 4 rad/s (cap): the DS then moves at constant speed
         until 0.4 rad from the goal, so one check reaches up to 2 rad. (With the authors' gain 2 and
@@ -42,17 +79,27 @@ class DSRRTstar(HandPlanner):
     ds_connect : 0.1 rad, distance to the goal at which a DS trajectory is joined to it straight
     max_parents : 24, candidate parents checked (cheapest first) before a new node is dropped
     seed : RNG seed (None: random)
+
+    Online (:meth:`update_scene`, :meth:`step`):
+    replan_time : 0.02 s, time for tree expansion when a scene change left no path
+    replan_nodes : 32, connected nodes (closest to the goal) whose DS is re-integrated on replanning
+    reroot_tol : 0.02 rad, the robot has reached the next tree node
+    lipschitz : 1.5, edge-clearance bound per metre of obstacle motion (see the module docstring)
     """
 
     defaults = dict(alpha2=0.5, dq_u=0.5, dq_l=0.1, i_max=1000, batch=8, goal_bias=0.1, rewire_radius=1.0,
-                    ds_probability=1.0, K=50, dt=0.01, ds_gain=10.0, ds_speed=4.0, alpha1=100.0, rho=1.0,
-                    ds_connect=0.1, max_parents=24, seed=None)
+                    ds_probability=0.1, K=50, dt=0.01, ds_gain=10.0, ds_speed=4.0, alpha1=100.0, rho=1.0,
+                    ds_connect=0.1, max_parents=24, seed=None,
+                    replan_time=0.02, replan_nodes=32, reroot_tol=0.02, lipschitz=1.5)
 
     def clear(self):
         super().clear()
         self.nodes = None
+        self._plan = None
 
     # -------------------------------------------------------------- tree
+    _scene_version = -1
+
     def _init_tree(self, q0: np.ndarray) -> None:
         d, g = self.checker.distances_and_gradients(q0[None])
         self.nodes = q0[None].copy()
@@ -60,18 +107,14 @@ class DSRRTstar(HandPlanner):
         self.cost = np.array([0.0])
         self.d = np.asarray(d, dtype=float).reshape(1)
         self.grad = np.asarray(g, dtype=float).reshape(1, -1)
+        self.edge_d = np.array([np.inf])  # clearance (lower bound, m) of each node's edge to its parent
+        self.root = 0
         self.ds_candidates = np.zeros(0, dtype=np.int64)
-
-    def _edges_valid(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
-        """Validity of every straight edge A[i] -> B[i] (all interpolated states, one batched call)."""
-        if len(A) == 0:
-            return np.zeros(0, dtype=bool)
-        counts = np.maximum(self.space.segment_count(A, B), 1)
-        idx = np.repeat(np.arange(len(A)), counts)
-        t = (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + 1) / np.repeat(counts, counts)
-        S = A[idx] + t[:, None] * (B[idx] - A[idx])
-        ok = self.checker.valid(S)
-        return np.logical_and.reduceat(ok, np.r_[0, np.cumsum(counts)[:-1]])
+        self._pending = np.zeros(0, dtype=np.int64)  # nodes not yet DS-checked
+        self.curves: dict[int, np.ndarray] = {}  # verified DS curves: node -> (k, dim), ending at the goal
+        self._plan = None
+        self._scene_points = self._scene_snapshot(self.checker.scene)
+        self._scene_version = self.checker.scene.version
 
     def _variable_step(self, near: np.ndarray, direction: np.ndarray, gap: np.ndarray) -> np.ndarray:
         slope = np.einsum("bi,bi->b", direction, self.grad[near])
@@ -82,11 +125,7 @@ class DSRRTstar(HandPlanner):
         return np.minimum(step, gap)
 
     def _path_to(self, i: int) -> np.ndarray:
-        out = []
-        while i >= 0:
-            out.append(self.nodes[i])
-            i = self.parent[i]
-        return np.array(out[::-1])
+        return self.nodes[self._path_indices(i)]
 
     def _propagate(self, i: int, delta: float) -> None:
         stack = [i]
@@ -134,18 +173,24 @@ class DSRRTstar(HandPlanner):
                     best, best_cost, best_path = idx[c], cost, curve
                 break
         self.ds_candidates = np.unique(np.r_[self.ds_candidates, idx[cand]])
+        if best is not None:
+            self.curves[int(best)] = best_path
         return None if best is None else (best, best_path)
 
     def _solution_check(self, new_idx: np.ndarray, q_goal: np.ndarray, tol: float, rng):
-        """Algorithm 2: the DS check, with probability ``ds_probability`` per iteration."""
+        """Algorithm 2, with probability ``ds_probability`` per iteration, on every node added since
+        the last check. (Earlier DS candidates are not re-integrated here: in a static scene their DS
+        trajectories are the same; after a scene change :meth:`_find_plan` re-checks them.)"""
+        self._pending = np.r_[self._pending, new_idx].astype(np.int64)
         if rng.random() >= self.ds_probability:
             return None
-        return self._ds_check(np.unique(np.r_[self.ds_candidates, new_idx]), q_goal)
+        idx, self._pending = self._pending, np.zeros(0, dtype=np.int64)
+        return self._ds_check(idx, q_goal)
 
     def _insert(self, Qn: np.ndarray, dn: np.ndarray, gn: np.ndarray, near: np.ndarray) -> list[int]:
         """Add new states with RRT*'s choose-parent and rewiring; the candidate edges of all new
-        states are checked together (cheapest 8 per state per round, at most ``max_parents``)."""
-        free = self.d > self.checker.d_safe
+        states are checked together (cheapest first, in rounds, at most ``max_parents``)."""
+        free = (self.d > self.checker.d_safe) & np.isfinite(self.cost)  # connected, collision-free parents
         plans = []
         for q, nr in zip(Qn, near):  # candidate parents per new state, cheapest first
             nd = np.linalg.norm(self.nodes - q, axis=1)
@@ -154,17 +199,24 @@ class DSRRTstar(HandPlanner):
                 cands = np.r_[cands, nr]
             plans.append((cands[np.argsort(self.cost[cands] + nd[cands])][: self.max_parents], nd))
         parent = np.full(len(Qn), -1)
-        for s0 in range(0, self.max_parents, 8):  # rounds: one batched check for all open states
+        pclear = np.zeros(len(Qn))
+        # rounds of 2, 6, 16, ... candidates (the cheapest parent is usually valid): one batched check
+        # for all still open states per round
+        bounds = [0, 2]
+        while bounds[-1] < self.max_parents:
+            bounds.append(min(self.max_parents, 4 * bounds[-1] - 2 if bounds[-1] > 2 else 8))
+        for s0, s1 in zip(bounds[:-1], bounds[1:]):
             open_ = [k for k in range(len(Qn)) if parent[k] < 0 and len(plans[k][0]) > s0]
             if not open_:
                 break
-            chunks = [plans[k][0][s0 : s0 + 8] for k in open_]
+            chunks = [plans[k][0][s0:s1] for k in open_]
             A = np.concatenate([self.nodes[c] for c in chunks])
             B = np.concatenate([np.repeat(Qn[k][None], len(c), axis=0) for k, c in zip(open_, chunks)])
-            ok = np.split(self._edges_valid(A, B), np.cumsum([len(c) for c in chunks])[:-1])
-            for k, c, v in zip(open_, chunks, ok):
+            clear = np.split(self._edge_clearance(A, B), np.cumsum([len(c) for c in chunks])[:-1])
+            for k, c, e in zip(open_, chunks, clear):
+                v = e > self.checker.d_safe
                 if v.any():
-                    parent[k] = c[np.argmax(v)]
+                    parent[k], pclear[k] = c[np.argmax(v)], e[np.argmax(v)]
         new_idx, rewire = [], []
         for k in np.flatnonzero(parent >= 0):
             par, (order, nd) = parent[k], plans[k]
@@ -173,14 +225,15 @@ class DSRRTstar(HandPlanner):
             self.cost = np.r_[self.cost, self.cost[par] + nd[par]]
             self.d = np.r_[self.d, dn[k]]
             self.grad = np.vstack([self.grad, gn[k]])
+            self.edge_d = np.r_[self.edge_d, pclear[k]]
             i = len(self.nodes) - 1
             new_idx.append(i)
             others = order[order != par]
             rewire += [(i, j, nd[j]) for j in others[self.cost[i] + nd[others] < self.cost[others]]]
         if rewire:  # one batched check of every rewiring edge of this round
-            vi = self._edges_valid(self.nodes[[i for i, _, _ in rewire]], self.nodes[[j for _, j, _ in rewire]])
-            for (i, j, dij), v in zip(rewire, vi):
-                if not v or self.cost[i] + dij >= self.cost[j]:
+            ci = self._edge_clearance(self.nodes[[i for i, _, _ in rewire]], self.nodes[[j for _, j, _ in rewire]])
+            for (i, j, dij), e in zip(rewire, ci):
+                if e <= self.checker.d_safe or self.cost[i] + dij >= self.cost[j]:
                     continue
                 a = i  # never make a node its own ancestor
                 while a >= 0 and a != j:
@@ -188,7 +241,7 @@ class DSRRTstar(HandPlanner):
                 if a == j:
                     continue
                 delta = self.cost[i] + dij - self.cost[j]
-                self.parent[j] = i
+                self.parent[j], self.edge_d[j] = i, e
                 self._propagate(j, delta)
                 self.counters["rewires"] = self.counters.get("rewires", 0) + 1
         return new_idx
@@ -201,45 +254,254 @@ class DSRRTstar(HandPlanner):
         return S
 
     # -------------------------------------------------------------- main loop (Algorithm 1, static)
+    def _iterate(self, rng, q_goal: np.ndarray, tol: float):
+        """One iteration: sample, extend by the variable step, insert, solution check.
+        Returns ``(node, curve)`` on success, else None."""
+        S = self._sample(rng, q_goal)
+        free = np.flatnonzero((self.d > self.checker.d_safe) & np.isfinite(self.cost))
+        if len(free) == 0:
+            return None
+        dist = np.linalg.norm(S[:, None, :] - self.nodes[None, free], axis=2)
+        near = free[dist.argmin(axis=1)]
+        vec = S - self.nodes[near]
+        gap = np.linalg.norm(vec, axis=1)
+        keep = gap > 1e-9
+        near, vec, gap = near[keep], vec[keep], gap[keep]
+        if len(near) == 0:
+            return None
+        direction = vec / gap[:, None]
+        step = self._variable_step(near, direction, gap)
+        Qn = self.nodes[near] + step[:, None] * direction
+        dn, gn = self.checker.distances_and_gradients(Qn)
+        dn, gn = np.atleast_1d(dn), np.atleast_2d(gn)
+        ok = dn > self.checker.d_safe
+        new_idx = self._insert(Qn[ok], dn[ok], gn[ok], near[ok])
+        self.counters["iterations"] = self.counters.get("iterations", 0) + 1
+        self.counters["nodes"] = len(self.nodes)
+        if not new_idx:
+            return None
+        return self._solution_check(np.asarray(new_idx), q_goal, tol, rng)
+
     def _solve(self, q_start, q_goal, tol, ptc):
-        rng = np.random.default_rng(self.seed)
+        self._rng = np.random.default_rng(self.seed)
+        self.q_goal, self.tol = q_goal.copy(), tol
         self._init_tree(q_start)
         if not self.checker.valid(q_start[None])[0]:
             return None, False
-        lo, hi = self.space.lower, self.space.upper
-        it = 0
         while not ptc() and len(self.nodes) < self.i_max:
-            it += 1
-            # sample and extend
-            S = self._sample(rng, q_goal)
-            free = np.flatnonzero(self.d > self.checker.d_safe)
-            dist = np.linalg.norm(S[:, None, :] - self.nodes[None, free], axis=2)
-            near = free[dist.argmin(axis=1)]
-            vec = S - self.nodes[near]
-            gap = np.linalg.norm(vec, axis=1)
-            keep = gap > 1e-9
-            near, vec, gap = near[keep], vec[keep], gap[keep]
-            if len(near) == 0:
-                continue
-            direction = vec / gap[:, None]
-            step = self._variable_step(near, direction, gap)
-            Qn = self.nodes[near] + step[:, None] * direction
-            dn, gn = self.checker.distances_and_gradients(Qn)
-            dn, gn = np.atleast_1d(dn), np.atleast_2d(gn)
-            ok = dn > self.checker.d_safe
-            Qn, dn, gn, near = Qn[ok], dn[ok], gn[ok], near[ok]
-            new_idx = self._insert(Qn, dn, gn, near)
-            self.counters["iterations"] = it
-            self.counters["nodes"] = len(self.nodes)
-            # solution check
-            if new_idx:
-                hit = self._solution_check(np.asarray(new_idx), q_goal, tol, rng)
-                if hit is not None:
-                    node, curve = hit
-                    return np.concatenate([self._path_to(node), curve]), True
+            hit = self._iterate(self._rng, q_goal, tol)
+            if hit is not None:
+                self._plan = hit
+                return self._plan_path(), True
         # no solution: the node closest to the goal, as an approximate path
         best = int(np.argmin(np.linalg.norm(self.nodes - q_goal, axis=1)))
         return self._path_to(best), False
+
+    # -------------------------------------------------------------- dynamic loop (Algorithm 1, lines 2-8)
+    @staticmethod
+    def _scene_snapshot(scene) -> tuple[np.ndarray, np.ndarray]:
+        return scene.points.copy(), scene.radii.copy()
+
+    def _scene_shift(self, scene) -> float:
+        """Largest motion (m) of any obstacle sphere's surface since the last evaluation (inf if the
+        cloud changed size)."""
+        X0, r0 = self._scene_points
+        if len(X0) != len(scene.points):
+            return 0.0 if len(X0) == 0 and len(scene.points) == 0 else np.inf
+        if len(X0) == 0:
+            return 0.0
+        return float(np.max(np.linalg.norm(scene.points - X0, axis=1) + np.abs(scene.radii - r0)))
+
+    def _require_tree(self) -> None:
+        if getattr(self, "nodes", None) is None:
+            raise RuntimeError(f"{self.getName()}: call solve() first (it builds the tree the online loop works on)")
+
+    def _recompute_costs(self) -> None:
+        """Costs from the root, level by level (nodes cut off from the root get inf)."""
+        n = len(self.nodes)
+        has = self.parent >= 0
+        elen = np.zeros(n)
+        elen[has] = np.linalg.norm(self.nodes[has] - self.nodes[self.parent[has]], axis=1)
+        cost = np.full(n, np.inf)
+        cost[self.root] = 0.0
+        frontier = np.array([self.root])
+        while len(frontier):
+            ch = np.flatnonzero(np.isin(self.parent, frontier))
+            cost[ch] = cost[self.parent[ch]] + elen[ch]
+            frontier = ch
+        self.cost = cost
+
+    def update_scene(self, scene) -> dict:
+        """Re-evaluate the tree under a changed ``scene``: all nodes in one batch, the edges the motion
+        can have invalidated in another; cut invalid edges; reconnect the detached subtrees to the
+        cheapest valid parents (batched, up to 3 rounds). The current plan is dropped (step() re-checks
+        its curve before searching anew). Returns counts: nodes that changed state, edges re-checked, cut,
+        reconnected."""
+        self._require_tree()
+        chk, ds = self.checker, self.checker.d_safe
+        shift = self._scene_shift(scene)
+        chk.set_scene(scene)
+        self._scene_points = self._scene_snapshot(scene)
+        was_free = self.d > ds
+        d, g = chk.distances_and_gradients(self.nodes)
+        self.d, self.grad = np.atleast_1d(d), np.atleast_2d(g)
+        free = self.d > ds
+        child = np.flatnonzero(self.parent >= 0)
+        ends = free[child] & free[self.parent[child]]
+        self.edge_d[child] -= self.lipschitz * shift  # still a lower bound after the motion
+        risky = child[ends & (self.edge_d[child] <= ds)]
+        if len(risky):
+            self.edge_d[risky] = self._edge_clearance(self.nodes[self.parent[risky]], self.nodes[risky])
+        cut = child[~ends | (self.edge_d[child] <= ds)]
+        self.parent[cut] = -1
+        self.edge_d[cut] = np.inf
+        self._recompute_costs()
+        flipped = np.flatnonzero(was_free != free)
+        # subtree roots to reconnect: the nodes whose edge was just cut, and the detached subtrees near
+        # nodes that became free again (they may be reachable through them now)
+        back = flipped[free[flipped]]
+        detached = np.flatnonzero((self.parent < 0) & free)
+        detached = detached[detached != self.root]
+        if len(back) and len(detached):
+            near = np.linalg.norm(self.nodes[detached][:, None] - self.nodes[back][None], axis=2).min(axis=1)
+            detached = detached[near <= self.rewire_radius]
+        else:
+            detached = detached[:0]
+        rec = self._reconnect(np.unique(np.r_[cut, back, detached]))
+        self._plan = None
+        self.curves = {k: c for k, c in self.curves.items() if np.isfinite(self.cost[k])}
+        info = dict(flipped=int(len(flipped)), rechecked=int(len(risky)), cut=int(len(cut)), reconnected=rec)
+        for k, v in info.items():
+            self.counters["update_" + k] = self.counters.get("update_" + k, 0) + v
+        return info
+
+    def _reconnect(self, roots: np.ndarray, rounds: int = 3) -> int:
+        """Attach the detached subtrees whose roots are ``roots`` (free nodes without a parent) to
+        connected, free parents (the first valid of the 8 cheapest within ``rewire_radius``); one
+        batched edge check per round. Subtrees that stay detached are retried when a later update
+        changes their state."""
+        ds, done = self.checker.d_safe, 0
+        roots = np.asarray(roots, dtype=np.int64)
+        for _ in range(rounds):
+            free = self.d > ds
+            orphans = roots[free[roots] & (self.parent[roots] < 0) & ~np.isfinite(self.cost[roots])]
+            conn = np.flatnonzero(free & np.isfinite(self.cost))
+            if len(orphans) == 0 or len(conn) == 0:
+                break
+            D = np.linalg.norm(self.nodes[orphans][:, None] - self.nodes[conn][None], axis=2)
+            score = np.where(D <= self.rewire_radius, self.cost[conn][None] + D, np.inf)
+            k = min(8, len(conn))
+            cand = np.argsort(score, axis=1)[:, :k]
+            ok = np.isfinite(np.take_along_axis(score, cand, axis=1))
+            oi, ci = np.nonzero(ok)
+            if len(oi) == 0:
+                break
+            par = conn[cand[oi, ci]]
+            e = self._edge_clearance(self.nodes[par], self.nodes[orphans[oi]])
+            good = e > ds
+            if not good.any():
+                break
+            # per orphan: the first valid candidate in cost order (rows of oi are grouped, ci ascending)
+            first = np.full(len(orphans), -1)
+            for r in np.flatnonzero(good)[::-1]:
+                first[oi[r]] = r
+            for o, r in zip(orphans[first >= 0], first[first >= 0]):
+                self.parent[o], self.edge_d[o] = par[r], e[r]
+            done += int((first >= 0).sum())
+            self._recompute_costs()
+        return done
+
+    # -------------------------------------------------------------- execution (Algorithm 3)
+    def _path_indices(self, i: int) -> list[int]:
+        out = []
+        while i >= 0:
+            out.append(int(i))
+            i = self.parent[i]
+        return out[::-1]
+
+    def _plan_path(self) -> np.ndarray:
+        node, curve = self._plan
+        return np.concatenate([self.nodes[self._path_indices(node)], curve])
+
+    def _find_plan(self, budget: float):
+        """A (node, DS curve) pair whose tree path and curve are valid: the stored curves first (one
+        batched check), then the DS from the connected nodes nearest the goal, then tree expansion for
+        ``budget`` seconds."""
+        t_end = time.perf_counter() + budget
+        ds = self.checker.d_safe
+        if not (self.d[self.root] > ds):
+            return None
+        keys = [k for k in self.curves if np.isfinite(self.cost[k]) and self.d[k] > ds]
+        total = {k: self.cost[k] + np.linalg.norm(np.diff(np.concatenate([self.nodes[k][None], self.curves[k]]), axis=0),
+                                                  axis=1).sum() for k in keys}
+        keys.sort(key=total.get)
+        for c0 in range(0, len(keys), 4):  # cheapest first, 4 curves per batched check
+            chunk = keys[c0 : c0 + 4]
+            A = np.concatenate([np.concatenate([self.nodes[k][None], self.curves[k][:-1]]) for k in chunk])
+            B = np.concatenate([self.curves[k] for k in chunk])
+            ok = np.split(self._edges_valid(A, B), np.cumsum([len(self.curves[k]) for k in chunk])[:-1])
+            for k, v in zip(chunk, ok):
+                if v.all():
+                    return k, self.curves[k]
+                del self.curves[k]
+        conn = np.flatnonzero((self.d > ds) & np.isfinite(self.cost))
+        near = conn[np.argsort(np.linalg.norm(self.nodes[conn] - self.q_goal, axis=1))[: self.replan_nodes]]
+        hit = self._ds_check(near, self.q_goal)
+        while hit is None and time.perf_counter() < t_end and len(self.nodes) < self.i_max:
+            hit = self._iterate(self._rng, self.q_goal, self.tol)
+        return hit
+
+    def _reroot(self, c: int) -> None:
+        """Make ``c`` (a child of the root) the root: the edge between them is reversed."""
+        old = self.root
+        self.parent[old], self.edge_d[old] = c, self.edge_d[c]
+        self.parent[c], self.edge_d[c] = -1, np.inf
+        self.root = c
+        self._recompute_costs()
+
+    def step(self, q_actual, scene=None, dt: float = 0.005) -> StepResult:
+        """One control step (Algorithm 3) from the robot's state ``q_actual`` ``(dim,)`` (rad).
+
+        ``scene`` (a :class:`Scene`, optional): the current obstacles; when it changed since the last
+        call, the tree is updated first (:meth:`update_scene`). ``dt`` (s): the control period (the
+        Allegro's 200 Hz: 0.005). The robot follows the modulated DS when the best DS node is the root,
+        else moves at up to ``ds_speed`` towards the next node of the tree path; when it is within
+        ``reroot_tol`` of that node, the node becomes the root.
+        """
+        t0 = time.perf_counter()
+        self._require_tree()
+        s, single = self.space.check(q_actual, "q_actual")
+        if not single:
+            raise ValueError(f"q_actual must be one state of shape ({self.space.dim},)")
+        s = s[0]
+        if scene is not None and (scene is not self.checker.scene or scene.version != self._scene_version):
+            self.update_scene(scene)
+        self._scene_version = self.checker.scene.version
+        replanned = self._plan is None
+        if replanned:
+            self._plan = self._find_plan(self.replan_time)
+        if self._plan is None:  # no feasible path: stay (Algorithm 3, last line)
+            return StepResult(False, s.copy(), np.zeros_like(s), None, time.perf_counter() - t0, replanned)
+        node, curve = self._plan
+        idx = self._path_indices(node)
+        if len(idx) == 1:  # the DS node is the root: follow the modulated DS from where the robot is
+            d, g = self.checker.distances_and_gradients(s[None])
+            f = nominal_velocity(s[None], self.q_goal, self.ds_gain, self.ds_speed)
+            v = modulate(f, self.alpha1 * np.atleast_2d(g), self.alpha1 * (np.atleast_1d(d) - self.checker.d_safe) + 1.0,
+                         self.rho)[0]
+            path = np.concatenate([s[None], curve])
+        else:
+            e = self.nodes[idx[1]] - s
+            dist = float(np.linalg.norm(e))
+            v = e / max(dist, 1e-12) * min(self.ds_speed, dist / dt)
+            path = np.concatenate([s[None], self.nodes[idx[1:]], curve])
+            if dist <= self.reroot_tol:
+                self._reroot(idx[1])
+        w = np.clip(s + v * dt, self.space.lower, self.space.upper)
+        if len(idx) == 1:  # the root moves with the robot; its edges are re-checked at the next update
+            self.nodes[self.root] = w
+            self.edge_d[self.parent == self.root] = -np.inf
+        return StepResult(True, w, v, path, time.perf_counter() - t0, replanned)
 
 
 class VariableStepRRTstar(DSRRTstar):
