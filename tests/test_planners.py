@@ -27,34 +27,42 @@ def simple_setup(hand, model, problem, resolution=0.03):
     return ss, si, space, chk
 
 
+OURS = ["DSRRTstar", "DynamicPRMstar", "VariableStepRRTstar", "PRRTstar", "ILQR"]
+ALL = OURS + ["RRTstar", "PRMstar", "RRTConnect"]
+SOLVERS = ("DSRRTstar", "DynamicPRMstar")  # must solve both reference problems
+
+
 def test_registry_and_namespace():
     names = planning.planner_names()
-    for n in ("DSRRTstar", "PRRTstar", "VariableStepRRTstar", "RRTstar", "PRMstar", "RRTConnect"):
-        assert n in names
-    assert og.DSRRTstar is planning.planners.DSRRTstar
+    assert set(ALL) <= set(names)
+    for n in OURS:
+        assert getattr(og, n) is getattr(planning.planners, n)
     with pytest.raises(ValueError, match="unknown planner"):
         planning.make_planner("NoSuchPlanner", None)
 
 
-@pytest.mark.parametrize("name", ["DSRRTstar", "VariableStepRRTstar", "PRRTstar"])
+@pytest.mark.parametrize("name", ALL)
 @pytest.mark.parametrize("problem_fn", [middle_finger_2d, open_hand_to_fist])
-def test_planners_solve_and_verify(hand, model, gt, name, problem_fn):
+def test_planners_through_simple_setup(hand, model, gt, name, problem_fn):
+    """Every planner runs on both problems; DSRRTstar and DynamicPRMstar solve them. Whatever is
+    reported as an exact solution verifies collision-free on the exact ground truth."""
     problem = problem_fn()
-    if name != "DSRRTstar" and problem.name == "open_hand_to_fist":
-        pytest.skip("the paper's baselines solve 2-17 % of the 16-D runs: not a unit test")
     ss, si, space, chk = simple_setup(hand, model, problem)
-    ss.setPlannerAllocator(planning.allocator(name, seed=0))
-    status = ss.solve(30.0)
-    assert ss.haveExactSolutionPath(), status
-    path = og.PathGeometric(ss.getSolutionPath())
-    check = verify_path(path, gt, problem.scene, resolution=0.01, space=space)
-    assert check.collision_free, check.min_distance
-    planner = ss.getPlanner()
-    assert planner.counters["nodes"] >= 1
-    # reusable after clear()
-    ss.clear()
-    ss.solve(30.0)
-    assert ss.haveExactSolutionPath()
+    params = {"seed": 0} if name in OURS else ({"range": 0.5} if name == "RRTConnect" else {})
+    ss.setPlannerAllocator(planning.allocator(name, **params))
+    status = ss.solve(30.0 if name in SOLVERS else 1.0)
+    assert status.getStatus() != ob.PlannerStatus.CRASH
+    if name in SOLVERS:
+        assert ss.haveExactSolutionPath(), status
+    if ss.haveExactSolutionPath():
+        path = og.PathGeometric(ss.getSolutionPath())
+        check = verify_path(path, gt, problem.scene, resolution=0.01, space=space)
+        assert check.collision_free, check.min_distance
+    if name in SOLVERS:  # reusable after clear()
+        assert ss.getPlanner().counters["nodes"] >= 1
+        ss.clear()
+        ss.solve(30.0)
+        assert ss.haveExactSolutionPath()
 
 
 def test_bad_parameters_and_crash(hand, model):
@@ -89,7 +97,7 @@ def test_project_to_boundary(hand, model, gt):
     np.testing.assert_array_equal(proj[[0, -1]], line[[0, -1]])
 
 
-@pytest.mark.parametrize("planner", ["DSRRTstar", "RRTConnect"])
+@pytest.mark.parametrize("planner", ["DSRRTstar", "DynamicPRMstar", "RRTConnect"])
 def test_plan_one_call(model, planner):
     from ompl_handnet import plan
 
@@ -101,6 +109,84 @@ def test_plan_one_call(model, planner):
     np.testing.assert_allclose(r.path[0], problem.start)
     np.testing.assert_allclose(r.path[-1], problem.goal, atol=1e-3)
     assert r.length > np.linalg.norm(problem.goal - problem.start) and r.planner == planner
+
+
+@pytest.mark.parametrize("planner", ALL)
+def test_plan_one_call_2d_every_planner(model, planner):
+    from ompl_handnet import plan
+
+    problem = middle_finger_2d()
+    r = plan(problem.start, problem.goal, problem.scene, planner=planner, joints=problem.joints,
+             time_limit=30.0 if planner in SOLVERS else 1.0, seed=0, model=model)
+    assert r.status != "Crash"
+    assert not r.solved or r.exact_valid  # an exact solution is a verified one
+    if planner in SOLVERS:
+        assert r.solved and r.exact_valid
+    np.testing.assert_allclose(r.path[0], problem.start)
+
+
+def _moved_onto_path(hand, model, planner_name):
+    """Plan the 2-D problem without the obstacle, then put the problem's sphere on the path."""
+    problem = middle_finger_2d()
+    empty = middle_finger_2d()
+    empty.scene = Scene()
+    ss, si, space, chk = simple_setup(hand, model, empty)
+    p = planning.make_planner(planner_name, si, seed=0)
+    ss.setPlanner(p)
+    ss.solve(10.0)
+    assert ss.haveExactSolutionPath()
+    path = np.array([space.read(s) for s in og.PathGeometric(ss.getSolutionPath()).getStates()])
+    new_chk = HandValidityChecker(si, model, problem.scene, problem.d_safe, space=space)
+    dense = np.concatenate([space.motion_states(a, b) for a, b in zip(path[:-1], path[1:])])
+    assert not new_chk.valid(dense).all(), "the moved obstacle must invalidate the current path"
+    return problem, space, p, path
+
+
+def test_dsrrtstar_dynamic_loop(hand, model, gt):
+    """An obstacle moved onto the current path invalidates it; the next step returns a valid detour."""
+    problem, space, p, _ = _moved_onto_path(hand, model, "DSRRTstar")
+    s0 = space.from_full(problem.start)
+    p.replan_time = 5.0  # this step may expand the tree (the default is the 20 ms of a control loop)
+    r = p.step(s0, problem.scene)
+    assert r.feasible and r.replanned
+    np.testing.assert_allclose(r.path[0], s0)
+    np.testing.assert_allclose(r.path[-1], space.from_full(problem.goal), atol=1e-3)
+    assert verify_path(space.to_full(r.path), gt, problem.scene, resolution=0.01).collision_free
+    assert np.linalg.norm(r.waypoint - s0) <= p.ds_speed * 0.005 + 1e-9
+    # the robot follows it to the goal, the obstacle oscillating (the authors' x += 0.018 sin(k/20))
+    q, X0 = s0.copy(), problem.scene.points.copy()
+    for k in range(600):
+        X = X0.copy()
+        X[:, 0] += 0.018 * np.sin(k / 20)
+        problem.scene.set_points(X, t=k * 0.005)
+        r = p.step(q, problem.scene)
+        q = r.waypoint
+        if np.linalg.norm(q - space.from_full(problem.goal)) < 0.02:
+            break
+    assert np.linalg.norm(q - space.from_full(problem.goal)) < 0.02, q
+
+
+def test_dynamic_prm_update_and_query(hand, model, gt):
+    problem, space, p, old = _moved_onto_path(hand, model, "DynamicPRMstar")
+    info = p.update(problem.scene)
+    assert info["unchecked"] > 0 or info["moved"] > 0
+    s0, g0 = space.from_full(problem.start), space.from_full(problem.goal)
+    path = p.query(s0, g0)
+    assert path is not None
+    np.testing.assert_allclose(path[[0, -1]], np.stack([s0, g0]))
+    assert verify_path(space.to_full(path), gt, problem.scene, resolution=0.01).collision_free
+    with pytest.raises(ValueError):
+        p.query(np.array([0.0, np.nan]), g0)
+
+
+def test_ilqr_reports_without_crashing(hand, model):
+    """iLQR (the paper's baseline, 0 % success there) returns a trajectory, exact only when valid."""
+    problem = middle_finger_2d()
+    ss, si, space, chk = simple_setup(hand, model, problem)
+    ss.setPlanner(og.ILQR(si, max_iterations=20))
+    status = ss.solve(5.0)
+    assert status.getStatus() in (ob.PlannerStatus.EXACT_SOLUTION, ob.PlannerStatus.APPROXIMATE_SOLUTION)
+    assert ss.getSolutionPath().getStateCount() >= ss.getPlanner().horizon
 
 
 def test_plan_command_line(tmp_path):

@@ -17,14 +17,18 @@ __all__ = ["node_update", "project_to_boundary"]
 
 
 def node_update(S: np.ndarray, d: np.ndarray, g: np.ndarray, target: float, beta1: float = 0.5,
-                dx_term: np.ndarray | None = None) -> np.ndarray:
+                dx_term: np.ndarray | None = None, max_step: float | None = None) -> np.ndarray:
     """One batched update of states ``S`` ``(B, dim)`` given their distances ``d`` ``(B,)`` and
-    gradients ``g`` ``(B, dim)``; ``dx_term`` ``(B,)`` is ∂d/∂x·δx for moving obstacles."""
+    gradients ``g`` ``(B, dim)``; ``dx_term`` ``(B,)`` is ∂d/∂x·δx for moving obstacles.
+    ``max_step`` (rad) caps each state's move: where the distance is nearly flat (tiny gradient) the
+    Newton step would throw the state across the space."""
     if not 0 < beta1 <= 1:
         raise ValueError("beta1 must be in (0, 1]")
     err = d - target - (0.0 if dx_term is None else dx_term)
     gg = np.einsum("bi,bi->b", g, g)
     step = np.where(gg > 1e-16, beta1 * err / np.maximum(gg, 1e-16), 0.0)
+    if max_step is not None:
+        step = np.clip(step, -max_step / np.sqrt(np.maximum(gg, 1e-32)), max_step / np.sqrt(np.maximum(gg, 1e-32)))
     return S - step[:, None] * g
 
 

@@ -149,6 +149,17 @@ class HandValidityChecker(_Checker):
     def _gradient(self, Q: np.ndarray) -> np.ndarray:
         return self._distance_gradient(Q)[1]
 
+    def distances_and_point_gradients(self, S) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """d_min ``(B,)`` (m), ∂d_min/∂s ``(B, dim)`` (m/rad) and ∂d_min/∂x ``(B, N, 3)`` (m/m, zero
+        except at the nearest point) for reduced states ``S`` ``(B, dim)``: what moving-obstacle
+        terms need (one model call)."""
+        s, _ = self.space.check(S)
+        self.state_checks += len(s)
+        X, r = self._pts()
+        d, g, gx = self.model.min_distance(self.space.to_full(s), X, grad=True, radii=r, precision=self.precision)
+        gx = np.zeros((len(s), 0, 3)) if gx is None else np.asarray(gx).reshape(len(s), -1, 3)
+        return np.atleast_1d(d), np.atleast_2d(g)[:, self.space.joints], gx
+
 
 class ExactValidityChecker(_Checker):
     """Validity from the exact :class:`GroundTruth` (same interface as :class:`HandValidityChecker`).

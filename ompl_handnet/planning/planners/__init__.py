@@ -12,13 +12,15 @@ from typing import Callable
 from ompl import geometric as og
 
 from .base import HandPlanner
-from .dsrrtstar import DSRRTstar, PRRTstar, VariableStepRRTstar
+from .dsrrtstar import DSRRTstar, PRRTstar, StepResult, VariableStepRRTstar
+from .dynprm import DynamicPRMstar
+from .ilqr import ILQR
 
-__all__ = ["HandPlanner", "DSRRTstar", "PRRTstar", "VariableStepRRTstar", "PLANNERS", "planner_names", "make_planner", "allocator"]
+__all__ = ["HandPlanner", "DSRRTstar", "DynamicPRMstar", "ILQR", "PRRTstar", "VariableStepRRTstar", "StepResult", "PLANNERS", "planner_names", "make_planner", "allocator"]
 
 #: our planners (Python classes)
-PYTHON_PLANNERS: dict[str, type] = {"DSRRTstar": DSRRTstar, "PRRTstar": PRRTstar,
-                                    "VariableStepRRTstar": VariableStepRRTstar}
+PYTHON_PLANNERS: dict[str, type] = {"DSRRTstar": DSRRTstar, "DynamicPRMstar": DynamicPRMstar, "PRRTstar": PRRTstar,
+                                    "VariableStepRRTstar": VariableStepRRTstar, "ILQR": ILQR}
 #: OMPL's, by name
 OMPL_PLANNERS = ("RRTstar", "PRMstar", "RRTConnect")
 PLANNERS = (*PYTHON_PLANNERS, *OMPL_PLANNERS)

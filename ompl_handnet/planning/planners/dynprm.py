@@ -1,0 +1,249 @@
+"""Dynamic PRM* (the paper's dynamic PRM*): a batched PRM* whose nodes follow the collision boundary.
+
+Roadmap: ``n_samples`` uniform samples per round, each connected to its ``k = ceil(k_scale e (1 + 1/d)
+log n)`` nearest neighbours (PRM*'s k; torch ``cdist``/``topk``). Edges are checked lazily, like OMPL's
+LazyPRM*: the shortest path over the edges not known to be invalid is found (Dijkstra,
+``scipy.sparse.csgraph``), its unchecked edges are checked in one batched query, and the search repeats
+until a path is entirely valid or none is left. Nodes within ``update_band`` of the boundary are moved by the paper's Eq. (PRM_node_update),
+
+    q <- q - beta1 (d(q) - beta2 d_safe + ∂d/∂x · δx) ∇d / ‖∇d‖²
+
+for ``update_iterations`` batched steps: nodes in collision are pushed out to ``beta2 d_safe``, nodes
+close to it are pulled in (shorter paths hug the obstacles). ``δx`` is the obstacles' predicted
+motion over ``lookahead`` seconds (the scene's velocity estimate; the paper's ``−∂d/∂x δx`` is the
+same term with δx the hand's motion relative to the obstacles). Start and goal are joined to their k
+nearest free nodes (lazily as well).
+
+Online: :meth:`DynamicPRMstar.update` re-evaluates every node in one batch, moves the affected ones,
+marks as unchecked only the edges that the obstacles' motion can have invalidated (each checked edge
+keeps a lower bound of its clearance, lowered by ``lipschitz`` x the largest obstacle displacement;
+see :mod:`~ompl_handnet.planning.planners.dsrrtstar`) and the edges of moved nodes, and rebuilds the
+k-NN graph; :meth:`DynamicPRMstar.query` returns the shortest valid path.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from ..sliding import node_update
+from .base import HandPlanner
+
+__all__ = ["DynamicPRMstar"]
+
+_KEY = np.int64(1 << 31)  # edge (i, j), i < j  ->  i * _KEY + j
+
+
+class DynamicPRMstar(HandPlanner):
+    """Dynamic PRM*.
+
+    Parameters (keyword arguments)
+    ----------
+    n_samples : 200 samples per round (the paper's roadmap size); rounds repeat until a path is
+        found, the time is up or ``max_samples`` nodes exist
+    max_samples : 4000
+    beta1 : 0.5, node-update step (0 < beta1 < 1)
+    beta2 : 2.0, nodes settle at ``beta2 * d_safe`` (> 1)
+    update_iterations : 5 batched node updates per round or scene change
+    update_band : 0.015 m, nodes closer than this to collision are updated (the learned distances
+        saturate at 16 mm: a wider band would drag every node along a flat function)
+    max_step : 0.1 rad, largest move of a node per update step
+    node_tol : 0.001 m, a node is left alone when within this of its target distance
+    k_scale : 1.0, multiplies PRM*'s k
+    lookahead : 0.02 s, obstacle motion anticipated by the node update
+    lipschitz : 1.5, edge-clearance bound per metre of obstacle motion
+    seed : RNG seed (None: random)
+    """
+
+    defaults = dict(n_samples=200, max_samples=4000, beta1=0.5, beta2=2.0, update_iterations=5, update_band=0.015, max_step=0.1,
+                    node_tol=0.001, k_scale=1.0, lookahead=0.02, lipschitz=1.5, seed=None)
+
+    def clear(self):
+        super().clear()
+        self.nodes = None
+
+    # -------------------------------------------------------------- roadmap
+    def _reset(self) -> None:
+        dim = self.space.dim
+        self.nodes = np.zeros((0, dim))
+        self.d = np.zeros(0)
+        self.edge_keys = np.zeros(0, dtype=np.int64)  # sorted
+        self.edge_d = np.zeros(0)  # clearance lower bound per edge (m)
+        self._rng = np.random.default_rng(self.seed)
+        self._scene_points = (self.checker.scene.points.copy(), self.checker.scene.radii.copy())
+
+    def _k(self, n: int) -> int:
+        return max(1, int(np.ceil(self.k_scale * np.e * (1.0 + 1.0 / self.space.dim) * np.log(max(n, 2)))))
+
+    def _knn(self, P: np.ndarray, Q: np.ndarray, k: int, exclude_self: bool) -> np.ndarray:
+        """Indices ``(len(P), k)`` of each row of P's k nearest rows of Q (torch cdist/topk, in chunks)."""
+        k = min(k, len(Q) - int(exclude_self))
+        if k <= 0:
+            return np.zeros((len(P), 0), dtype=np.int64)
+        Qt = torch.from_numpy(Q).float()
+        out = []
+        for c in range(0, len(P), 1024):
+            D = torch.cdist(torch.from_numpy(P[c : c + 1024]).float(), Qt)
+            if exclude_self:
+                D[torch.arange(len(D)), torch.arange(c, c + len(D))] = float("inf")
+            out.append(torch.topk(D, k, dim=1, largest=False).indices.numpy())
+        return np.concatenate(out).astype(np.int64)
+
+    def _settle(self, idx: np.ndarray) -> np.ndarray:
+        """The node update on nodes ``idx`` (batched, ``update_iterations`` steps); returns the nodes moved."""
+        target = self.beta2 * self.checker.d_safe
+        sc = self.checker.scene
+        moving = not sc.empty and np.abs(sc.velocity).max(initial=0.0) > 0
+        has_px = moving and hasattr(self.checker, "distances_and_point_gradients")
+        moved = np.zeros(len(self.nodes), dtype=bool)
+        for _ in range(self.update_iterations):
+            if len(idx) == 0:
+                break
+            if has_px:
+                d, g, gx = self.checker.distances_and_point_gradients(self.nodes[idx])
+                dx = np.einsum("bnk,nk->b", gx, sc.displacement(self.lookahead))
+            else:
+                d, g = self.checker.distances_and_gradients(self.nodes[idx])
+                dx = np.zeros(len(idx))
+            d, g = np.atleast_1d(d), np.atleast_2d(g)
+            self.d[idx] = d
+            act = (d < self.update_band) & (np.abs(d + dx - target) > self.node_tol)
+            idx, d, g, dx = idx[act], d[act], g[act], dx[act]
+            if len(idx) == 0:
+                break
+            # predicted distance d + ∂d/∂x δx is driven to the target
+            self.nodes[idx] = np.clip(node_update(self.nodes[idx], d, g, target, self.beta1, dx_term=-dx, max_step=self.max_step),
+                                      self.space.lower, self.space.upper)
+            moved[idx] = True
+        m = np.flatnonzero(moved)
+        if len(m):
+            self.d[m] = np.atleast_1d(self.checker.distances(self.nodes[m]))
+        return m
+
+    def _add_samples(self, n: int) -> None:
+        S = self._rng.uniform(self.space.lower, self.space.upper, size=(n, self.space.dim))
+        first = len(self.nodes)
+        self.nodes = np.vstack([self.nodes, S])
+        self.d = np.r_[self.d, np.full(n, np.inf)]
+        d = np.atleast_1d(self.checker.distances(S))
+        self.d[first:] = d
+        self._settle(first + np.flatnonzero(d < self.update_band))
+
+    def _drop_edges_of(self, nodes: np.ndarray) -> None:
+        if len(nodes) == 0 or len(self.edge_keys) == 0:
+            return
+        i, j = self.edge_keys // _KEY, self.edge_keys % _KEY
+        keep = ~(np.isin(i, nodes) | np.isin(j, nodes))
+        self.edge_keys, self.edge_d = self.edge_keys[keep], self.edge_d[keep]
+
+    def _connect(self) -> None:
+        """Rebuild the k-NN graph. Edges already in the roadmap keep their clearance bound; new ones are
+        unchecked (NaN)."""
+        n = len(self.nodes)
+        nbr = self._knn(self.nodes, self.nodes, self._k(n), exclude_self=True)
+        i = np.repeat(np.arange(n), nbr.shape[1])
+        j = nbr.ravel()
+        keys = np.unique(np.minimum(i, j) * _KEY + np.maximum(i, j))
+        ed = np.full(len(keys), np.nan)
+        if len(self.edge_keys):
+            pos = np.minimum(np.searchsorted(self.edge_keys, keys), len(self.edge_keys) - 1)
+            known = self.edge_keys[pos] == keys
+            ed[known] = self.edge_d[pos[known]]
+        self.edge_keys, self.edge_d = keys, ed
+        self.counters["edges"] = int(len(keys))
+
+    # -------------------------------------------------------------- queries
+    def query(self, start, goal, max_rounds: int = 200) -> np.ndarray | None:
+        """The shortest valid roadmap path ``(K, dim)`` from ``start`` to ``goal`` (reduced states, rad),
+        or None. Start and goal are joined to their k nearest free nodes and to each other; edges are
+        checked lazily (only those on candidate shortest paths, one batched query per round)."""
+        if self.nodes is None:
+            raise RuntimeError(f"{self.getName()}: call solve() first (it builds the roadmap)")
+        s = self.space.check(start, "start")[0][0]
+        g = self.space.check(goal, "goal")[0][0]
+        ds = self.checker.d_safe
+        if not self.checker.valid(np.stack([s, g])).all():
+            return None
+        n = len(self.nodes)
+        P = np.vstack([self.nodes, s, g])
+        free = np.r_[self.d > ds, True, True]
+        fi = np.flatnonzero(free[:n])
+        k = self._k(n)
+        att = self._knn(np.stack([s, g]), self.nodes[fi], k, exclude_self=False) if len(fi) else np.zeros((2, 0), int)
+        tmp_a = np.r_[fi[att[0]], fi[att[1]], n]
+        tmp_b = np.r_[np.full(att.shape[1], n), np.full(att.shape[1], n + 1), n + 1]
+        a = np.r_[self.edge_keys // _KEY, tmp_a]
+        b = np.r_[self.edge_keys % _KEY, tmp_b]
+        ed = np.r_[self.edge_d, np.full(len(tmp_a), np.nan)]
+        w = np.maximum(np.linalg.norm(P[a] - P[b], axis=1), 1e-12)
+        key = np.minimum(a, b) * _KEY + np.maximum(a, b)
+        ne = len(self.edge_keys)
+        path = None
+        for _ in range(max_rounds):
+            use = free[a] & free[b] & ((ed > ds) | np.isnan(ed))
+            G = csr_matrix((w[use], (a[use], b[use])), shape=(n + 2, n + 2))
+            dist, pred = dijkstra(G, directed=False, indices=n, return_predecessors=True)
+            if not np.isfinite(dist[n + 1]):
+                break
+            chain, v = [n + 1], n + 1
+            while v != n:
+                v = pred[v]
+                chain.append(v)
+            chain = np.array(chain[::-1])
+            # the path's edges: its (min, max) pairs looked up among the usable edges' keys
+            ua = np.flatnonzero(use)
+            order = np.argsort(key[ua])
+            pk = np.minimum(chain[:-1], chain[1:]) * _KEY + np.maximum(chain[:-1], chain[1:])
+            on = ua[order[np.searchsorted(key[ua][order], pk)]]
+            todo = on[np.isnan(ed[on])]
+            if len(todo) == 0:
+                path = P[chain]
+                break
+            ed[todo] = self._edge_clearance(P[a[todo]], P[b[todo]])
+            self.counters["edges_checked"] = self.counters.get("edges_checked", 0) + len(todo)
+        self.edge_d = ed[:ne]  # keep what was learned about roadmap edges
+        return path
+
+    def update(self, scene) -> dict:
+        """Re-evaluate the roadmap under a changed ``scene`` (incremental; see the module docstring).
+        Returns counts: nodes moved, edges marked unchecked."""
+        if self.nodes is None:
+            raise RuntimeError(f"{self.getName()}: call solve() first (it builds the roadmap)")
+        t0 = time.perf_counter()
+        X0, r0 = self._scene_points
+        if len(X0) == len(scene.points):
+            shift = float(np.max(np.linalg.norm(scene.points - X0, axis=1) + np.abs(scene.radii - r0), initial=0.0))
+        else:
+            shift = np.inf
+        self.checker.set_scene(scene)
+        self._scene_points = (scene.points.copy(), scene.radii.copy())
+        self.d = np.atleast_1d(self.checker.distances(self.nodes))
+        moved = self._settle(np.flatnonzero(self.d < self.update_band))
+        self._drop_edges_of(moved)
+        self.edge_d = self.edge_d - self.lipschitz * shift  # still lower bounds after the motion
+        ds = self.checker.d_safe
+        free = self.d > ds
+        a, b = self.edge_keys // _KEY, self.edge_keys % _KEY
+        risky = (self.edge_d <= ds) & free[a] & free[b]
+        self.edge_d[risky] = np.nan  # unchecked again: query() checks those it needs
+        self._connect()
+        info = dict(moved=int(len(moved)), unchecked=int(risky.sum()), time_s=time.perf_counter() - t0)
+        self.counters["updates"] = self.counters.get("updates", 0) + 1
+        return info
+
+    # -------------------------------------------------------------- static solve
+    def _solve(self, q_start, q_goal, tol, ptc):
+        self._reset()
+        self.q_start, self.q_goal = q_start.copy(), q_goal.copy()
+        while not ptc() and len(self.nodes) < self.max_samples:
+            self._add_samples(min(self.n_samples, self.max_samples - len(self.nodes)))
+            self._connect()
+            self.counters["nodes"] = len(self.nodes)
+            self.counters["rounds"] = self.counters.get("rounds", 0) + 1
+            path = self.query(q_start, q_goal)
+            if path is not None:
+                return path, True
+        return None, False

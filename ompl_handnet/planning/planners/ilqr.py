@@ -1,0 +1,132 @@
+"""Iterative LQR on the joint-space reaching problem (the paper's iLQR baseline), written with CasADi.
+
+Dynamics ``q_{t+1} = q_t + u_t dt`` (joint velocities, ``T`` steps); cost
+
+    sum_t  w_u ‖u_t‖² + w_q ‖q_t − q_g‖² + w_b max(0, m − (d(q_t) − d_safe))²   +   w_T ‖q_T − q_g‖²,
+
+the learned distance ``d`` entering as a one-sided quadratic barrier with margin ``m``. CasADi gives the
+dynamics' and the quadratic terms' derivatives (symbolic, evaluated for all time steps at once with
+``Function.map``); the barrier's gradient comes from the model (one batched query of the whole
+trajectory per iteration) with a Gauss-Newton Hessian. Backward pass with Levenberg-Marquardt
+regularisation, forward pass with a line search. The trajectory is a solution when it ends within
+``goal_tolerance`` of the goal (then joined to it) and every edge is valid; otherwise it is reported
+as an approximate solution.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .base import HandPlanner
+
+__all__ = ["ILQR"]
+
+
+class ILQR(HandPlanner):
+    """iLQR baseline.
+
+    Parameters (keyword arguments)
+    ----------
+    horizon : 60 steps
+    step_time : 0.05 s (dt)
+    max_iterations : 100
+    w_u, w_q, w_terminal, w_barrier : 1e-2, 1e-3, 100, 1e5 (cost weights)
+    margin : 0.01 m, the barrier is active below d_safe + margin
+    goal_tolerance : 0.05 rad
+    seed : unused (deterministic); accepted for a uniform planner interface
+    """
+
+    defaults = dict(horizon=60, step_time=0.05, max_iterations=100, w_u=1e-2, w_q=1e-3, w_terminal=100.0,
+                    w_barrier=1e5, margin=0.01, goal_tolerance=0.05, seed=None)
+
+    def _functions(self, dim: int):
+        q, u, qg = ca.SX.sym("q", dim), ca.SX.sym("u", dim), ca.SX.sym("qg", dim)
+        l = self.w_u * ca.dot(u, u) + self.w_q * ca.dot(q - qg, q - qg)
+        lT = self.w_terminal * ca.dot(q - qg, q - qg)
+        f = q + self.step_time * u
+        lq, lu = ca.gradient(l, q), ca.gradient(l, u)
+        run = ca.Function("run", [q, u, qg], [l, lq, lu, ca.hessian(l, q)[0], ca.hessian(l, u)[0],
+                                               ca.jacobian(lu, q), ca.jacobian(f, q), ca.jacobian(f, u)])
+        term = ca.Function("term", [q, qg], [lT, ca.gradient(lT, q), ca.hessian(lT, q)[0]])
+        return run.map(self.horizon), term
+
+    def _barrier(self, Q: np.ndarray):
+        """Cost, gradient (T+1, dim) and Gauss-Newton Hessian (T+1, dim, dim) of the barrier."""
+        d, g = self.checker.distances_and_gradients(Q)
+        d, g = np.atleast_1d(d), np.atleast_2d(g)
+        v = np.maximum(0.0, self.margin - (d - self.checker.d_safe))
+        c = self.w_barrier * v**2
+        grad = (-2.0 * self.w_barrier * v)[:, None] * g
+        hess = (2.0 * self.w_barrier * (v > 0))[:, None, None] * g[:, :, None] * g[:, None, :]
+        return c, grad, hess
+
+    def _cost(self, Q, U, qg):
+        return (self.w_u * (U**2).sum() + self.w_q * ((Q[:-1] - qg) ** 2).sum() + self.w_terminal * ((Q[-1] - qg) ** 2).sum()
+                + self._barrier(Q)[0].sum())
+
+    def _solve(self, q_start, q_goal, tol, ptc):
+        dim, T, dt = self.space.dim, self.horizon, self.step_time
+        run, term = self._functions(dim)
+        lo, hi = self.space.lower, self.space.upper
+        U = np.tile((q_goal - q_start) / (T * dt), (T, 1))  # straight line at constant speed
+        Q = q_start + np.r_[np.zeros((1, dim)), np.cumsum(U * dt, axis=0)]
+        J = self._cost(Q, U, q_goal)
+        mu = 1e-3
+        for it in range(self.max_iterations):
+            if ptc():
+                break
+            _, lq, lu, lqq, luu, luq, fq, fu = (np.asarray(a) for a in run(Q[:-1].T, U.T, np.tile(q_goal, (T, 1)).T))
+            # mapped outputs are concatenated along columns: reshape to per-step arrays
+            lq, lu = lq.T, lu.T
+            lqq, luu, luq = (np.stack(np.split(m, T, axis=1)) for m in (lqq, luu, luq))
+            fq, fu = (np.stack(np.split(m, T, axis=1)) for m in (fq, fu))
+            _, bg, bh = self._barrier(Q)
+            _, vq, vqq = term(Q[-1], q_goal)
+            Vq, Vqq = np.asarray(vq).ravel() + bg[-1], np.asarray(vqq) + bh[-1]
+            k, K = np.zeros((T, dim)), np.zeros((T, dim, dim))
+            ok = True
+            for t in range(T - 1, -1, -1):  # Riccati recursion: sequential by nature
+                Qx = lq[t] + bg[t] + fq[t].T @ Vq
+                Qu = lu[t] + fu[t].T @ Vq
+                Qxx = lqq[t] + bh[t] + fq[t].T @ Vqq @ fq[t]
+                Quu = luu[t] + fu[t].T @ (Vqq + mu * np.eye(dim)) @ fu[t]
+                Qux = luq[t] + fu[t].T @ (Vqq + mu * np.eye(dim)) @ fq[t]
+                try:
+                    L = np.linalg.cholesky(Quu)
+                except np.linalg.LinAlgError:
+                    ok = False
+                    break
+                k[t] = -np.linalg.solve(L.T, np.linalg.solve(L, Qu))
+                K[t] = -np.linalg.solve(L.T, np.linalg.solve(L, Qux))
+                Vq = Qx + K[t].T @ Quu @ k[t] + K[t].T @ Qu + Qux.T @ k[t]
+                Vqq = Qxx + K[t].T @ Quu @ K[t] + K[t].T @ Qux + Qux.T @ K[t]
+                Vqq = 0.5 * (Vqq + Vqq.T)
+            if not ok:
+                mu *= 10
+                continue
+            improved = False
+            for alpha in (1.0, 0.5, 0.25, 0.1, 0.03):
+                Qn, Un = np.empty_like(Q), np.empty_like(U)
+                Qn[0] = q_start
+                for t in range(T):
+                    Un[t] = U[t] + alpha * k[t] + K[t] @ (Qn[t] - Q[t])
+                    Qn[t + 1] = np.clip(Qn[t] + dt * Un[t], lo, hi)
+                Jn = self._cost(Qn, Un, q_goal)
+                if Jn < J:
+                    improved = True
+                    break
+            self.counters["iterations"] = it + 1
+            if not improved:
+                mu *= 10
+                if mu > 1e8:
+                    break
+                continue
+            converged = J - Jn < 1e-6 * max(J, 1.0)
+            Q, U, J, mu = Qn, Un, Jn, max(mu / 3, 1e-6)
+            if converged:
+                break
+        self.counters["nodes"] = len(Q)
+        self.counters["cost"] = float(J)
+        if np.linalg.norm(Q[-1] - q_goal) <= self.goal_tolerance:
+            return np.r_[Q, q_goal[None]], True
+        return Q, False
