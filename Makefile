@@ -22,7 +22,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 demo: $(STAMP)
-	$(VENV)/bin/ompl-handnet info
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(VENV)/bin/ompl-handnet demo
 
 bench: $(STAMP)
 	$(PY) benchmarks/groundtruth_speed.py

@@ -274,6 +274,14 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return 0 if r.exact_valid else 1
 
 
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .sim.demo import run_demo
+
+    s = run_demo(args.out, seed=args.seed, time_limit=args.time_limit)
+    ok = s["exact_valid"] and s["simulation"]["steps_with_object_contact"] == 0 and s["simulation"]["steps_with_self_contact"] == 0
+    return 0 if ok else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ompl-handnet", description="Collision-free finger motion planning for multi-fingered hands.")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -351,6 +359,16 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--hand", default="allegro_left")
     pl.add_argument("--out", help="write the path as CSV")
     pl.set_defaults(func=_cmd_plan)
+
+    de = sub.add_parser("demo", help="plan open hand -> fist with DSRRTstar, verify, execute in MuJoCo, write demo.png/gif",
+                        description="The main job on the shipped model: plan the 16-D open hand -> fist problem "
+                                    "(four obstacles, self-collision) with DSRRTstar, verify the path on the exact "
+                                    "geometry, execute it in MuJoCo at 200 Hz and write demo.png, demo.gif and "
+                                    "demo.json. Exit status 0 when the path verifies and the simulation has no contact.")
+    de.add_argument("--out", default="demo_out", help="output folder (default: ./demo_out)")
+    de.add_argument("--seed", type=int, default=1)
+    de.add_argument("--time-limit", type=float, default=30.0)
+    de.set_defaults(func=_cmd_demo)
     return p
 
 

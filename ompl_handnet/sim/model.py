@@ -16,11 +16,13 @@ import numpy as np
 from ..geometry import HandGeometry
 from ..hand import Hand
 
-__all__ = ["build_mjcf", "load_model", "joint_qpos_index", "PROBE_BODY"]
+__all__ = ["build_mjcf", "load_model", "joint_qpos_index", "PROBE_BODY", "OBSTACLE_PREFIX"]
 
 #: mocap body carrying a tiny sphere, used to measure point distances with mj_geomDistance
 PROBE_BODY = "probe"
 PROBE_RADIUS = 1e-4  # m; added back to every probe distance
+#: obstacle spheres are mocap bodies and geoms named obstacle_<i>
+OBSTACLE_PREFIX = "obstacle_"
 
 _GROUP_RGBA = {
     "palm": "0.55 0.55 0.6 1",
@@ -50,6 +52,7 @@ def build_mjcf(
     kp: float = 20.0,
     damping: float = 0.5,
     timestep: float = 0.001,
+    obstacles=None,
 ) -> str:
     """MJCF text of the hand: URDF kinematics, hull geoms, position actuators, a point probe.
 
@@ -58,6 +61,9 @@ def build_mjcf(
     kp : position gain of each joint actuator (N m / rad).
     damping : joint damping (N m s / rad).
     timestep : simulation step (s).
+    obstacles : a :class:`~ompl_handnet.planning.scene.Scene` (optional): each sphere becomes a mocap
+        body ``obstacle_<i>`` (moved with ``data.mocap_pos``) carrying a colliding sphere geom of the
+        same radius (points of radius 0 get 1 mm, to be visible and to register contacts).
     """
     import mujoco
 
@@ -122,6 +128,11 @@ def build_mjcf(
     ET.SubElement(probe, "geom", name=PROBE_BODY, type="sphere", size=repr(PROBE_RADIUS),
                   contype="0", conaffinity="0", rgba="1 0 0 1", group="3")
     ET.SubElement(world, "light", pos="0.3 0 0.5", dir="-0.5 0 -1", directional="true")
+    if obstacles is not None:
+        for i, (c, r) in enumerate(zip(obstacles.points, obstacles.radii)):
+            b = ET.SubElement(world, "body", name=f"{OBSTACLE_PREFIX}{i}", mocap="true", pos=" ".join(f"{v:.9g}" for v in c))
+            ET.SubElement(b, "geom", name=f"{OBSTACLE_PREFIX}{i}", type="sphere", size=repr(max(float(r), 1e-3)),
+                          rgba="0.85 0.2 0.2 1", group="1")
     return ET.tostring(root, encoding="unicode")
 
 
