@@ -282,6 +282,27 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
+def _cmd_benchmark(args: argparse.Namespace) -> int:
+    from .benchmark import load_config, run_benchmark
+
+    cfg = load_config(args.config)  # errors name the line before anything runs
+    r = run_benchmark(cfg, runs=args.runs, time_limit=args.time_limit, out=args.out, steps=args.steps, quiet=args.quiet)
+    for k, v in r["summary"].items():
+        print(f"{k}: verified success {v['success']:.2f} over {v['runs']} runs")
+    print(f"database {r['db']} (logs: {', '.join(str(p) for p in r['logs'])}); {r['wall_s']:.0f} s")
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .benchmark import plot_database
+
+    files = plot_database(args.db, args.out or Path(args.db).parent)
+    print("\n".join(str(f) for f in files))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ompl-handnet", description="Collision-free finger motion planning for multi-fingered hands.")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -369,6 +390,24 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument("--seed", type=int, default=1)
     de.add_argument("--time-limit", type=float, default=30.0)
     de.set_defaults(func=_cmd_demo)
+
+    be = sub.add_parser("benchmark", help="run an OMPL-style benchmark config into OMPL's log and SQLite database",
+                        description="Run every planner of a benchmark config (benchmarks/configs/*.cfg) through "
+                                    "ompl.tools.Benchmark, verify every solution on the exact geometry, write OMPL's "
+                                    ".log and convert it with ompl_benchmark_statistics into a database (Planner "
+                                    "Arena reads it). Dynamic scenes add the replanning table.")
+    be.add_argument("config", help="benchmark config (.cfg)")
+    be.add_argument("--runs", type=int, help="override run_count")
+    be.add_argument("--time-limit", type=float, help="override time_limit (s)")
+    be.add_argument("--steps", type=int, help="override dynamic_steps")
+    be.add_argument("--out", help="output folder (default: benchmarks/results)")
+    be.add_argument("--quiet", action="store_true")
+    be.set_defaults(func=_cmd_benchmark)
+
+    pt = sub.add_parser("plot", help="figures (PNG/PDF) and the paper-style Markdown table of a benchmark database")
+    pt.add_argument("db", help="benchmark database (.db)")
+    pt.add_argument("--out", help="output folder (default: the database's folder)")
+    pt.set_defaults(func=_cmd_plot)
     return p
 
 

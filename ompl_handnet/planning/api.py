@@ -49,7 +49,7 @@ def _seed_ompl(seed: int, ou) -> None:
     import logging
 
     if not _OMPL_SEEDED:
-        ou.RNG.setSeed(seed)
+        ou.RNG.setSeed(seed + 1)  # OMPL ignores a seed of 0
         _OMPL_SEEDED.append(seed)
     elif _OMPL_SEEDED[0] != seed and len(_OMPL_SEEDED) == 1:  # say it once per process
         _OMPL_SEEDED.append(seed)

@@ -1,0 +1,179 @@
+"""Figures and tables from a benchmark database (OMPL's SQLite schema plus our columns).
+
+A run counts as a success only when the planner reported an exact solution *and* the path verified
+collision-free on the exact ground truth (``verified_success``). Time and length are medians over the
+successful runs, like the paper's tables, which are printed beside ours where the scene has them.
+"""
+from __future__ import annotations
+
+import sqlite3
+from pathlib import Path
+
+import numpy as np
+
+from .config import slug
+
+__all__ = ["PAPER", "load_runs", "plot_database"]
+
+#: the paper's Table VI (2-D) and Table VII (16-D): planner -> (success, time s, length rad)
+PAPER = {
+    "2d_static": {"RRTstar": (1.0, 1.56, 3.73), "PRRTstar": (1.0, 1.88, 3.70), "VariableStepRRTstar": (1.0, 1.06, 3.82),
+                  "DSRRTstar": (1.0, 0.99, 4.06), "PRMstar": (0.55, 0.10, 3.66), "DynamicPRMstar": (0.7, 0.17, 3.65),
+                  "ILQR": (0.0, None, None)},
+    "16d_static": {"RRTstar": (0.02, None, None), "PRRTstar": (0.02, None, None),
+                   "VariableStepRRTstar": (0.17, 47.81, 6.33), "DSRRTstar": (1.0, 1.61, 13.28),
+                   "PRMstar": (0.8, 0.15, 8.64), "DynamicPRMstar": (0.8, 0.15, 8.47), "ILQR": (0.0, None, None)},
+}
+PAPER_LATENCY_S = 0.030  # "update all nodes' collision state and query a path within 30 ms"
+
+
+def _cols(con, table: str) -> set[str]:
+    return {r[1] for r in con.execute(f"PRAGMA table_info({table})")}
+
+
+def load_runs(db) -> dict:
+    """``{experiment: {planner: dict of numpy arrays}}`` with time, length, success, verified and status."""
+    con = sqlite3.connect(db)
+    cols = _cols(con, "runs")
+    vs = "verified_success" if "verified_success" in cols else "0"
+    ec = "exact_collision_free" if "exact_collision_free" in cols else "NULL"
+    rows = con.execute(f"""SELECT e.name, p.name, r.time, r.solution_length, r.status, {vs}, {ec}
+                           FROM runs r JOIN experiments e ON r.experimentid = e.id
+                           JOIN plannerConfigs p ON r.plannerid = p.id ORDER BY e.id, p.id, r.id""").fetchall()
+    con.close()
+    out: dict = {}
+    for exp, planner, t, length, status, ok, free in rows:
+        planner = planner.removeprefix("geometric_")
+        d = out.setdefault(exp, {}).setdefault(planner, {"time": [], "length": [], "success": [], "free": []})
+        d["time"].append(t)
+        d["length"].append(np.nan if length is None else length)
+        d["success"].append(bool(ok))
+        d["free"].append(free)
+    for exp in out.values():
+        for d in exp.values():
+            for k in ("time", "length"):
+                d[k] = np.asarray(d[k], dtype=float)
+            d["success"] = np.asarray(d["success"], dtype=bool)
+    return out
+
+
+def load_replanning(db) -> dict:
+    """``{planner: dict of arrays}`` from the replanning table (empty if the database has none)."""
+    con = sqlite3.connect(db)
+    if not con.execute("SELECT name FROM sqlite_master WHERE name = 'replanning'").fetchone():
+        con.close()
+        return {}
+    rows = con.execute("SELECT planner, run, step, latency, feasible, exact_checked, exact_collision_free "
+                       "FROM replanning ORDER BY planner, run, step").fetchall()
+    con.close()
+    out: dict = {}
+    for planner, run, step, lat, feas, chk, free in rows:
+        d = out.setdefault(planner, {"run": [], "step": [], "latency": [], "feasible": [], "checked": [], "free": []})
+        for k, v in zip(("run", "step", "latency", "feasible", "checked", "free"), (run, step, lat, feas, chk, free)):
+            d[k].append(np.nan if v is None else v)
+    return {p: {k: np.asarray(v, dtype=float) for k, v in d.items()} for p, d in out.items()}
+
+
+def _fmt(v, f="{:.2f}"):
+    return "–" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f.format(v)
+
+
+def table_markdown(db, scene: str | None = None) -> str:
+    """The paper-style table (success, time, length per planner) with the paper's figures beside ours."""
+    runs = load_runs(db)
+    lines = []
+    for exp, planners in runs.items():
+        paper = PAPER.get(scene or exp.split(" ")[0], {})
+        lines += [f"### {exp}", "", "| planner | runs | success (verified) | median time (s) | median length (rad) | "
+                  "paper success | paper time (s) | paper length (rad) |", "|---|---|---|---|---|---|---|---|"]
+        for name, d in planners.items():
+            ok = d["success"]
+            t = float(np.median(d["time"][ok])) if ok.any() else None
+            L = float(np.median(d["length"][ok])) if ok.any() else None
+            ps = paper.get(name.split(".")[0]) if "." not in name else None
+            lines.append(f"| {name} | {len(ok)} | {ok.mean():.2f} | {_fmt(t)} | {_fmt(L)} | "
+                         f"{_fmt(ps[0] if ps else None)} | {_fmt(ps[1] if ps else None)} | {_fmt(ps[2] if ps else None)} |")
+        lines.append("")
+    rep = load_replanning(db)
+    if rep:
+        lines += ["### replanning (scene update -> new valid path)", "",
+                  "| planner | steps | feasible | median latency (ms) | 90th pct (ms) | max (ms) | exact checks collision-free | paper |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for name, d in rep.items():
+            lat = d["latency"][np.isfinite(d["latency"])]
+            chk = d["checked"] == 1
+            free = f"{int(np.nansum(d['free'][chk]))}/{int(chk.sum())}"
+            lines.append(f"| {name} | {len(d['step'])} | {np.nanmean(d['feasible']):.2f} | {_fmt(1e3 * np.median(lat) if len(lat) else None, '{:.1f}')} | "
+                         f"{_fmt(1e3 * np.percentile(lat, 90) if len(lat) else None, '{:.1f}')} | "
+                         f"{_fmt(1e3 * lat.max() if len(lat) else None, '{:.1f}')} | {free} | ≤ {1e3 * PAPER_LATENCY_S:.0f} ms |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def plot_database(db, out) -> list[Path]:
+    """Write ``<db>_<experiment>.png/.pdf`` (success, time, length per planner), ``<db>_replanning.png/.pdf``
+    when the database has a replanning table, and ``<db>.md`` (the table). Returns the files."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    db, out = Path(db), Path(out)
+    if not db.exists():
+        raise ValueError(f"no database {db}")
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    for exp, planners in load_runs(db).items():
+        names = list(planners)
+        fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
+        succ = [planners[n]["success"].mean() for n in names]
+        ax[0].bar(range(1, len(names) + 1), succ, color="tab:green")
+        ax[0].set_ylim(0, 1.05)
+        ax[0].set_ylabel("success (verified on exact geometry)")
+        for k, key, lab in ((1, "time", "time (s), successful runs"), (2, "length", "path length (rad), successful runs")):
+            data = [planners[n][key][planners[n]["success"]] for n in names]
+            ax[k].boxplot([d if len(d) else [np.nan] for d in data], tick_labels=names, showfliers=True)
+            ax[k].set_ylabel(lab)
+            if key == "time":
+                ax[k].set_yscale("log")
+        for a in ax:
+            a.set_xticks(range(1, len(names) + 1))
+            a.set_xticklabels(names, rotation=35, ha="right", fontsize=8)
+        n_runs = max(len(planners[n]["success"]) for n in names)
+        fig.suptitle(f"{exp}: {n_runs} runs per planner")
+        fig.tight_layout()
+        stem = out / f"{db.stem}_{slug(exp)}"
+        for ext in (".png", ".pdf"):
+            fig.savefig(stem.with_suffix(ext), dpi=110)
+            files.append(stem.with_suffix(ext))
+        plt.close(fig)
+    rep = load_replanning(db)
+    if rep:
+        fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
+        names = list(rep)
+        ax[0].boxplot([1e3 * rep[n]["latency"][np.isfinite(rep[n]["latency"])] for n in names], tick_labels=names)
+        ax[0].axhline(1e3 * PAPER_LATENCY_S, color="tab:red", ls="--", label="paper: 30 ms")
+        ax[0].set_ylabel("replanning latency (ms)")
+        ax[0].set_yscale("log")
+        ax[0].legend()
+        for n in names:
+            d = rep[n]
+            steps = np.unique(d["step"])
+            med = [np.nanmedian(d["latency"][d["step"] == s]) for s in steps]
+            ax[1].plot(steps, 1e3 * np.asarray(med), label=n)
+        ax[1].set_xlabel("step (5 ms)")
+        ax[1].set_ylabel("median latency over runs (ms)")
+        ax[1].set_yscale("log")
+        ax[1].legend()
+        fig.suptitle(f"{db.stem}: replanning latency, scene update -> new valid path")
+        fig.tight_layout()
+        stem = out / f"{db.stem}_replanning"
+        for ext in (".png", ".pdf"):
+            fig.savefig(stem.with_suffix(ext), dpi=110)
+            files.append(stem.with_suffix(ext))
+        plt.close(fig)
+    md = out / f"{db.stem}.md"
+    md.write_text(table_markdown(db))
+    files.append(md)
+    return files
+
