@@ -64,12 +64,13 @@ class DSRRTstar(HandPlanner):
     alpha2 : 0.5, the step coefficient of Eq. (rrt::step)
     dq_u, dq_l : 0.5, 0.1 rad, step bounds
     i_max : 1000 tree nodes at most
-    batch : 8 samples per iteration
+    batch : 64 samples per iteration (one batched model query extends them all; duplicates dropped)
     goal_bias : 0.1
     rewire_radius : 1.0 rad (near-node radius for choose-parent and rewiring)
-    ds_probability : 0.1, probability of running the DS solution check in an iteration (the paper's
-        10 %), on every node added since the last check (16-D, 6 seeds, 5 s: 4 solved, median 3.4 s;
-        with 1.0: 4 solved, median 4.4 s)
+    ds_probability : 0.3, probability of running the DS solution check in an iteration (the paper:
+        10 %), on every node added since the last check. Measured on the 16-D problem, 5 s, 12 seeds:
+        batch 64 / 0.3: 12 solved, median 1.96 s; 64 / 0.1: 12, 2.05 s; 128 / 0.1: 9, 2.20 s;
+        8 / 0.1: 4 of 6, 3.4 s. 2-D (64 / 0.3): 12 of 12, median 0.54 s.
     K, dt : 50 steps of 0.01 s for the DS check (the paper's values); ``ds_gain`` 10
         (f = -ds_gain (q - q_g)) and ``ds_speed`` 4 rad/s (cap): the DS then moves at constant speed
         until 0.4 rad from the goal, so one check reaches up to 2 rad. (With the authors' gain 2 and
@@ -87,8 +88,8 @@ class DSRRTstar(HandPlanner):
     lipschitz : 1.5, edge-clearance bound per metre of obstacle motion (see the module docstring)
     """
 
-    defaults = dict(alpha2=0.5, dq_u=0.5, dq_l=0.1, i_max=1000, batch=8, goal_bias=0.1, rewire_radius=1.0,
-                    ds_probability=0.1, K=50, dt=0.01, ds_gain=10.0, ds_speed=4.0, alpha1=100.0, rho=1.0,
+    defaults = dict(alpha2=0.5, dq_u=0.5, dq_l=0.1, i_max=1000, batch=64, goal_bias=0.1, rewire_radius=1.0,
+                    ds_probability=0.3, K=50, dt=0.01, ds_gain=10.0, ds_speed=4.0, alpha1=100.0, rho=1.0,
                     ds_connect=0.1, max_parents=24, seed=None,
                     replan_time=0.02, replan_nodes=32, reroot_tol=0.02, lipschitz=1.5)
 
@@ -257,7 +258,7 @@ class DSRRTstar(HandPlanner):
     def _iterate(self, rng, q_goal: np.ndarray, tol: float):
         """One iteration: sample, extend by the variable step, insert, solution check.
         Returns ``(node, curve)`` on success, else None."""
-        S = self._sample(rng, q_goal)
+        S = np.unique(self._sample(rng, q_goal), axis=0)  # goal samples would extend one node many times
         free = np.flatnonzero((self.d > self.checker.d_safe) & np.isfinite(self.cost))
         if len(free) == 0:
             return None
