@@ -1,0 +1,84 @@
+"""Benchmark pipeline: config -> ompl.tools.Benchmark -> OMPL log -> SQLite (ompl_benchmark_statistics) -> plots.
+
+Every shipped config runs in a short form (2 runs, short limits), so the whole pipeline stays whole.
+"""
+import sqlite3
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+CONFIGS = sorted((Path(__file__).parents[1] / "benchmarks" / "configs").glob("*.cfg"))
+
+
+def cli(*args, timeout=900):
+    return subprocess.run([sys.executable, "-m", "ompl_handnet.cli", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=[c.stem for c in CONFIGS])
+def test_config_short_form(tmp_path, config):
+    r = cli("benchmark", config, "--runs", 2, "--time-limit", 0.5, "--steps", 4, "--out", tmp_path, "--quiet")
+    assert r.returncode == 0, r.stdout + r.stderr
+    db = tmp_path / f"{config.stem}.db"
+    assert db.exists() and (tmp_path / f"{config.stem}.log").exists()
+    assert not list(tmp_path.glob(".partial-*"))
+    con = sqlite3.connect(db)
+    cols = {c[1] for c in con.execute("PRAGMA table_info(runs)")}
+    assert {"exact_collision_free", "verified_success", "model_queries", "time", "status"} <= cols
+    n_planners = con.execute("SELECT COUNT(*) FROM plannerConfigs").fetchone()[0]
+    assert con.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == 2 * n_planners
+    # a verified success is an exact solution whose path is collision-free on the exact geometry
+    bad = con.execute("SELECT COUNT(*) FROM runs WHERE verified_success = 1 AND (exact_collision_free IS NOT 1)").fetchone()[0]
+    assert bad == 0
+    settings = dict(con.execute("SELECT name, settings FROM plannerConfigs").fetchall())
+    ds = [s for n, s in settings.items() if n.endswith("DSRRTstar")]
+    assert not ds or "alpha2" in ds[0]
+    if "dynamic" in config.stem:
+        n = con.execute("SELECT COUNT(*) FROM replanning").fetchone()[0]
+        assert n == 2 * 2 * 4  # two planners, two runs, four steps
+    con.close()
+    p = cli("plot", db, "--out", tmp_path)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert (tmp_path / f"{config.stem}.md").read_text().count("|") > 10
+    assert list(tmp_path.glob(f"{config.stem}_*.png"))
+
+
+def test_bad_configs_name_the_line(tmp_path):
+    good = (CONFIGS[0]).read_text()
+    cases = {
+        "unknown planner": (good + "\nNoSuchPlanner =\n", "unknown planner 'NoSuchPlanner'"),
+        "bad number": (good.replace("time_limit = 5.0", "time_limit = fast"), "time_limit must be a number"),
+        "unknown key": (good.replace("[benchmark]", "[benchmark]\ntimelimit = 3"), "unknown key 'timelimit'"),
+        "bad parameter": (good + "\nRRTConnect.x = rnage=0.5\n", "has no parameters ['rnage']"),
+        "no scene": (good.replace("scene = ", "scenery = "), "unknown key 'scenery'"),
+    }
+    for name, (text, msg) in cases.items():
+        f = tmp_path / f"{name.replace(' ', '_')}.cfg"
+        f.write_text(text)
+        r = cli("benchmark", f, "--out", tmp_path / "out")
+        assert r.returncode == 2, (name, r.stdout, r.stderr)
+        assert msg in r.stderr and f"{f}:" in r.stderr, (name, r.stderr)
+        assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
+    r = cli("benchmark", tmp_path / "missing.cfg")
+    assert r.returncode == 2 and "cannot read" in r.stderr
+
+
+def test_scene_files_validate(tmp_path):
+    from ompl_handnet.planning.scenefile import load_scene, scene_names
+
+    assert {"2d_static", "16d_static", "2d_dynamic", "16d_dynamic", "8d_regrasp"} <= set(scene_names())
+    p = load_scene("2d_dynamic", validate=False)
+    assert p.motion is not None and abs(p.scene_at(10).points[0, 0] - p.scene.points[0, 0] - 0.018 * __import__("math").sin(0.5)) < 1e-12
+    text = (Path(load_scene("2d_static", validate=False).extra["file"])).read_text()
+    f = tmp_path / "s.toml"
+    f.write_text(text.replace("goal = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.25,", "goal = [0.0, 0.0, 0.0, 0.0, 0.0, 0.05, 0.0,"))
+    with pytest.raises(ValueError, match="straight line from start to goal is collision-free"):
+        load_scene(f)
+    f.write_text(text.replace("radius = 0.008", "radius = 0.008\ncolour = 'red'"))
+    with pytest.raises(ValueError, match="unknown keys \\['colour'\\]"):
+        load_scene(f)
+    f.write_text(text.replace("center = [0.075, 0.0, 0.109]", "center = [0.0, 0.0, 0.05]"))
+    with pytest.raises(ValueError, match="start is not collision-free"):
+        load_scene(f)
