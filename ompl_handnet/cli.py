@@ -282,6 +282,16 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
+def _cmd_sim(args: argparse.Namespace) -> int:
+    import json
+
+    from .sim.scenarios import run_scenario
+
+    s = run_scenario(args.scenario, args.out, steps=args.steps)
+    print(json.dumps(s, indent=2, default=float))
+    return 0
+
+
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from .benchmark import load_config, run_benchmark
 
@@ -390,6 +400,15 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument("--seed", type=int, default=1)
     de.add_argument("--time-limit", type=float, default=30.0)
     de.set_defaults(func=_cmd_demo)
+
+    si = sub.add_parser("sim", help="run one of the paper's experiments in MuJoCo (headless) and write frames, GIF, JSON",
+                        description="Scenarios: reactive (glue stick pushed at the hand, 200 Hz DS + gradient "
+                                    "controller), regrasp (8-D grasp change), rope (DSRRTstar's online loop around a "
+                                    "moving rope), sliding (fingertip sliding on three objects).")
+    si.add_argument("scenario", choices=["reactive", "regrasp", "rope", "sliding"])
+    si.add_argument("--out", default="sim_out", help="output folder (default: ./sim_out)")
+    si.add_argument("--steps", type=int, help="limit the control steps (a short form)")
+    si.set_defaults(func=_cmd_sim)
 
     be = sub.add_parser("benchmark", help="run an OMPL-style benchmark config into OMPL's log and SQLite database",
                         description="Run every planner of a benchmark config (benchmarks/configs/*.cfg) through "

@@ -14,26 +14,6 @@ import numpy as np
 __all__ = ["run_demo"]
 
 
-def _strip(frames: np.ndarray, labels: list[str]) -> np.ndarray:
-    """Frames ``(n, H, W, 3)`` side by side with a caption under each (matplotlib, no display)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    n = len(frames)
-    fig, axes = plt.subplots(1, n, figsize=(2.4 * n, 2.75), dpi=100)
-    for ax, f, lab in zip(np.atleast_1d(axes), frames, labels):
-        ax.imshow(f)
-        ax.set_axis_off()
-        ax.set_title(lab, fontsize=9)
-    fig.tight_layout(pad=0.3)
-    fig.canvas.draw()
-    img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-    plt.close(fig)
-    return img
-
-
 def run_demo(out: str | os.PathLike = "demo_out", seed: int = 1, time_limit: float = 30.0, hand_name: str = "allegro_left",
              view: str = "oblique", frames: int = 6, gif_frames: int = 40, quiet: bool = False) -> dict:
     """Plan the 16-D open hand -> fist problem (four obstacle spheres, self-collision) with DSRRTstar on
@@ -46,7 +26,7 @@ def run_demo(out: str | os.PathLike = "demo_out", seed: int = 1, time_limit: flo
     from ..hand import Hand
     from ..planning import plan
     from ..planning.problems import open_hand_to_fist
-    from .render import render
+    from .render import frame_strip, render
     from .simulate import HandSim, exact_min_distances
 
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
@@ -76,7 +56,7 @@ def run_demo(out: str | os.PathLike = "demo_out", seed: int = 1, time_limit: flo
         f"{summary['simulation']['steps_with_self_contact']} with self-contact")
     pick = np.linspace(0, len(res.q) - 1, frames).round().astype(int)
     imgs = render(hand, res.q[pick], view=view, width=320, height=320, model=sim.model)
-    strip = _strip(imgs, [f"t = {res.t[k]:.2f} s" for k in pick])
+    strip = frame_strip(imgs, [f"t = {res.t[k]:.2f} s" for k in pick])
     imageio.imwrite(out / "demo.png", strip)
     gpick = np.linspace(0, len(res.q) - 1, gif_frames).round().astype(int)
     gif = render(hand, res.q[gpick], view=view, width=320, height=320, model=sim.model)

@@ -86,12 +86,14 @@ class DSRRTstar(HandPlanner):
     replan_nodes : 32, connected nodes (closest to the goal) whose DS is re-integrated on replanning
     reroot_tol : 0.02 rad, the robot has reached the next tree node
     lipschitz : 1.5, edge-clearance bound per metre of obstacle motion (see the module docstring)
+    eager_rows : 50,000 network rows (states x (1 + 5 points)): edges that may have become invalid are
+        re-checked at once when that costs at most this, else marked unknown and checked lazily
     """
 
     defaults = dict(alpha2=0.5, dq_u=0.5, dq_l=0.1, i_max=1000, batch=64, goal_bias=0.1, rewire_radius=1.0,
                     ds_probability=0.3, K=50, dt=0.01, ds_gain=10.0, ds_speed=4.0, alpha1=100.0, rho=1.0,
                     ds_connect=0.1, max_parents=24, seed=None,
-                    replan_time=0.02, replan_nodes=32, reroot_tol=0.02, lipschitz=1.5)
+                    replan_time=0.02, replan_nodes=32, reroot_tol=0.02, lipschitz=1.5, eager_rows=50_000)
 
     def clear(self):
         super().clear()
@@ -333,10 +335,12 @@ class DSRRTstar(HandPlanner):
         self.cost = cost
 
     def update_scene(self, scene) -> dict:
-        """Re-evaluate the tree under a changed ``scene``: all nodes in one batch, the edges the motion
-        can have invalidated in another; cut invalid edges; reconnect the detached subtrees to the
-        cheapest valid parents (batched, up to 3 rounds). The current plan is dropped (step() re-checks
-        its curve before searching anew). Returns counts: nodes that changed state, edges re-checked, cut,
+        """Re-evaluate the tree under a changed ``scene``: the nodes the motion can have invalidated in
+        one batch (every node keeps a lower bound of its distance, like the edges); edges that may have
+        become invalid are marked unknown and checked lazily when a plan's tree path uses them; edges
+        at invalid nodes are cut and the detached subtrees reconnected to the cheapest valid parents
+        (batched, up to 3 rounds). The current plan is dropped (step() re-checks its curve and tree path
+        before searching anew). Returns counts: nodes that changed state, edges marked unknown, cut,
         reconnected."""
         self._require_tree()
         chk, ds = self.checker, self.checker.d_safe
@@ -344,15 +348,23 @@ class DSRRTstar(HandPlanner):
         chk.set_scene(scene)
         self._scene_points = self._scene_snapshot(scene)
         was_free = self.d > ds
-        d, g = chk.distances_and_gradients(self.nodes)
-        self.d, self.grad = np.atleast_1d(d), np.atleast_2d(g)
+        # nodes: the same bound; only those that may have become invalid are queried (distances only:
+        # the stored gradients only steer the variable step of later expansions)
+        self.d = self.d - self.lipschitz * shift
+        risky_nodes = np.flatnonzero(~(self.d > ds))
+        if len(risky_nodes):
+            self.d[risky_nodes] = np.atleast_1d(chk.distances(self.nodes[risky_nodes]))
         free = self.d > ds
         child = np.flatnonzero(self.parent >= 0)
         ends = free[child] & free[self.parent[child]]
         self.edge_d[child] -= self.lipschitz * shift  # still a lower bound after the motion
         risky = child[ends & (self.edge_d[child] <= ds)]
         if len(risky):
-            self.edge_d[risky] = self._edge_clearance(self.nodes[self.parent[risky]], self.nodes[risky])
+            n_states = int(np.maximum(self.space.segment_count(self.nodes[self.parent[risky]], self.nodes[risky]), 1).sum())
+            if n_states * (1 + 5 * len(scene)) <= self.eager_rows:  # cheap enough: check them all now
+                self.edge_d[risky] = self._edge_clearance(self.nodes[self.parent[risky]], self.nodes[risky])
+            else:
+                self.edge_d[risky] = np.nan  # unknown: checked lazily when a plan's tree path uses it
         cut = child[~ends | (self.edge_d[child] <= ds)]
         self.parent[cut] = -1
         self.edge_d[cut] = np.inf
@@ -371,7 +383,7 @@ class DSRRTstar(HandPlanner):
         rec = self._reconnect(np.unique(np.r_[cut, back, detached]))
         self._plan = None
         self.curves = {k: c for k, c in self.curves.items() if np.isfinite(self.cost[k])}
-        info = dict(flipped=int(len(flipped)), rechecked=int(len(risky)), cut=int(len(cut)), reconnected=rec)
+        info = dict(flipped=int(len(flipped)), unknown=int(len(risky)), cut=int(len(cut)), reconnected=rec)
         for k, v in info.items():
             self.counters["update_" + k] = self.counters.get("update_" + k, 0) + v
         return info
@@ -442,15 +454,36 @@ class DSRRTstar(HandPlanner):
             B = np.concatenate([self.curves[k] for k in chunk])
             ok = np.split(self._edges_valid(A, B), np.cumsum([len(self.curves[k]) for k in chunk])[:-1])
             for k, v in zip(chunk, ok):
-                if v.all():
+                if not v.all():
+                    del self.curves[k]
+                elif np.isfinite(self.cost[k]) and self._confirm_path(k):
                     return k, self.curves[k]
-                del self.curves[k]
         conn = np.flatnonzero((self.d > ds) & np.isfinite(self.cost))
         near = conn[np.argsort(np.linalg.norm(self.nodes[conn] - self.q_goal, axis=1))[: self.replan_nodes]]
         hit = self._ds_check(near, self.q_goal)
-        while hit is None and time.perf_counter() < t_end and len(self.nodes) < self.i_max:
+        while True:
+            if hit is not None and self._confirm_path(hit[0]):
+                return hit
+            if time.perf_counter() >= t_end or len(self.nodes) >= self.i_max:
+                return None
             hit = self._iterate(self._rng, self.q_goal, self.tol)
-        return hit
+
+    def _confirm_path(self, k: int) -> bool:
+        """Check the unknown edges on the tree path to node ``k`` (one batch). Invalid ones are cut
+        (their subtrees reconnected where possible): then False."""
+        idx = np.array(self._path_indices(k)[1:], dtype=np.int64)
+        todo = idx[np.isnan(self.edge_d[idx])]
+        if len(todo) == 0:
+            return True
+        self.edge_d[todo] = self._edge_clearance(self.nodes[self.parent[todo]], self.nodes[todo])
+        bad = todo[self.edge_d[todo] <= self.checker.d_safe]
+        if len(bad) == 0:
+            return True
+        self.parent[bad] = -1
+        self.edge_d[bad] = np.inf
+        self._recompute_costs()
+        self._reconnect(bad)
+        return False
 
     def _reroot(self, c: int) -> None:
         """Make ``c`` (a child of the root) the root: the edge between them is reversed."""
