@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["modulate", "nominal_velocity", "ds_velocity"]
+__all__ = ["modulate", "nominal_velocity", "ds_velocity", "reactive_velocity"]
 
 
 def modulate(f: np.ndarray, n: np.ndarray, gamma: np.ndarray, rho: float = 1.0, tail: bool = True) -> np.ndarray:
@@ -81,3 +81,17 @@ def ds_velocity(S, s_goal, checker, A=2.0, alpha1: float = 100.0, rho: float = 1
     d, g = np.atleast_1d(d), np.atleast_2d(g)
     gamma = alpha1 * (d - checker.d_safe) + 1.0
     return modulate(f, alpha1 * g, gamma, rho, tail)
+
+
+def reactive_velocity(S, s_home, checker, d_react: float = 0.015, push: float = 4.0, A=2.0, alpha1: float = 100.0,
+                      max_speed: float | None = 2.0) -> np.ndarray:
+    """The reactive controller of the paper's avoidance experiment, batched: the modulated DS towards
+    ``s_home`` plus a push along ∂d/∂q of ``push`` (rad/s) x (d_react − d)/d_react wherever
+    d < ``d_react`` (m). One model query (distances and gradients) per call; ``(B, dim)`` rad/s."""
+    S = np.atleast_2d(np.asarray(S, dtype=float))
+    d, g = checker.distances_and_gradients(S)
+    d, g = np.atleast_1d(d), np.atleast_2d(g)
+    f = nominal_velocity(S, s_home, A, max_speed)
+    v = modulate(f, alpha1 * g, alpha1 * (d - checker.d_safe) + 1.0)
+    w = np.where(d < d_react, push * (d_react - d) / d_react, 0.0)
+    return v + w[:, None] * g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-9)

@@ -62,7 +62,7 @@ def _stick_schedule(steps: int | None):
 
 def reactive(hand, model, gt, steps=None, d_safe=0.005, d_react=0.015):
     from ..planning import Scene
-    from ..planning.ds import ds_velocity
+    from ..planning.ds import reactive_velocity
     from .simulate import HandSim
 
     sched = _stick_schedule(steps)
@@ -74,13 +74,8 @@ def reactive(hand, model, gt, steps=None, d_safe=0.005, d_react=0.015):
 
     def controller(q, k):
         chk.set_scene(scenes[k])
-        qc = cmd["q"]
-        v = ds_velocity(qc[None], OPEN, chk, A=2.0, alpha1=100.0, max_speed=2.0)[0]
-        d, g = chk.distances_and_gradients(qc[None])
-        d, g = float(np.atleast_1d(d)[0]), np.atleast_2d(g)[0]
-        if d < d_react:  # move along ∂d/∂q, harder the closer the obstacle
-            v = v + 4.0 * (d_react - d) / d_react * g / max(np.linalg.norm(g), 1e-9)
-        cmd["q"] = np.clip(qc + v / sim.rate, hand.lower, hand.upper)
+        v = reactive_velocity(cmd["q"][None], OPEN, chk, d_react=d_react)[0]
+        cmd["q"] = np.clip(cmd["q"] + v / sim.rate, hand.lower, hand.upper)
         return cmd["q"]
 
     res = sim.run(controller, len(scenes), scene_at=lambda k: scenes[k])
@@ -209,6 +204,16 @@ def sliding_objects() -> dict:
 _OBJECT_POSE = {"banana": (0.095, -0.05, 0.06), "fork": (0.085, -0.05, 0.07), "bottle": (0.1, -0.05, 0.05)}
 
 
+def _first_contact(chk, direction: np.ndarray, n: int = 80, reach: float = 0.003) -> np.ndarray:
+    """The last state before ``s * direction`` (s in [0, 1]) comes within ``reach`` of contact."""
+    S = np.clip(np.linspace(0.0, 1.0, n)[:, None] * direction[None], chk.space.lower, chk.space.upper)
+    d = np.atleast_1d(chk.distances(S))
+    hit = np.flatnonzero(d < reach)
+    if len(hit) == 0 or hit[0] == 0:
+        raise RuntimeError("the finger does not reach the object from a free start along this direction")
+    return S[hit[0] - 1]
+
+
 def sliding(hand, model, gt, steps=None, objects=("banana", "fork", "bottle")):
     from ..planning import Scene
     from ..planning.sliding import project_to_boundary
@@ -223,11 +228,12 @@ def sliding(hand, model, gt, steps=None, objects=("banana", "fork", "bottle")):
         T[:3, 3] = _OBJECT_POSE[name]
         scene = Scene.mesh(meshes[name], 200, seed=0, transform=T)
         chk, space = _checker(hand, model, scene, 0.0, joints=joints)
-        # two grasps: the fingertip on the object at two flexions, put on the boundary (d = 0)
-        ends = np.array([[0.0, 0.5, 0.5, 0.3], [0.0, 1.1, 0.6, 0.4]])
-        ends, _ = project_to_boundary(ends, chk, iterations=40, keep_ends=False, within=0.08)
+        # two grasps: flex the finger along two directions (proximal-led and distal-led) until it first
+        # comes within 3 mm of the object, from the free side; put those onto the boundary (d = 0)
+        ends = np.stack([_first_contact(chk, np.array(v)) for v in ([0.0, 1.5, 0.4, 0.2], [0.0, 0.5, 1.5, 1.2])])
+        ends, _ = project_to_boundary(ends, chk, iterations=40, keep_ends=False, within=0.01)
         line = np.linspace(ends[0], ends[1], 25)
-        path, err = project_to_boundary(line, chk, iterations=40, within=0.08)
+        path, err = project_to_boundary(line, chk, iterations=40, within=0.02)
         Q = space.to_full(path)
         sim = HandSim(hand, scene)
         res = sim.execute(Q, speed=0.5)
