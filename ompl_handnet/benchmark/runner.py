@@ -127,7 +127,7 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
         tmp = Path(tmp)
         logs = []
         for checker, entries in groups.items():
-            exp_name = cfg.name if checker == "learned" else f"{cfg.name} (exact checker)"
+            exp_name = cfg.name if checker == "learned" else f"{cfg.name}_exact_checker"  # no spaces: OMPL's log keeps the last word
             ss, space, chk = build_setup(problem, hand, checker, cfg.resolution, model, gt)
             b = ot.Benchmark(ss, exp_name)
             b.addExperimentParameter("scene", "VARCHAR(64)", problem.name)

@@ -540,10 +540,14 @@ class DSRRTstar(HandPlanner):
 
 class VariableStepRRTstar(DSRRTstar):
     """RRT* with only the paper's variable step (a baseline): no DS check; a solution is a tree
-    node within the goal tolerance (goal-biased samples are reached exactly when the step allows)."""
+    node within the goal tolerance (goal-biased samples are reached exactly when the step allows).
 
-    defaults = {k: v for k, v in DSRRTstar.defaults.items()
-                if k not in ("ds_probability", "K", "dt", "ds_gain", "ds_speed", "alpha1", "rho", "ds_connect")}
+    8 samples per iteration (DSRRTstar: 64): without the DS check, 64 fill the 1,000-node budget with
+    nodes along the C-obstacle's boundary before the tree gets around it (2-D, 20 runs: 0 solved)."""
+
+    defaults = {**{k: v for k, v in DSRRTstar.defaults.items()
+                   if k not in ("ds_probability", "K", "dt", "ds_gain", "ds_speed", "alpha1", "rho", "ds_connect")},
+                "batch": 8}  # see the class docstring
     ds_probability, K, dt, ds_gain, ds_speed, alpha1, rho, ds_connect = 0.0, 0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0
 
     def _solution_check(self, new_idx, q_goal, tol, rng):

@@ -14,11 +14,12 @@ motion over ``lookahead`` seconds (the scene's velocity estimate; the paper's ``
 same term with δx the hand's motion relative to the obstacles). Start and goal are joined to their k
 nearest free nodes (lazily as well).
 
-Online: :meth:`DynamicPRMstar.update` re-evaluates every node in one batch, moves the affected ones,
-marks as unchecked only the edges that the obstacles' motion can have invalidated (each checked edge
-keeps a lower bound of its clearance, lowered by ``lipschitz`` x the largest obstacle displacement;
-see :mod:`~ompl_handnet.planning.planners.dsrrtstar`) and the edges of moved nodes, and rebuilds the
-k-NN graph; :meth:`DynamicPRMstar.query` returns the shortest valid path.
+Online: :meth:`DynamicPRMstar.update` re-evaluates every node in one batch, pushes out the nodes the
+obstacles came too close to,
+marks as unchecked only the edges whose validity the obstacles' motion can have changed (a checked
+edge keeps a bound of its clearance: a lower bound if it was valid, an upper bound if not, moved by
+``lipschitz`` x the largest obstacle displacement; see :mod:`~ompl_handnet.planning.planners.dsrrtstar`)
+and the edges of moved nodes, and rebuilds the k-NN graph; :meth:`DynamicPRMstar.query` returns the shortest valid path.
 """
 from __future__ import annotations
 
@@ -55,11 +56,13 @@ class DynamicPRMstar(HandPlanner):
     k_scale : 1.0, multiplies PRM*'s k
     lookahead : 0.02 s, obstacle motion anticipated by the node update
     lipschitz : 1.5, edge-clearance bound per metre of obstacle motion
+    eager_rows : 50,000 network rows: after an update the unchecked edges are checked at once when that
+        costs at most this (states x (1 + 5 points)), else lazily by query()
     seed : RNG seed (None: random)
     """
 
     defaults = dict(n_samples=200, max_samples=4000, beta1=0.5, beta2=2.0, update_iterations=5, update_band=0.015, max_step=0.1,
-                    node_tol=0.001, k_scale=1.0, lookahead=0.02, lipschitz=1.5, seed=None)
+                    node_tol=0.001, k_scale=1.0, lookahead=0.02, lipschitz=1.5, eager_rows=50_000, seed=None)
 
     def clear(self):
         super().clear()
@@ -221,15 +224,27 @@ class DynamicPRMstar(HandPlanner):
         self.checker.set_scene(scene)
         self._scene_points = (scene.points.copy(), scene.radii.copy())
         self.d = np.atleast_1d(self.checker.distances(self.nodes))
-        moved = self._settle(np.flatnonzero(self.d < self.update_band))
+        # online, only the nodes the obstacles pushed below the target move (out): pulling others in
+        # as well would re-open all their edges at every step
+        moved = self._settle(np.flatnonzero(self.d < self.beta2 * self.checker.d_safe - self.node_tol))
         self._drop_edges_of(moved)
-        self.edge_d = self.edge_d - self.lipschitz * shift  # still lower bounds after the motion
         ds = self.checker.d_safe
+        # a checked edge's clearance moves by at most lipschitz x shift: valid edges keep a lower
+        # bound, invalid ones an upper bound; an edge is unchecked again once its bound crosses d_safe
+        valid, invalid = self.edge_d > ds, self.edge_d <= ds
+        self.edge_d[valid] -= self.lipschitz * shift
+        self.edge_d[invalid] += self.lipschitz * shift
         free = self.d > ds
         a, b = self.edge_keys // _KEY, self.edge_keys % _KEY
-        risky = (self.edge_d <= ds) & free[a] & free[b]
+        risky = ((valid & (self.edge_d <= ds)) | (invalid & (self.edge_d > ds))) & free[a] & free[b]
         self.edge_d[risky] = np.nan  # unchecked again: query() checks those it needs
         self._connect()
+        todo = np.flatnonzero(np.isnan(self.edge_d) & free[self.edge_keys // _KEY] & free[self.edge_keys % _KEY])
+        if len(todo):  # cheap enough: check them all now, so that query() needs few lazy rounds
+            A, B = self.nodes[self.edge_keys[todo] // _KEY], self.nodes[self.edge_keys[todo] % _KEY]
+            n_states = int(np.maximum(self.space.segment_count(A, B), 1).sum())
+            if n_states * (1 + 5 * len(scene)) <= self.eager_rows:
+                self.edge_d[todo] = self._edge_clearance(A, B)
         info = dict(moved=int(len(moved)), unchecked=int(risky.sum()), time_s=time.perf_counter() - t0)
         self.counters["updates"] = self.counters.get("updates", 0) + 1
         return info
