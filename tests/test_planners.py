@@ -112,12 +112,14 @@ def test_plan_one_call(model, planner):
 
 
 @pytest.mark.parametrize("planner", ALL)
-def test_plan_one_call_2d_every_planner(model, planner):
+@pytest.mark.parametrize("problem_fn", [middle_finger_2d, open_hand_to_fist])
+def test_plan_one_call_every_planner(model, planner, problem_fn):
     from ompl_handnet import plan
 
-    problem = middle_finger_2d()
+    problem = problem_fn()
+    params = {"range": 0.5} if planner == "RRTConnect" and problem.joints is None else {}
     r = plan(problem.start, problem.goal, problem.scene, planner=planner, joints=problem.joints,
-             time_limit=30.0 if planner in SOLVERS else 1.0, seed=0, model=model)
+             time_limit=30.0 if planner in SOLVERS else 1.0, seed=0, model=model, **params)
     assert r.status != "Crash"
     assert not r.solved or r.exact_valid  # an exact solution is a verified one
     if planner in SOLVERS:

@@ -53,6 +53,7 @@ def build_mjcf(
     damping: float = 0.5,
     timestep: float = 0.001,
     obstacles=None,
+    meshes=None,
 ) -> str:
     """MJCF text of the hand: URDF kinematics, hull geoms, position actuators, a point probe.
 
@@ -64,6 +65,9 @@ def build_mjcf(
     obstacles : a :class:`~ompl_handnet.planning.scene.Scene` (optional): each sphere becomes a mocap
         body ``obstacle_<i>`` (moved with ``data.mocap_pos``) carrying a colliding sphere geom of the
         same radius (points of radius 0 get 1 mm, to be visible and to register contacts).
+    meshes : list of ``(name, trimesh.Trimesh, (4, 4) pose, collide)`` (optional): static mesh bodies;
+        ``collide=False`` makes one visual only (MuJoCo collides a mesh's convex hull, which is not the
+        shape of a non-convex object: use its point cloud in ``obstacles`` for contacts then).
     """
     import mujoco
 
@@ -133,7 +137,27 @@ def build_mjcf(
             b = ET.SubElement(world, "body", name=f"{OBSTACLE_PREFIX}{i}", mocap="true", pos=" ".join(f"{v:.9g}" for v in c))
             ET.SubElement(b, "geom", name=f"{OBSTACLE_PREFIX}{i}", type="sphere", size=repr(max(float(r), 1e-3)),
                           rgba="0.85 0.2 0.2 1", group="1")
+    for name, mesh, pose, collide in meshes or []:
+        asset_name = f"mesh_{name}"
+        ET.SubElement(asset, "mesh", name=asset_name, vertex=" ".join(f"{v:.9g}" for v in np.asarray(mesh.vertices).ravel()),
+                      face=" ".join(str(int(f)) for f in np.asarray(mesh.faces).ravel()))
+        T = np.asarray(pose, dtype=float)
+        quat = _quat(T[:3, :3])
+        b = ET.SubElement(world, "body", name=f"{OBSTACLE_PREFIX}mesh_{name}", pos=" ".join(f"{v:.9g}" for v in T[:3, 3]),
+                          quat=" ".join(f"{v:.9g}" for v in quat))
+        ET.SubElement(b, "geom", name=f"{OBSTACLE_PREFIX}mesh_{name}", type="mesh", mesh=asset_name,
+                      rgba="0.95 0.8 0.3 0.55" if not collide else "0.95 0.8 0.3 1",
+                      contype="1" if collide else "0", conaffinity="1" if collide else "0", group="1")
     return ET.tostring(root, encoding="unicode")
+
+
+def _quat(R: np.ndarray) -> np.ndarray:
+    """Rotation matrix -> MuJoCo quaternion (w, x, y, z)."""
+    import mujoco
+
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).ravel())
+    return q
 
 
 def load_model(hand: Hand | str = "allegro_left", geometry: HandGeometry | None = None, **kwargs):

@@ -235,7 +235,7 @@ def sliding(hand, model, gt, steps=None, objects=("banana", "fork", "bottle")):
         line = np.linspace(ends[0], ends[1], 25)
         path, err = project_to_boundary(line, chk, iterations=40, within=0.02)
         Q = space.to_full(path)
-        sim = HandSim(hand, scene)
+        sim = HandSim(hand, scene, meshes=[(name, meshes[name], T, False)])  # the mesh is shown; its cloud collides
         res = sim.execute(Q, speed=0.5)
         if steps is not None:
             res = _truncate(res, steps)

@@ -72,15 +72,16 @@ class HandSim:
     rate : control rate (Hz), 200 like the Allegro
     timestep : physics step (s)
     kp, damping : actuator gain (N m/rad) and joint damping (N m s/rad)
+    meshes : static mesh obstacles, see :func:`~ompl_handnet.sim.model.build_mjcf`
     """
 
     def __init__(self, hand: Hand, scene=None, rate: float = 200.0, timestep: float = 0.001, kp: float = 20.0,
-                 damping: float = 0.5):
+                 damping: float = 0.5, meshes=None):
         import mujoco
 
         self.hand = hand
         self.model = mujoco.MjModel.from_xml_string(build_mjcf(hand, kp=kp, damping=damping, timestep=timestep,
-                                                               obstacles=scene))
+                                                               obstacles=scene, meshes=meshes))
         self.data = mujoco.MjData(self.model)
         self.rate = float(rate)
         self.substeps = max(1, int(round(1.0 / (rate * timestep))))
