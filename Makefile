@@ -28,7 +28,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/groundtruth_speed.py
 
 clean:
-	rm -rf $(VENV) build *.egg-info demo_out
+	rm -rf $(VENV) build *.egg-info demo_out sim_out
 
 # Reproduce the shipped weights (about 45 min on 2 cores; data goes to the cache folder, see docs/models.md)
 OH := $(VENV)/bin/ompl-handnet
