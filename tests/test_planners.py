@@ -6,7 +6,7 @@ from ompl import geometric as og
 
 import ompl_handnet.planning as planning
 from ompl_handnet.learn.model import DistanceModel
-from ompl_handnet.planning import BatchMotionValidator, HandValidityChecker, Scene, make_space, verify_path
+from ompl_handnet.planning import HandValidityChecker, Scene, make_space, verify_path
 from ompl_handnet.planning.problems import middle_finger_2d, open_hand_to_fist
 
 
@@ -16,15 +16,9 @@ def model():
 
 
 def simple_setup(hand, model, problem, resolution=0.03):
-    space = make_space(hand, joints=problem.joints, fixed=problem.start, resolution=resolution)
-    ss = og.SimpleSetup(space.space)
-    si = ss.getSpaceInformation()
-    chk = HandValidityChecker(si, model, problem.scene, problem.d_safe, space=space)
-    ss.setStateValidityChecker(chk)
-    si.setMotionValidator(BatchMotionValidator(si, chk))
-    ss.setStartAndGoalStates(space.new_state(si, space.from_full(problem.start)),
-                             space.new_state(si, space.from_full(problem.goal)), 1e-3)
-    return ss, si, space, chk
+    ss, space, chk = planning.make_setup(hand, problem.start, problem.goal, problem.scene, problem.d_safe,
+                                         problem.joints, model, resolution)
+    return ss, ss.getSpaceInformation(), space, chk
 
 
 OURS = ["DSRRTstar", "DynamicPRMstar", "VariableStepRRTstar", "PRRTstar", "ILQR"]

@@ -41,7 +41,8 @@ def replanning_benchmark(db, cfg, problem, hand, model, gt, entries, runs: int, 
 
     from ..planning.scene import Scene
     from ..planning.verify import verify_path
-    from .runner import _make, build_setup
+    from ..planning.api import make_setup
+    from .runner import _make
 
     con = sqlite3.connect(db)
     row = con.execute("SELECT id FROM experiments WHERE name = ?", (cfg.name,)).fetchone()
@@ -52,7 +53,8 @@ def replanning_benchmark(db, cfg, problem, hand, model, gt, entries, runs: int, 
     dt = problem.motion.dt
     for e in entries:
         for r in range(runs):
-            ss, space, chk = build_setup(problem, hand, "learned", cfg.resolution, model, gt)
+            ss, space, chk = make_setup(hand, problem.start, problem.goal, problem.scene, problem.d_safe, problem.joints,
+                                        model, cfg.resolution)
             planner = _make(e, ss.getSpaceInformation(), cfg.seed + r)
             if not _solve_initial(planner, ss, limit):
                 bar.update(steps)

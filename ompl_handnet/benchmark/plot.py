@@ -110,6 +110,17 @@ def table_markdown(db, scene: str | None = None) -> str:
     return "\n".join(lines)
 
 
+def _save(fig, stem: Path) -> list[Path]:
+    """``stem.png`` and ``stem.pdf``; closes the figure."""
+    import matplotlib.pyplot as plt
+
+    files = [stem.with_suffix(ext) for ext in (".png", ".pdf")]
+    for f in files:
+        fig.savefig(f, dpi=110)
+    plt.close(fig)
+    return files
+
+
 def plot_database(db, out) -> list[Path]:
     """Write ``<db>_<experiment>.png/.pdf`` (success, time, length per planner), ``<db>_replanning.png/.pdf``
     when the database has a replanning table, and ``<db>.md`` (the table). Returns the files."""
@@ -142,11 +153,7 @@ def plot_database(db, out) -> list[Path]:
         n_runs = max(len(planners[n]["success"]) for n in names)
         fig.suptitle(f"{exp}: {n_runs} runs per planner")
         fig.tight_layout()
-        stem = out / f"{db.stem}_{slug(exp)}"
-        for ext in (".png", ".pdf"):
-            fig.savefig(stem.with_suffix(ext), dpi=110)
-            files.append(stem.with_suffix(ext))
-        plt.close(fig)
+        files += _save(fig, out / f"{db.stem}_{slug(exp)}")
     rep = load_replanning(db)
     if rep:
         fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
@@ -167,11 +174,7 @@ def plot_database(db, out) -> list[Path]:
         ax[1].legend()
         fig.suptitle(f"{db.stem}: replanning latency, scene update -> new valid path")
         fig.tight_layout()
-        stem = out / f"{db.stem}_replanning"
-        for ext in (".png", ".pdf"):
-            fig.savefig(stem.with_suffix(ext), dpi=110)
-            files.append(stem.with_suffix(ext))
-        plt.close(fig)
+        files += _save(fig, out / f"{db.stem}_replanning")
     md = out / f"{db.stem}.md"
     md.write_text(table_markdown(db))
     files.append(md)

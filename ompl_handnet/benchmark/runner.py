@@ -26,30 +26,9 @@ import numpy as np
 
 from .config import BenchmarkConfig, PlannerEntry, load_config, slug
 
-__all__ = ["run_benchmark", "build_setup"]
+__all__ = ["run_benchmark"]
 
 log = logging.getLogger("ompl_handnet")
-
-
-def build_setup(problem, hand, checker: str, resolution: float, model=None, groundtruth=None):
-    """``(ss, space, chk)``: an ``og.SimpleSetup`` on the problem's joints with our checker (learned or
-    exact) and the batched motion validator, start and goal set."""
-    from ompl import geometric as og
-
-    from ..planning import BatchMotionValidator, ExactValidityChecker, HandValidityChecker, make_space
-
-    space = make_space(hand, joints=problem.joints, fixed=problem.start, resolution=resolution)
-    ss = og.SimpleSetup(space.space)
-    si = ss.getSpaceInformation()
-    if checker == "exact":
-        chk = ExactValidityChecker(si, groundtruth, problem.scene, problem.d_safe, space=space)
-    else:
-        chk = HandValidityChecker(si, model, problem.scene, problem.d_safe, space=space)
-    ss.setStateValidityChecker(chk)
-    si.setMotionValidator(BatchMotionValidator(si, chk))
-    ss.setStartAndGoalStates(space.new_state(si, space.from_full(problem.start)),
-                             space.new_state(si, space.from_full(problem.goal)), 1e-3)
-    return ss, space, chk
 
 
 def _make(entry: PlannerEntry, si, seed: int):
@@ -96,7 +75,7 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
     from ..groundtruth import GroundTruth
     from ..hand import Hand
     from ..learn.model import DistanceModel
-    from ..planning.api import _seed_ompl
+    from ..planning.api import _seed_ompl, make_setup
     from ..planning.planners import PYTHON_PLANNERS
     from ..planning.scenefile import load_scene
     from ..planning.verify import verify_path
@@ -128,7 +107,8 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
         logs = []
         for checker, entries in groups.items():
             exp_name = cfg.name if checker == "learned" else f"{cfg.name}_exact_checker"  # no spaces: OMPL's log keeps the last word
-            ss, space, chk = build_setup(problem, hand, checker, cfg.resolution, model, gt)
+            ss, space, chk = make_setup(hand, problem.start, problem.goal, problem.scene, problem.d_safe, problem.joints,
+                                        model, cfg.resolution, checker, gt)
             b = ot.Benchmark(ss, exp_name)
             b.addExperimentParameter("scene", "VARCHAR(64)", problem.name)
             b.addExperimentParameter("checker", "VARCHAR(16)", checker)

@@ -3,7 +3,6 @@ and the loss weights (w2, w3) (false-positive heat map)."""
 from __future__ import annotations
 
 import itertools
-import json
 from pathlib import Path
 
 import numpy as np

@@ -10,10 +10,10 @@ import numpy as np
 from ..hand import Hand
 from .scene import Scene
 from .space import make_space
-from .validity import BatchMotionValidator, HandValidityChecker
+from .validity import BatchMotionValidator, ExactValidityChecker, HandValidityChecker
 from .verify import verify_path
 
-__all__ = ["PlanResult", "plan"]
+__all__ = ["PlanResult", "plan", "make_setup"]
 
 
 @dataclass
@@ -71,6 +71,28 @@ def _ground_truth(hand: str):
     return GroundTruth(hand)
 
 
+def make_setup(hand: Hand, start, goal, scene: Scene, d_safe: float, joints=None, model=None, resolution: float = 0.03,
+               checker: str = "learned", groundtruth=None):
+    """``(ss, space, chk)``: an ``og.SimpleSetup`` over ``joints`` (the others fixed at ``start``) with our
+    checker (``"learned"``: the model; ``"exact"``: the ground truth) and the batched motion validator,
+    start and goal (full configurations, rad) set with a 1e-3 goal threshold."""
+    from ompl import geometric as og
+
+    space = make_space(hand, joints=joints, fixed=start, resolution=resolution)
+    ss = og.SimpleSetup(space.space)
+    si = ss.getSpaceInformation()
+    if checker == "exact":
+        chk = ExactValidityChecker(si, groundtruth or _ground_truth(hand.name), scene, d_safe, space=space)
+    elif checker == "learned":
+        chk = HandValidityChecker(si, model or _default_model(hand.name), scene, d_safe, space=space)
+    else:
+        raise ValueError(f"checker must be 'learned' or 'exact', got {checker!r}")
+    ss.setStateValidityChecker(chk)
+    si.setMotionValidator(BatchMotionValidator(si, chk))
+    ss.setStartAndGoalStates(space.new_state(si, space.from_full(start)), space.new_state(si, space.from_full(goal)), 1e-3)
+    return ss, space, chk
+
+
 def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: float = 1.0, d_safe: float = 0.005,
          joints=None, seed: int | None = None, model=None, hand: str | Hand = "allegro_left",
          resolution: float = 0.03, **planner_params) -> PlanResult:
@@ -101,13 +123,8 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
     q1, _ = hand.check_q(goal, "goal")
     q0, q1 = q0[0], q1[0]
     scene = obstacles if isinstance(obstacles, Scene) else (Scene() if obstacles is None else Scene(obstacles))
-    space = make_space(hand, joints=joints, fixed=q0, resolution=resolution)
-    ss = og.SimpleSetup(space.space)
+    ss, space, chk = make_setup(hand, q0, q1, scene, d_safe, joints, model, resolution)
     si = ss.getSpaceInformation()
-    chk = HandValidityChecker(si, model, scene, d_safe, space=space)
-    ss.setStateValidityChecker(chk)
-    si.setMotionValidator(BatchMotionValidator(si, chk))
-    ss.setStartAndGoalStates(space.new_state(si, space.from_full(q0)), space.new_state(si, space.from_full(q1)), 1e-3)
     if planner in PYTHON_PLANNERS and seed is not None:
         planner_params.setdefault("seed", seed)
     elif seed is not None:

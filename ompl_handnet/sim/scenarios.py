@@ -36,14 +36,6 @@ def _checker(hand, model, scene, d_safe, joints=None, fixed=None):
     return HandValidityChecker(ob.SpaceInformation(space.space), model, scene, d_safe, space=space), space
 
 
-def _exact_moving(gt, Q, scenes, every: int) -> tuple[float, float]:
-    """Exact min hand-obstacle distance over steps (each with its own scene) and min self distance (m)."""
-    idx = np.arange(0, len(Q), every)
-    d_obj = min(float((np.asarray(gt.point_distances(Q[k], scenes[k].points)).min(axis=-1) - scenes[k].radii).min())
-                for k in idx)
-    return d_obj, float(np.asarray(gt.self_distances(Q[idx])).min())
-
-
 # ---------------------------------------------------------------------- (a) reactive avoidance
 def _stick_schedule(steps: int | None):
     """(center, axis) per step: towards the index, from the back towards all fingers, towards the thumb."""
@@ -63,7 +55,7 @@ def _stick_schedule(steps: int | None):
 def reactive(hand, model, gt, steps=None, d_safe=0.005, d_react=0.015):
     from ..planning import Scene
     from ..planning.ds import reactive_velocity
-    from .simulate import HandSim
+    from .simulate import HandSim, exact_min_distances
 
     sched = _stick_schedule(steps)
     scenes = [Scene.glue_stick(c, a) for c, a in sched]
@@ -79,7 +71,7 @@ def reactive(hand, model, gt, steps=None, d_safe=0.005, d_react=0.015):
         return cmd["q"]
 
     res = sim.run(controller, len(scenes), scene_at=lambda k: scenes[k])
-    res.min_distance, res.min_self_distance = _exact_moving(gt, res.q, scenes, every=5)
+    res.min_distance, res.min_self_distance = exact_min_distances(hand, res.q, scenes, every=5, groundtruth=gt)
     return sim, res, np.stack([s.points for s in scenes]), {}
 
 
@@ -124,8 +116,9 @@ def _rope(k: int, n: int = 50) -> np.ndarray:
 def rope(hand, model, gt, steps=None):
     from ompl import geometric as og
 
-    from ..planning import BatchMotionValidator, HandValidityChecker, Scene, make_space
-    from .simulate import HandSim
+    from ..planning import Scene
+    from ..planning.api import make_setup
+    from .simulate import HandSim, exact_min_distances
 
     joints = list(range(4, 12))
     start = OPEN.copy()
@@ -133,14 +126,8 @@ def rope(hand, model, gt, steps=None):
     goal = OPEN.copy()
     n = 600 if steps is None else steps
     scene = Scene(_rope(0), 0.002, t=0.0)
-    space = make_space(hand, joints=joints, fixed=start, resolution=0.03)
-    ss = og.SimpleSetup(space.space)
-    si = ss.getSpaceInformation()
-    chk = HandValidityChecker(si, model, scene, 0.005, space=space)
-    ss.setStateValidityChecker(chk)
-    si.setMotionValidator(BatchMotionValidator(si, chk))
-    ss.setStartAndGoalStates(space.new_state(si, space.from_full(start)), space.new_state(si, space.from_full(goal)), 1e-3)
-    planner = og.DSRRTstar(si, seed=0)
+    ss, space, chk = make_setup(hand, start, goal, scene, 0.005, joints, model)
+    planner = og.DSRRTstar(ss.getSpaceInformation(), seed=0)
     ss.setPlanner(planner)
     ss.solve(10.0)
     if not ss.haveExactSolutionPath():
@@ -158,7 +145,7 @@ def rope(hand, model, gt, steps=None):
         return space.to_full(r.waypoint)
 
     res = sim.run(controller, n, scene_at=lambda k: scenes[k])
-    res.min_distance, res.min_self_distance = _exact_moving(gt, res.q, scenes, every=5)
+    res.min_distance, res.min_self_distance = exact_min_distances(hand, res.q, scenes, every=5, groundtruth=gt)
     info = {"steps_without_path": state["infeasible"],
             "final_goal_distance_rad": float(np.linalg.norm(res.q[-1][joints] - goal[joints]))}
     return sim, res, np.stack([s.points for s in scenes]), info

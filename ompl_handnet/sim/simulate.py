@@ -185,12 +185,18 @@ class HandSim:
 
 def exact_min_distances(hand: Hand, Q: np.ndarray, scene=None, every: int = 1, groundtruth=None) -> tuple[float, float]:
     """Exact (coal) minimum hand-obstacle and hand-hand distances over the configurations ``Q[::every]``
-    (m; the first is NaN without obstacles)."""
+    (m; the first is NaN without obstacles). ``scene``: one :class:`Scene`, or a list with the scene of
+    every row of ``Q`` (moving obstacles)."""
     from ..groundtruth import GroundTruth
 
     gt = groundtruth or GroundTruth(hand)
-    q = np.asarray(Q)[::every]
+    idx = np.arange(0, len(Q), every)
+    q = np.asarray(Q)[idx]
     d_self = float(np.asarray(gt.self_distances(q)).min())
+    if isinstance(scene, (list, tuple)):  # one cloud per step: one query per checked step
+        d = [float((np.asarray(gt.point_distances(Q[k], scene[k].points)).min(axis=-1) - scene[k].radii).min())
+             for k in idx if not scene[k].empty]
+        return (min(d) if d else float("nan")), d_self
     if scene is None or scene.empty:
         return float("nan"), d_self
     D = np.asarray(gt.point_distances(q, scene.points))  # (B, N, groups)

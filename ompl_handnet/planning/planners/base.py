@@ -87,6 +87,21 @@ class HandPlanner(ob.Planner):
             return status("CRASH")
 
     # -------------------------------------------------------------- helpers
+    def _snapshot_scene(self, scene) -> None:
+        """Remember the obstacles as last evaluated (for :meth:`_scene_shift`)."""
+        self._scene_points = (scene.points.copy(), scene.radii.copy())
+
+    def _scene_shift(self, scene) -> float:
+        """Largest motion (m) of any obstacle sphere's surface since the last :meth:`_snapshot_scene`
+        (inf if the cloud changed size): the bound by which any learned clearance can have moved
+        (times the planners' ``lipschitz`` slack)."""
+        X0, r0 = self._scene_points
+        if len(X0) != len(scene.points):
+            return np.inf
+        if len(X0) == 0:
+            return 0.0
+        return float(np.max(np.linalg.norm(scene.points - X0, axis=1) + np.abs(scene.radii - r0)))
+
     def _edge_states(self, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The states the motion validator checks on every edge A[i] -> B[i] (start excluded), stacked,
         and each edge's first row in the stack."""
@@ -113,7 +128,7 @@ class HandPlanner(ob.Planner):
 
     def _path_valid(self, path: np.ndarray) -> bool:
         """Every state the motion validator would check on every segment is valid (one batched call)."""
-        S = np.concatenate([path[:1]] + [self.space.motion_states(a, b) for a, b in zip(path[:-1], path[1:])])
+        S = path[:1] if len(path) < 2 else np.concatenate([path[:1], self._edge_states(path[:-1], path[1:])[0]])
         return bool(self.checker.valid(S).all())
 
     def _publish(self, path: np.ndarray, approximate: bool, q_goal: np.ndarray) -> None:

@@ -116,7 +116,7 @@ class DSRRTstar(HandPlanner):
         self._pending = np.zeros(0, dtype=np.int64)  # nodes not yet DS-checked
         self.curves: dict[int, np.ndarray] = {}  # verified DS curves: node -> (k, dim), ending at the goal
         self._plan = None
-        self._scene_points = self._scene_snapshot(self.checker.scene)
+        self._snapshot_scene(self.checker.scene)
         self._scene_version = self.checker.scene.version
 
     def _variable_step(self, near: np.ndarray, direction: np.ndarray, gap: np.ndarray) -> np.ndarray:
@@ -301,20 +301,6 @@ class DSRRTstar(HandPlanner):
         return self._path_to(best), False
 
     # -------------------------------------------------------------- dynamic loop (Algorithm 1, lines 2-8)
-    @staticmethod
-    def _scene_snapshot(scene) -> tuple[np.ndarray, np.ndarray]:
-        return scene.points.copy(), scene.radii.copy()
-
-    def _scene_shift(self, scene) -> float:
-        """Largest motion (m) of any obstacle sphere's surface since the last evaluation (inf if the
-        cloud changed size)."""
-        X0, r0 = self._scene_points
-        if len(X0) != len(scene.points):
-            return 0.0 if len(X0) == 0 and len(scene.points) == 0 else np.inf
-        if len(X0) == 0:
-            return 0.0
-        return float(np.max(np.linalg.norm(scene.points - X0, axis=1) + np.abs(scene.radii - r0)))
-
     def _require_tree(self) -> None:
         if getattr(self, "nodes", None) is None:
             raise RuntimeError(f"{self.getName()}: call solve() first (it builds the tree the online loop works on)")
@@ -346,7 +332,7 @@ class DSRRTstar(HandPlanner):
         chk, ds = self.checker, self.checker.d_safe
         shift = self._scene_shift(scene)
         chk.set_scene(scene)
-        self._scene_points = self._scene_snapshot(scene)
+        self._snapshot_scene(scene)
         was_free = self.d > ds
         # nodes: the same bound; only those that may have become invalid are queried (distances only:
         # the stored gradients only steer the variable step of later expansions)
@@ -415,12 +401,11 @@ class DSRRTstar(HandPlanner):
             if not good.any():
                 break
             # per orphan: the first valid candidate in cost order (rows of oi are grouped, ci ascending)
-            first = np.full(len(orphans), -1)
-            for r in np.flatnonzero(good)[::-1]:
-                first[oi[r]] = r
-            for o, r in zip(orphans[first >= 0], first[first >= 0]):
-                self.parent[o], self.edge_d[o] = par[r], e[r]
-            done += int((first >= 0).sum())
+            rows = np.flatnonzero(good)
+            _, first = np.unique(oi[rows], return_index=True)
+            rows = rows[first]
+            self.parent[orphans[oi[rows]]], self.edge_d[orphans[oi[rows]]] = par[rows], e[rows]
+            done += len(rows)
             self._recompute_costs()
         return done
 

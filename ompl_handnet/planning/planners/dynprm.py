@@ -76,7 +76,7 @@ class DynamicPRMstar(HandPlanner):
         self.edge_keys = np.zeros(0, dtype=np.int64)  # sorted
         self.edge_d = np.zeros(0)  # clearance lower bound per edge (m)
         self._rng = np.random.default_rng(self.seed)
-        self._scene_points = (self.checker.scene.points.copy(), self.checker.scene.radii.copy())
+        self._snapshot_scene(self.checker.scene)
 
     def _k(self, n: int) -> int:
         return max(1, int(np.ceil(self.k_scale * np.e * (1.0 + 1.0 / self.space.dim) * np.log(max(n, 2)))))
@@ -216,13 +216,9 @@ class DynamicPRMstar(HandPlanner):
         if self.nodes is None:
             raise RuntimeError(f"{self.getName()}: call solve() first (it builds the roadmap)")
         t0 = time.perf_counter()
-        X0, r0 = self._scene_points
-        if len(X0) == len(scene.points):
-            shift = float(np.max(np.linalg.norm(scene.points - X0, axis=1) + np.abs(scene.radii - r0), initial=0.0))
-        else:
-            shift = np.inf
+        shift = self._scene_shift(scene)
         self.checker.set_scene(scene)
-        self._scene_points = (scene.points.copy(), scene.radii.copy())
+        self._snapshot_scene(scene)
         self.d = np.atleast_1d(self.checker.distances(self.nodes))
         # online, only the nodes the obstacles pushed below the target move (out): pulling others in
         # as well would re-open all their edges at every step
