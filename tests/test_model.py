@@ -128,3 +128,58 @@ def test_bad_points(model):
         model.point_distances(np.zeros(16), np.zeros((3, 2)))
     with pytest.raises(ValueError, match="NaN"):
         model.min_distance(np.zeros(16), np.array([[np.nan, 0, 0]]))
+
+
+# ---------------------------------------------------------------------- pruning by exact bounds
+def test_body_spheres_pose_like_pinocchio_and_bound_the_exact_distance(hand, gt, rng):
+    from ompl_handnet.bounds import BodySpheres
+    from ompl_handnet.geometry import HandGeometry
+
+    geo = HandGeometry(hand)
+    spheres = BodySpheres(geo)
+    Q = hand.sample(30, rng)
+    T = geo.body_poses(Q)
+    C = np.stack([b.center for b in geo.bodies])
+    ref = np.einsum("bmij,mj->bmi", T[..., :3, :3], C) + T[..., :3, 3]
+    np.testing.assert_allclose(spheres.centers(Q).transpose(2, 0, 1), ref, atol=1e-12)
+    X = points_near_hand(rng, 25)
+    r = rng.uniform(0.0, 0.01, 25)
+    lb = spheres.point_lower_bounds(Q, X, r)
+    exact = gt.point_distances(Q, X) - r[None, :, None]
+    assert lb.shape == exact.shape == (30, 25, 5)
+    assert (lb <= exact + 1e-12).all()
+    np.testing.assert_allclose(spheres.point_lower_bounds(Q, np.broadcast_to(X, (30, 25, 3)), r), lb, atol=1e-12)
+
+
+@pytest.mark.parametrize("B", [1, 40, 2000])  # numpy path, numpy path, torch path
+def test_pruning_leaves_min_distance_and_gradients_unchanged(model, rng, B):
+    Q = model.hand.sample(B, rng)
+    X = points_near_hand(rng, 30)
+    r = np.full(30, 0.004)
+    try:
+        model.prune = False
+        full = model.min_distance(Q, X, grad=True, radii=r, precision="float32")
+        full_d = model.min_distance(Q, X, radii=r, precision="float32")
+    finally:
+        model.prune = True
+    pruned = model.min_distance(Q, X, grad=True, radii=r, precision="float32")
+    for a, b in zip(full, pruned):
+        np.testing.assert_allclose(a, b, atol=1e-6)
+    np.testing.assert_allclose(model.min_distance(Q, X, radii=r, precision="float32"), full_d, atol=1e-6)
+
+
+def test_numpy_and_torch_paths_agree(model, rng):
+    Q = model.hand.sample(50, rng)
+    X = points_near_hand(rng, 10)
+    np_out = model.min_distance(Q, X, grad=True, precision="float32")
+    saved, model.numpy_max_rows = model.numpy_max_rows, 0
+    try:
+        torch_out = model.min_distance(Q, X, grad=True, precision="float32")
+        torch_self = model.min_distance(Q, grad=True, precision="float32")
+    finally:
+        model.numpy_max_rows = saved
+    for a, b in zip(np_out, torch_out):
+        np.testing.assert_allclose(a, b, atol=1e-6)
+    np_self = model.min_distance(Q, grad=True, precision="float32")
+    np.testing.assert_allclose(np_self[0], torch_self[0], atol=1e-6)
+    np.testing.assert_allclose(np_self[1], torch_self[1], atol=1e-6)

@@ -64,12 +64,21 @@ class DistanceModel:
         figures are the same, docs/models.md). "auto" uses it for batches of at least
         :attr:`bf16_min_rows` network rows on CPUs that have those units, float32 otherwise, so that
         small batches (OMPL's per-state and per-edge checks) all see the same float32 arithmetic.
+    spheres : BodySpheres, optional (default: built from the hand's geometry when first needed)
+    prune : bool, default True
+        In :meth:`min_distance`, evaluate a point's group network only where the exact lower bound
+        of that distance (:class:`~ompl_handnet.bounds.BodySpheres`) is below the state's self
+        distance, the upper bound of its minimum: the other rows cannot be the minimum (unless the
+        network predicts a point closer than the exact geometry allows). On the 16-D benchmark
+        scene this leaves 4-9 % of the point rows (docs/models.md).
     """
 
     def __init__(self, hand: Hand, self_net: DistanceNet, object_nets: dict[str, DistanceNet],
                  metadata: dict | None = None, device: str | torch.device | None = None,
-                 dtype: torch.dtype = torch.float32, precision: str = "auto"):
+                 dtype: torch.dtype = torch.float32, precision: str = "auto", spheres=None, prune: bool = True):
         self.hand = hand
+        self._spheres = spheres
+        self.prune = prune
         self.metadata = metadata or {}
         missing = [m for m in hand.spec.object_models if m not in object_nets]
         if missing:
@@ -131,7 +140,8 @@ class DistanceModel:
             raise ValueError(f"{p} holds weights for hand {meta['hand']!r}, not {h.name!r}")
         from ..geometry import HandGeometry
 
-        current = HandGeometry(h).hash
+        geometry = HandGeometry(h)
+        current = geometry.hash
         if meta["geometry_hash"] != current:
             raise ValueError(f"{p} was trained on other geometry of {h.name} (hash {meta['geometry_hash'][:12]}, "
                              f"current {current[:12]}): retrain it (docs/models.md)")
@@ -143,7 +153,9 @@ class DistanceModel:
             net.load_state_dict(state)
             nets[key] = net
         objects = {k.split(".", 1)[1]: v for k, v in nets.items() if k.startswith("object.")}
-        return cls(h, nets["self"], objects, meta, device, dtype, precision)
+        from ..bounds import BodySpheres
+
+        return cls(h, nets["self"], objects, meta, device, dtype, precision, spheres=BodySpheres(geometry))
 
     def save(self, path: str | os.PathLike, metadata: dict | None = None) -> Path:
         """Write the weights and metadata (merged with ``metadata``) to a safetensors file."""
@@ -174,6 +186,16 @@ class DistanceModel:
     @property
     def group_pairs(self) -> list[tuple[str, str]]:
         return self.hand.group_pairs
+
+    @property
+    def spheres(self):
+        """The :class:`~ompl_handnet.bounds.BodySpheres` used for pruning (built on first use)."""
+        if self._spheres is None:
+            from ..bounds import BodySpheres
+            from ..geometry import HandGeometry
+
+            self._spheres = BodySpheres(HandGeometry(self.hand))
+        return self._spheres
 
     @property
     def safety_margin(self) -> float | None:
@@ -233,10 +255,25 @@ class DistanceModel:
     def _self(self, q: torch.Tensor) -> torch.Tensor:
         return self.nets(q.device, q.dtype)["self"](q)
 
-    def _points(self, q: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        """(B, dof), (B, N, 3) -> (B, N, G) group distances."""
+    def _points(self, q: torch.Tensor, x: torch.Tensor, keep: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, dof), (B, N, 3) -> (B, N, G) group distances; with ``keep`` (B, N, G) bool, only those
+        entries are evaluated (the others are +inf)."""
         B, N = x.shape[:2]
         nets = self.nets(q.device, q.dtype)
+        if keep is not None:
+            out = torch.full((B, N, len(self.hand.groups)), torch.inf, dtype=q.dtype, device=q.device)
+            for model, group_idx, J, R, p in self._object_plan:
+                b, n, k = torch.nonzero(keep[:, :, group_idx], as_tuple=True)
+                if len(b) == 0:
+                    continue
+                R, p = R.to(x.device, x.dtype)[k], p.to(x.device, x.dtype)[k]
+                xb = ((x[b, n] - p)[:, None, :] @ R)[:, 0]  # R^T (x - p) per row
+                if J is not None:
+                    Jt = torch.as_tensor(J, device=q.device)
+                    xb = torch.cat([q[b[:, None], Jt[k]], xb], dim=-1)
+                g = torch.as_tensor(group_idx, device=q.device)[k]
+                out[b, n, g] = nets[f"object.{model}"](xb).amin(dim=-1).to(q.dtype)
+            return out
         cols: list[torch.Tensor | None] = [None] * len(self.hand.groups)
         for model, group_idx, J, R, p in self._object_plan:
             R, p = R.to(x.device, x.dtype), p.to(x.device, x.dtype)
@@ -251,6 +288,12 @@ class DistanceModel:
             for k, g in enumerate(group_idx):
                 cols[g] = d[k]
         return torch.stack(cols, dim=-1)
+
+    def _lower_bounds(self, q: np.ndarray, X, radii) -> np.ndarray | None:
+        """Exact lower bounds ``(B, N, G)`` of the point distances (None when pruning is off)."""
+        if not self.prune:
+            return None
+        return self.spheres.point_lower_bounds(q, X, radii)
 
     # ------------------------------------------------------------------ public API
     def self_distances(self, Q):
@@ -288,13 +331,21 @@ class DistanceModel:
                 return self.min_distance(Q, X, grad, radii)
             finally:
                 self.precision = saved
-        if not grad and not isinstance(Q, torch.Tensor) and not isinstance(X, torch.Tensor):
+        if not isinstance(Q, torch.Tensor) and not isinstance(X, torch.Tensor):
             qn, single = self.hand.check_q(Q)
-            n_pts = 0 if X is None else int(np.prod(np.shape(X)[:-1])) // (len(qn) if np.ndim(X) == 3 else 1)
-            if len(qn) * (1 + 5 * n_pts) <= self.numpy_max_rows and self.precision != "bfloat16":
-                Xn = None if X is None else self._np_points(X, len(qn))
-                d = self._np_min_distance(qn, Xn, radii)
-                return float(d[0]) if single else d
+            Xn = None if X is None else self._np_points(X, len(qn))
+            n_pts = 0 if Xn is None else Xn.shape[1]
+            # pruned, a state costs about one network row (its self row; few point rows are left)
+            rows = len(qn) * (1 if self.prune else 1 + 5 * n_pts)
+            if rows <= self.numpy_max_rows and self.precision != "bfloat16":
+                lb = self._lower_bounds(qn, X if np.ndim(X) == 2 else Xn, radii) if n_pts else None
+                out = self._np_min_distance(qn, Xn, radii, lb, grad)
+                if not grad:
+                    return float(out[0]) if single else out
+                d, gq, gx = out
+                if single:
+                    return float(d[0]), gq[0], None if gx is None else gx[0]
+                return d, gq, gx
         q, single, to_np, dev = self._q(Q)
         x = None if X is None else self._x(X, q)
         has_pts = x is not None and x.shape[1] > 0
@@ -303,6 +354,11 @@ class DistanceModel:
         if has_pts and radii is not None:
             r = torch.as_tensor(np.broadcast_to(np.asarray(radii, dtype=np.float64), (x.shape[1],)).copy(),
                                 dtype=q.dtype, device=q.device)
+        lb = None
+        if has_pts and self.prune:
+            Xb = X if isinstance(X, np.ndarray) and X.ndim == 2 else x.detach().cpu().double().numpy()
+            lb = torch.as_tensor(self._lower_bounds(q.detach().cpu().double().numpy(), Xb, radii),
+                                 dtype=q.dtype, device=q.device)
         rows = len(q) * (1 + (x.shape[1] * G if has_pts else 0))
         with torch.inference_mode(), self._precision(q, rows):
             if grad:  # self net: value and the gradient of each row's minimum in one pass
@@ -311,7 +367,8 @@ class DistanceModel:
             else:
                 d = self._self(q).to(q.dtype).amin(dim=1)
             if has_pts:
-                dp = self._points(q, x).to(q.dtype)
+                # pruned: only the rows whose exact lower bound is below the self distance
+                dp = self._points(q, x, None if lb is None else lb < d[:, None, None]).to(q.dtype)
                 if r is not None:
                     dp = dp - r[None, :, None]
                 dp = dp.flatten(1)  # (B, N * G)
@@ -345,7 +402,7 @@ class DistanceModel:
     # ------------------------------------------------------------------ small-batch numpy path
     #: numpy inputs with at most this many network rows go through plain numpy (float32): torch's
     #: per-operation overhead (~10 µs) dominates tiny batches such as OMPL's one-state isValid calls.
-    numpy_max_rows = 512  # measured crossover with torch: ~600 rows (docs/models.md)
+    numpy_max_rows = 600  # measured crossover with torch: ~600 rows unpruned, ~1,000 states pruned
     #: "auto" precision: batches with at least this many network rows run in bfloat16 (if supported)
     bf16_min_rows = 8192
 
@@ -369,21 +426,81 @@ class DistanceModel:
         y = h @ layers[-1][0] + layers[-1][1]
         return np.where(y >= 0, y * up, y * low)
 
-    def _np_min_distance(self, q: np.ndarray, X: np.ndarray | None, radii) -> np.ndarray:
+    def _np_net_grad(self, name: str, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each row's smallest output ``(R,)`` (m) and its gradient ``(R, d_in)`` for raw inputs ``x``
+        ``(R, d_in)``: :meth:`DistanceNet.value_and_input_grad` in numpy (same hand-written backward)."""
+        layers, c, sc, up, low = self._np_layers[name]
+        h = (x - c) * sc
+        hidden = []
+        for W, b in layers[:-1]:
+            h = np.maximum(h @ W + b, 0.0)
+            hidden.append(h)
+        Wl, bl = layers[-1]
+        y = h @ Wl + bl
+        d = np.where(y >= 0, y * up, y * low)
+        k = d.argmin(axis=1)
+        rows = np.arange(len(x))
+        yk = y[rows, k]
+        g = Wl.T[k] * np.where(yk >= 0, up[k], low[k])[:, None]  # ∂d_k/∂(last hidden)
+        for (W, _), a in zip(reversed(layers[:-1]), reversed(hidden)):
+            g = np.where(a > 0, g, 0.0) @ W.T  # through the ReLU, then the layer
+        return d[rows, k], g * sc
+
+    def _np_min_distance(self, q: np.ndarray, X: np.ndarray | None, radii, lb: np.ndarray | None, grad: bool = False):
+        """:meth:`min_distance` in numpy (float32 arithmetic, float64 out); ``lb`` (B, N, G) prunes
+        like the torch path. With ``grad``: ``(d, ∂d/∂q, ∂d/∂x or None)``."""
         q = q.astype(np.float32)
-        d = self._np_net("self", q).min(axis=1)
-        if X is not None and len(X):
-            X = np.asarray(X, dtype=np.float32)
-            for g, (model, J, R, p) in self._group_plan.items():
-                xb = (X - p.numpy()) @ R.numpy()  # (N, 3) or (B, N, 3)
-                xb = np.broadcast_to(xb, (len(q),) + xb.shape[-2:])
-                inp = xb if J is None else np.concatenate(
-                    [np.broadcast_to(q[:, None, J], xb.shape[:2] + (len(J),)), xb], axis=-1)
-                dg = self._np_net(f"object.{model}", inp).min(axis=-1)  # (B, N)
-                if radii is not None:
-                    dg = dg - np.asarray(radii, dtype=np.float32)
-                d = np.minimum(d, dg.min(axis=1))
-        return d.astype(np.float64)
+        if grad:
+            d, gq = self._np_net_grad("self", q)
+        else:
+            d = self._np_net("self", q).min(axis=1)
+        has_pts = X is not None and X.shape[1] > 0
+        gx = None if X is None else np.zeros(X.shape, dtype=np.float32)
+        if has_pts:
+            B, N = X.shape[:2]
+            G = len(self.hand.groups)
+            r = np.zeros(N, np.float32) if radii is None else np.broadcast_to(np.asarray(radii, np.float32), (N,))
+            keep = np.ones((B, N, G), dtype=bool) if lb is None else lb < d[:, None, None]
+            out = np.full((B, N, G), np.inf, dtype=np.float32)
+            plan = self._np_object_plan
+            for model, group_idx, J, R, p in plan:
+                b, n, k = np.nonzero(keep[:, :, group_idx])
+                if len(b):
+                    out[b, n, group_idx[k]] = self._np_net(f"object.{model}", self._np_inputs(q, X, b, n, k, J, R, p)).min(axis=1) - r[n]
+            flat = out.reshape(B, -1)
+            arg = flat.argmin(axis=1)
+            p_min = flat[np.arange(B), arg]
+            win = p_min < d
+            d = np.minimum(d, p_min)
+            if grad:
+                n_idx, g_idx = arg // G, arg % G
+                for model, group_idx, J, R, p in plan:  # rows whose minimum is this model's point
+                    k_of = np.full(G, -1)
+                    k_of[group_idx] = np.arange(len(group_idx))
+                    b = np.flatnonzero(win & (k_of[g_idx] >= 0))
+                    if len(b) == 0:
+                        continue
+                    k = k_of[g_idx[b]]
+                    _, gi = self._np_net_grad(f"object.{model}", self._np_inputs(q, X, b, n_idx[b], k, J, R, p))
+                    gq[b] = 0.0
+                    if J is not None:
+                        gq[b[:, None], J[k]] = gi[:, : J.shape[1]]
+                    gx[b, n_idx[b]] = (R[k] @ gi[:, -3:, None])[:, :, 0]  # ∂d/∂x = R ∂d/∂x_base
+        if not grad:
+            return d.astype(np.float64)
+        return d.astype(np.float64), gq.astype(np.float64), None if gx is None else gx.astype(np.float64)
+
+    @staticmethod
+    def _np_inputs(q, X, b, n, k, J, R, p) -> np.ndarray:
+        """Object-network inputs of rows (state b, point n, served group k): ``[q_group, R^T (x - p)]``."""
+        xb = ((X[b, n].astype(np.float32) - p[k])[:, None, :] @ R[k])[:, 0]
+        return xb if J is None else np.concatenate([q[b[:, None], J[k]], xb], axis=1)
+
+    @property
+    def _np_object_plan(self) -> list[tuple]:
+        if not hasattr(self, "_np_plan_cache"):
+            self._np_plan_cache = [(m, np.asarray(gi), J, R.numpy(), p.numpy()) for m, gi, J, R, p in self._object_plan]
+        return self._np_plan_cache
 
     @staticmethod
     def _np_points(X, B: int) -> np.ndarray:

@@ -1,0 +1,121 @@
+"""Exact lower bounds of the hand's point-to-group distances from bounding spheres: :class:`BodySpheres`.
+
+Every collision body of :class:`~ompl_handnet.geometry.HandGeometry` lies inside its bounding sphere,
+so ``|x - c_b(q)| - r_b - r_x`` never exceeds the true distance between body ``b`` and a sphere
+obstacle ``(x, r_x)``. Posing the sphere centres needs only the joint frames: a batched forward
+kinematics in numpy, about 30 µs for one configuration and 2 µs per configuration in batches (no
+Pinocchio loop over configurations). The learned model uses these bounds to skip network rows that
+cannot be a state's minimum (see :meth:`~ompl_handnet.learn.model.DistanceModel.min_distance`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import HandGeometry
+
+__all__ = ["BodySpheres"]
+
+_AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
+
+
+class BodySpheres:
+    """Bounding spheres of a hand's collision bodies and batched lower bounds of point distances.
+
+    Parameters
+    ----------
+    geometry : HandGeometry
+
+    Attributes
+    ----------
+    radius : (M,) bounding-sphere radius of each body (m)
+    body_group : (M,) group index of each body
+    """
+
+    def __init__(self, geometry: HandGeometry):
+        hand = geometry.hand
+        model = hand.model
+        nj = model.njoints
+        self.hand = hand
+        self._parent = np.array(model.parents, dtype=np.int64)
+        self._R0 = np.stack([model.jointPlacements[j].rotation for j in range(nj)])
+        self._p0 = np.stack([model.jointPlacements[j].translation for j in range(nj)])
+        axes = np.zeros((nj, 3))
+        q_index = np.full(nj, -1, dtype=np.int64)
+        canonical = {n: i for i, n in enumerate(hand.joint_names)}
+        for j in range(1, nj):
+            kind = model.joints[j].shortname()
+            if kind == "JointModelRevoluteUnaligned":
+                axes[j] = np.asarray(model.joints[j].extract().axis, dtype=float)
+            elif kind in _AXES:
+                axes[j] = _AXES[kind]
+            else:
+                raise ValueError(f"{hand.name}: joint {model.names[j]!r} is a {kind}; BodySpheres handles revolute joints only")
+            q_index[j] = canonical[model.names[j]]
+        a = axes / np.maximum(np.linalg.norm(axes, axis=1, keepdims=True), 1e-12)
+        K = np.zeros((nj, 3, 3))  # skew matrices of the unit axes
+        K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -a[:, 2], a[:, 1], -a[:, 0]
+        K -= K.transpose(0, 2, 1)
+        depth = np.zeros(nj, dtype=np.int64)
+        for j in range(1, nj):
+            depth[j] = depth[self._parent[j]] + 1
+
+        bodies = geometry.bodies
+        P = geometry.body_placement  # body (link) frame in its joint's frame
+        centers = np.stack([b.center for b in bodies])
+        self._center = np.einsum("mij,mj->mi", P[:, :3, :3], centers) + P[:, :3, 3]  # in the joint frame
+        self.radius = np.array([b.radius for b in bodies])
+        self.body_group = geometry.body_group
+        if np.any(np.diff(self.body_group) < 0):
+            raise ValueError("HandGeometry bodies must be in group order")
+        self._group_start = np.flatnonzero(np.r_[True, np.diff(self.body_group) != 0])
+        self.n_groups = len(hand.groups)
+        if len(self._group_start) != self.n_groups:
+            raise ValueError("every group needs at least one collision body")
+
+        # Centres are carried from their joint's frame to the root, one tree level per step, every
+        # body below that level at once. Through joint j (placement R0, p0; axis a; angle t), by
+        # Rodrigues:  v <- cos t (R0 - R0 a a^T) v + sin t R0 K v + R0 a a^T v + p0,
+        # the three matrices stacked into one (9, 3) block per body.
+        self._steps = []
+        for level in range(depth.max(), 0, -1):
+            rows, W, offset, col = [], [], [], []
+            for m, j in enumerate(geometry.body_joint):  # set-up only
+                while depth[j] > level:
+                    j = self._parent[j]
+                if depth[j] != level:
+                    continue  # a body above this level (the palm's): nothing to do
+                R0, axis = self._R0[j], a[j][:, None]
+                A3 = R0 @ axis @ axis.T
+                rows.append(m)
+                W.append(np.concatenate([R0 - A3, R0 @ K[j], A3]))
+                offset.append(self._p0[j][:, None])
+                col.append(q_index[j])
+            self._steps.append((np.array(rows), np.stack(W), np.stack(offset), np.array(col)))
+
+    def centers(self, Q: np.ndarray) -> np.ndarray:
+        """World centres ``(M, 3, B)`` of the bodies' bounding spheres (m) for configurations ``Q``
+        ``(B, dof)`` (canonical order, rad)."""
+        Qt = np.asarray(Q, dtype=np.float64).T  # (dof, B)
+        cos, sin = np.cos(Qt)[:, None, :], np.sin(Qt)[:, None, :]
+        V = np.repeat(self._center[:, :, None], Qt.shape[1], axis=2)  # (M, 3, B)
+        for rows, W, offset, col in self._steps:  # a loop over the tree's depth (the Allegro: 4)
+            Y = W @ V[rows]  # (m, 9, B)
+            V[rows] = cos[col] * Y[:, 0:3] + sin[col] * Y[:, 3:6] + Y[:, 6:9] + offset
+        return V
+
+    def point_lower_bounds(self, Q: np.ndarray, X: np.ndarray, radii=None) -> np.ndarray:
+        """Lower bounds ``(B, N, G)`` (m) of the signed distance between each group and each point
+        ``X`` ``(N, 3)`` or ``(B, N, 3)`` (minus ``radii`` ``(N,)``: sphere obstacles).
+
+        Never above the exact distance (a penetration gives a bound below its negative depth)."""
+        c = self.centers(Q)  # (M, 3, B)
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim == 2:  # shared points: |x - c|^2 = |x|^2 - 2 c.x + |c|^2 as one matrix product
+            sq = (X * X).sum(1) - 2.0 * (c.transpose(0, 2, 1) @ X.T) + (c * c).sum(1)[:, :, None]  # (M, B, N)
+        else:
+            sq = sum((X[None, :, :, k] - c[:, k, :, None]) ** 2 for k in range(3))
+        lb = np.sqrt(np.maximum(sq, 0.0)) - self.radius[:, None, None]
+        lb = np.minimum.reduceat(lb, self._group_start, axis=0).transpose(1, 2, 0)  # (B, N, G)
+        if radii is not None:
+            lb = lb - np.broadcast_to(np.asarray(radii, dtype=np.float64), (lb.shape[1],))[None, :, None]
+        return lb
