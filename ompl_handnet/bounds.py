@@ -10,6 +10,7 @@ cannot be a state's minimum (see :meth:`~ompl_handnet.learn.model.DistanceModel.
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from .geometry import HandGeometry
 
@@ -92,30 +93,70 @@ class BodySpheres:
                 col.append(q_index[j])
             self._steps.append((np.array(rows), np.stack(W), np.stack(offset), np.array(col)))
 
-    def centers(self, Q: np.ndarray) -> np.ndarray:
+    def _consts(self, like):
+        """The set-up arrays as numpy float64, or as torch tensors in ``like``'s dtype and device."""
+        if isinstance(like, np.ndarray):
+            return self._center, self._steps, self.radius
+        key = (like.dtype, like.device)
+        cache = self.__dict__.setdefault("_torch_consts", {})
+        if key not in cache:
+            t = lambda a: torch.as_tensor(a, dtype=like.dtype, device=like.device)
+            cache[key] = (t(self._center), [(torch.as_tensor(r, device=like.device), t(W), t(o), torch.as_tensor(c, device=like.device))
+                                            for r, W, o, c in self._steps], t(self.radius))
+        return cache[key]
+
+    def centers(self, Q):
         """World centres ``(M, 3, B)`` of the bodies' bounding spheres (m) for configurations ``Q``
-        ``(B, dof)`` (canonical order, rad)."""
-        Qt = np.asarray(Q, dtype=np.float64).T  # (dof, B)
-        cos, sin = np.cos(Qt)[:, None, :], np.sin(Qt)[:, None, :]
-        V = np.repeat(self._center[:, :, None], Qt.shape[1], axis=2)  # (M, 3, B)
-        for rows, W, offset, col in self._steps:  # a loop over the tree's depth (the Allegro: 4)
+        ``(B, dof)`` (canonical order, rad): numpy float64, or a torch tensor in ``Q``'s dtype and device."""
+        Q = Q if isinstance(Q, torch.Tensor) else np.asarray(Q, dtype=np.float64)
+        center, steps, _ = self._consts(Q)
+        Qt = Q.T[:, None, :]  # (dof, 1, B)
+        if _is_torch(Q):
+            cos, sin, V = Qt.cos(), Qt.sin(), center[:, :, None].repeat(1, 1, len(Q))
+        else:
+            cos, sin, V = np.cos(Qt), np.sin(Qt), np.repeat(center[:, :, None], len(Q), axis=2)  # V: (M, 3, B)
+        for rows, W, offset, col in steps:  # a loop over the tree's depth (the Allegro: 4)
             Y = W @ V[rows]  # (m, 9, B)
             V[rows] = cos[col] * Y[:, 0:3] + sin[col] * Y[:, 3:6] + Y[:, 6:9] + offset
         return V
 
-    def point_lower_bounds(self, Q: np.ndarray, X: np.ndarray, radii=None) -> np.ndarray:
+    #: float32 rounding allowance (m) subtracted from bounds computed in torch float32
+    float32_margin = 1e-5
+
+    def point_lower_bounds(self, Q, X, radii=None):
         """Lower bounds ``(B, N, G)`` (m) of the signed distance between each group and each point
         ``X`` ``(N, 3)`` or ``(B, N, 3)`` (minus ``radii`` ``(N,)``: sphere obstacles).
 
-        Never above the exact distance (a penetration gives a bound below its negative depth)."""
+        Never above the exact distance (a penetration gives a bound below its negative depth).
+        numpy in: float64 numpy out. A torch ``Q`` (any device; ``X`` a tensor or array): a tensor
+        in ``Q``'s dtype, lowered by :attr:`float32_margin` below float64."""
+        th = _is_torch(Q)
         c = self.centers(Q)  # (M, 3, B)
-        X = np.asarray(X, dtype=np.float64)
-        if X.ndim == 2:  # shared points: |x - c|^2 = |x|^2 - 2 c.x + |c|^2 as one matrix product
-            sq = (X * X).sum(1) - 2.0 * (c.transpose(0, 2, 1) @ X.T) + (c * c).sum(1)[:, :, None]  # (M, B, N)
+        _, _, radius = self._consts(c)
+        if th:
+            X = X.to(c) if _is_torch(X) else torch.as_tensor(np.array(X, dtype=np.float64), dtype=c.dtype, device=c.device)
         else:
+            X = np.asarray(X, dtype=np.float64)
+        if X.ndim == 2:  # shared points: |x - c|^2 = |x|^2 - 2 c.x + |c|^2 as one matrix product
+            sq = (X * X).sum(1) - 2.0 * (c.transpose(1, 2) if th else c.transpose(0, 2, 1)) @ X.T + (c * c).sum(1)[:, :, None]
+        else:  # (M, B, N)
             sq = sum((X[None, :, :, k] - c[:, k, :, None]) ** 2 for k in range(3))
+        if th:
+            lb = sq.clamp_min(0.0).sqrt() - radius[:, None, None]
+            ends = [*self._group_start[1:], len(self.radius)]
+            lb = torch.stack([lb[a:b].amin(0) for a, b in zip(self._group_start, ends)], dim=-1)  # (B, N, G)
+            if c.dtype != torch.float64:
+                lb = lb - self.float32_margin
+            if radii is not None:
+                lb = lb - torch.as_tensor(np.broadcast_to(np.asarray(radii, dtype=np.float64), (lb.shape[1],)).copy(),
+                                          dtype=lb.dtype, device=lb.device)[None, :, None]
+            return lb
         lb = np.sqrt(np.maximum(sq, 0.0)) - self.radius[:, None, None]
         lb = np.minimum.reduceat(lb, self._group_start, axis=0).transpose(1, 2, 0)  # (B, N, G)
         if radii is not None:
             lb = lb - np.broadcast_to(np.asarray(radii, dtype=np.float64), (lb.shape[1],))[None, :, None]
         return lb
+
+
+def _is_torch(a) -> bool:
+    return isinstance(a, torch.Tensor)

@@ -76,6 +76,9 @@ class DistanceModel:
     def __init__(self, hand: Hand, self_net: DistanceNet, object_nets: dict[str, DistanceNet],
                  metadata: dict | None = None, device: str | torch.device | None = None,
                  dtype: torch.dtype = torch.float32, precision: str = "auto", spheres=None, prune: bool = True):
+        from .threads import ensure_limited
+
+        ensure_limited()  # one numpy BLAS thread beside torch's pool (see .threads)
         self.hand = hand
         self._spheres = spheres
         self.prune = prune
@@ -243,12 +246,12 @@ class DistanceModel:
                 raise ValueError(f"X must be numeric, got {type(X).__name__}") from e
         if x.ndim == 1 and x.shape == (3,):
             x = x[None]
+        if not torch.isfinite(x).all():  # before expanding: shared points are checked once
+            raise ValueError("X contains NaN or inf")
         if x.ndim == 2 and x.shape[1] == 3:
             x = x.expand(B, *x.shape)
         if x.ndim != 3 or x.shape[2] != 3 or x.shape[0] != B:
             raise ValueError(f"X must have shape (N, 3) or ({B}, N, 3), got {tuple(X.shape)}")
-        if not torch.isfinite(x).all():
-            raise ValueError("X contains NaN or inf")
         return x
 
     # ------------------------------------------------------------------ core (torch)
@@ -289,8 +292,9 @@ class DistanceModel:
                 cols[g] = d[k]
         return torch.stack(cols, dim=-1)
 
-    def _lower_bounds(self, q: np.ndarray, X, radii) -> np.ndarray | None:
-        """Exact lower bounds ``(B, N, G)`` of the point distances (None when pruning is off)."""
+    def _lower_bounds(self, q, X, radii):
+        """Exact lower bounds ``(B, N, G)`` of the point distances, numpy or torch like ``q`` (None
+        when pruning is off)."""
         if not self.prune:
             return None
         return self.spheres.point_lower_bounds(q, X, radii)
@@ -354,11 +358,8 @@ class DistanceModel:
         if has_pts and radii is not None:
             r = torch.as_tensor(np.broadcast_to(np.asarray(radii, dtype=np.float64), (x.shape[1],)).copy(),
                                 dtype=q.dtype, device=q.device)
-        lb = None
-        if has_pts and self.prune:
-            Xb = X if isinstance(X, np.ndarray) and X.ndim == 2 else x.detach().cpu().double().numpy()
-            lb = torch.as_tensor(self._lower_bounds(q.detach().cpu().double().numpy(), Xb, radii),
-                                 dtype=q.dtype, device=q.device)
+        # exact lower bounds of the point distances, in q's dtype on its device (None: no pruning)
+        lb = self._lower_bounds(q, X if isinstance(X, np.ndarray) and X.ndim == 2 else x, radii) if has_pts else None
         rows = len(q) * (1 + (x.shape[1] * G if has_pts else 0))
         with torch.inference_mode(), self._precision(q, rows):
             if grad:  # self net: value and the gradient of each row's minimum in one pass

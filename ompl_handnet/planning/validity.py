@@ -71,6 +71,12 @@ class _Checker(ob.StateValidityChecker):
         g = g[:, self.space.joints]
         return (float(d[0]), g[0]) if single else (d, g)
 
+    def screen(self, S) -> np.ndarray:
+        """:meth:`distances` for screening: to discard candidates (edges, samples), never to accept
+        them. The learned checker answers in the model's fastest arithmetic (bfloat16 for large
+        batches where the CPU has it, about 0.3 mm from float32); the exact one as :meth:`distances`."""
+        return self.distances(S)
+
     def valid(self, S) -> np.ndarray:
         """``d_min > d_safe`` for each reduced state, bool ``(B,)``."""
         return np.asarray(self.distances(np.atleast_2d(S))) > self.d_safe
@@ -140,6 +146,13 @@ class HandValidityChecker(_Checker):
     def _min_distance(self, Q: np.ndarray) -> np.ndarray:
         X, r = self._pts()
         return np.atleast_1d(self.model.min_distance(Q, X, radii=r, precision=self.precision))
+
+    def screen(self, S) -> np.ndarray:
+        s, single = self.space.check(S)
+        self.state_checks += len(s)
+        X, r = self._pts()
+        d = np.atleast_1d(self.model.min_distance(self.space.to_full(s), X, radii=r, precision="auto"))
+        return float(d[0]) if single else d
 
     def _distance_gradient(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         X, r = self._pts()

@@ -58,11 +58,16 @@ class DynamicPRMstar(HandPlanner):
     lipschitz : 1.5, edge-clearance bound per metre of obstacle motion
     eager_rows : 50,000 network rows: after an update the unchecked edges are checked at once when that
         costs at most this (states x (1 + 5 points)), else lazily by query()
+    coarse_points : 3, states per edge (evenly spaced) checked for every new edge in one batch before
+        the lazy search: edges found invalid there never reach it. On the 16-D problem 80 % of the
+        edges the lazy search checks are invalid, and 3 points find 95 % of those (the midpoint
+        alone 79 %), so the search needs a few rounds instead of about a hundred. 0: off
     seed : RNG seed (None: random)
     """
 
     defaults = dict(n_samples=200, max_samples=4000, beta1=0.5, beta2=2.0, update_iterations=5, update_band=0.015, max_step=0.1,
-                    node_tol=0.001, k_scale=1.0, lookahead=0.02, lipschitz=1.5, eager_rows=50_000, seed=None)
+                    node_tol=0.001, k_scale=1.0, lookahead=0.02, lipschitz=1.5, eager_rows=50_000, coarse_points=3,
+                    seed=None)
 
     def clear(self):
         super().clear()
@@ -74,7 +79,8 @@ class DynamicPRMstar(HandPlanner):
         self.nodes = np.zeros((0, dim))
         self.d = np.zeros(0)
         self.edge_keys = np.zeros(0, dtype=np.int64)  # sorted
-        self.edge_d = np.zeros(0)  # clearance lower bound per edge (m)
+        self.edge_d = np.zeros(0)  # clearance bound per edge (m): lower if valid, upper if not; NaN unchecked
+        self.edge_coarse = np.zeros(0, dtype=bool)  # unchecked edge whose coarse points were valid
         self._rng = np.random.default_rng(self.seed)
         self._snapshot_scene(self.checker.scene)
 
@@ -140,7 +146,7 @@ class DynamicPRMstar(HandPlanner):
             return
         i, j = self.edge_keys // _KEY, self.edge_keys % _KEY
         keep = ~(np.isin(i, nodes) | np.isin(j, nodes))
-        self.edge_keys, self.edge_d = self.edge_keys[keep], self.edge_d[keep]
+        self.edge_keys, self.edge_d, self.edge_coarse = self.edge_keys[keep], self.edge_d[keep], self.edge_coarse[keep]
 
     def _connect(self) -> None:
         """Rebuild the k-NN graph. Edges already in the roadmap keep their clearance bound; new ones are
@@ -151,12 +157,22 @@ class DynamicPRMstar(HandPlanner):
         j = nbr.ravel()
         keys = np.unique(np.minimum(i, j) * _KEY + np.maximum(i, j))
         ed = np.full(len(keys), np.nan)
+        coarse = np.zeros(len(keys), dtype=bool)
         if len(self.edge_keys):
             pos = np.minimum(np.searchsorted(self.edge_keys, keys), len(self.edge_keys) - 1)
             known = self.edge_keys[pos] == keys
             ed[known] = self.edge_d[pos[known]]
-        self.edge_keys, self.edge_d = keys, ed
+            coarse[known] = self.edge_coarse[pos[known]]
+        self.edge_keys, self.edge_d, self.edge_coarse = keys, ed, coarse
         self.counters["edges"] = int(len(keys))
+
+    def _coarse_check(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """Smallest distance (m) at ``coarse_points`` evenly spaced interior states of each edge
+        ``(M,)`` (one batched screening query, see ``checker.screen``): an edge it finds invalid is
+        dropped, one it passes is still checked in full before a path uses it."""
+        t = np.arange(1, self.coarse_points + 1) / (self.coarse_points + 1)
+        S = (A[:, None, :] + t[None, :, None] * (B - A)[:, None, :]).reshape(-1, A.shape[1])
+        return np.atleast_1d(self.checker.screen(S)).reshape(len(A), -1).min(axis=1)
 
     # -------------------------------------------------------------- queries
     def query(self, start, goal, max_rounds: int = 200) -> np.ndarray | None:
@@ -181,9 +197,19 @@ class DynamicPRMstar(HandPlanner):
         a = np.r_[self.edge_keys // _KEY, tmp_a]
         b = np.r_[self.edge_keys % _KEY, tmp_b]
         ed = np.r_[self.edge_d, np.full(len(tmp_a), np.nan)]
+        ne = len(self.edge_keys)
+        if self.coarse_points > 0:  # eager coarse check of every new edge; the invalid ones keep their bound
+            coarse = np.r_[self.edge_coarse, np.zeros(len(tmp_a), dtype=bool)]
+            todo = np.flatnonzero(np.isnan(ed) & ~coarse & free[a] & free[b])
+            if len(todo):
+                dc = self._coarse_check(P[a[todo]], P[b[todo]])
+                bad = dc <= ds
+                ed[todo[bad]] = dc[bad]
+                coarse[todo[~bad]] = True
+                self.counters["edges_coarse"] = self.counters.get("edges_coarse", 0) + len(todo)
+            self.edge_coarse = coarse[:ne]
         w = np.maximum(np.linalg.norm(P[a] - P[b], axis=1), 1e-12)
         key = np.minimum(a, b) * _KEY + np.maximum(a, b)
-        ne = len(self.edge_keys)
         path = None
         for _ in range(max_rounds):
             use = free[a] & free[b] & ((ed > ds) | np.isnan(ed))
@@ -234,6 +260,7 @@ class DynamicPRMstar(HandPlanner):
         a, b = self.edge_keys // _KEY, self.edge_keys % _KEY
         risky = ((valid & (self.edge_d <= ds)) | (invalid & (self.edge_d > ds))) & free[a] & free[b]
         self.edge_d[risky] = np.nan  # unchecked again: query() checks those it needs
+        self.edge_coarse[:] = False  # coarse checks were of the old scene
         self._connect()
         todo = np.flatnonzero(np.isnan(self.edge_d) & free[self.edge_keys // _KEY] & free[self.edge_keys % _KEY])
         if len(todo):  # cheap enough: check them all now, so that query() needs few lazy rounds
