@@ -97,15 +97,22 @@ def table_markdown(db, scene: str | None = None) -> str:
     rep = load_replanning(db)
     if rep:
         lines += ["### replanning (scene update -> new valid path)", "",
-                  "| planner | steps | feasible | median latency (ms) | 90th pct (ms) | max (ms) | exact checks collision-free | paper |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  "Latency: the online call's time on the steps where it returned a valid path (the target's "
+                  "measure); call time: every step, including those where no path was found and the planner "
+                  "used its replanning budget.", "",
+                  "| planner | steps | with a path | median latency (ms) | 90th pct (ms) | median call time, all steps (ms) "
+                  "| max call (ms) | exact checks collision-free | paper |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        ms = lambda a, f: _fmt(1e3 * f(a) if len(a) else None, "{:.1f}")
         for name, d in rep.items():
-            lat = d["latency"][np.isfinite(d["latency"])]
+            timed = np.isfinite(d["latency"])
+            lat = d["latency"][timed & (d["feasible"] == 1)]
+            calls = d["latency"][timed]
             chk = d["checked"] == 1
             free = f"{int(np.nansum(d['free'][chk]))}/{int(chk.sum())}"
-            lines.append(f"| {name} | {len(d['step'])} | {np.nanmean(d['feasible']):.2f} | {_fmt(1e3 * np.median(lat) if len(lat) else None, '{:.1f}')} | "
-                         f"{_fmt(1e3 * np.percentile(lat, 90) if len(lat) else None, '{:.1f}')} | "
-                         f"{_fmt(1e3 * lat.max() if len(lat) else None, '{:.1f}')} | {free} | ≤ {1e3 * PAPER_LATENCY_S:.0f} ms |")
+            lines.append(f"| {name} | {len(d['step'])} | {np.nanmean(d['feasible']):.2f} | {ms(lat, np.median)} | "
+                         f"{ms(lat, lambda a: np.percentile(a, 90))} | {ms(calls, np.median)} | {ms(calls, np.max)} | "
+                         f"{free} | ≤ {1e3 * PAPER_LATENCY_S:.0f} ms |")
         lines.append("")
     return "\n".join(lines)
 
@@ -158,9 +165,10 @@ def plot_database(db, out) -> list[Path]:
     if rep:
         fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
         names = list(rep)
-        ax[0].boxplot([1e3 * rep[n]["latency"][np.isfinite(rep[n]["latency"])] for n in names], tick_labels=names)
+        with_path = [1e3 * rep[n]["latency"][np.isfinite(rep[n]["latency"]) & (rep[n]["feasible"] == 1)] for n in names]
+        ax[0].boxplot([a if len(a) else [np.nan] for a in with_path], tick_labels=names)
         ax[0].axhline(1e3 * PAPER_LATENCY_S, color="tab:red", ls="--", label="paper: 30 ms")
-        ax[0].set_ylabel("replanning latency (ms)")
+        ax[0].set_ylabel("latency, steps with a new path (ms)")
         ax[0].set_yscale("log")
         ax[0].legend()
         for n in names:
@@ -169,7 +177,7 @@ def plot_database(db, out) -> list[Path]:
             med = [np.nanmedian(d["latency"][d["step"] == s]) for s in steps]
             ax[1].plot(steps, 1e3 * np.asarray(med), label=n)
         ax[1].set_xlabel("step (5 ms)")
-        ax[1].set_ylabel("median latency over runs (ms)")
+        ax[1].set_ylabel("median call time over runs (ms)")
         ax[1].set_yscale("log")
         ax[1].legend()
         fig.suptitle(f"{db.stem}: replanning latency, scene update -> new valid path")

@@ -58,15 +58,17 @@ class DynamicPRMstar(HandPlanner):
     lipschitz : 1.5, edge-clearance bound per metre of obstacle motion
     eager_rows : 50,000 network rows: after an update the unchecked edges are checked at once when that
         costs at most this (states x (1 + 5 points)), else lazily by query()
-    coarse_points : 3, states per edge (evenly spaced) checked for every new edge in one batch before
-        the lazy search: edges found invalid there never reach it. On the 16-D problem 80 % of the
-        edges the lazy search checks are invalid, and 3 points find 95 % of those (the midpoint
-        alone 79 %), so the search needs a few rounds instead of about a hundred. 0: off
+    coarse_points : 1, states per edge (evenly spaced; 1: the midpoint) screened for every new edge in
+        one batch before the lazy search: edges found invalid there never reach it. On the 16-D
+        problem 80 % of the edges the lazy search checked were invalid, and the midpoint finds 79 %
+        of those (3 points 95 %), so the search needs a few rounds instead of about a hundred.
+        Measured (16-D, 20 seeds, static median / 200-step online median): 1 point 0.11 s / 28 ms,
+        3 points 0.11 s / 42 ms, 0 (off) 0.27 s / 58 ms
     seed : RNG seed (None: random)
     """
 
     defaults = dict(n_samples=200, max_samples=4000, beta1=0.5, beta2=2.0, update_iterations=5, update_band=0.015, max_step=0.1,
-                    node_tol=0.001, k_scale=1.0, lookahead=0.02, lipschitz=1.5, eager_rows=50_000, coarse_points=3,
+                    node_tol=0.001, k_scale=1.0, lookahead=0.02, lipschitz=1.5, eager_rows=50_000, coarse_points=1,
                     seed=None)
 
     def clear(self):
@@ -260,8 +262,8 @@ class DynamicPRMstar(HandPlanner):
         a, b = self.edge_keys // _KEY, self.edge_keys % _KEY
         risky = ((valid & (self.edge_d <= ds)) | (invalid & (self.edge_d > ds))) & free[a] & free[b]
         self.edge_d[risky] = np.nan  # unchecked again: query() checks those it needs
-        self.edge_coarse[:] = False  # coarse checks were of the old scene
-        self._connect()
+        self.edge_coarse[risky] = False  # and screens them again (unchecked edges that passed keep it:
+        self._connect()  # screening only discards, the full check before use decides)
         todo = np.flatnonzero(np.isnan(self.edge_d) & free[self.edge_keys // _KEY] & free[self.edge_keys % _KEY])
         if len(todo):  # cheap enough: check them all now, so that query() needs few lazy rounds
             A, B = self.nodes[self.edge_keys[todo] // _KEY], self.nodes[self.edge_keys[todo] % _KEY]
