@@ -76,33 +76,36 @@ class BodySpheres:
         # Centres are carried from their joint's frame to the root, one tree level per step, every
         # body below that level at once. Through joint j (placement R0, p0; axis a; angle t), by
         # Rodrigues:  v <- cos t (R0 - R0 a a^T) v + sin t R0 K v + R0 a a^T v + p0,
-        # the three matrices stacked into one (9, 3) block per body.
+        # the three matrices stacked into one (9, 3) block per body. The bodies are kept deepest
+        # first, so that the bodies a level moves are a leading slice (no gather, no scatter).
+        body_depth = depth[geometry.body_joint]
+        self._order = np.argsort(-body_depth, kind="stable")
+        self._unorder = np.argsort(self._order)
         self._steps = []
         for level in range(depth.max(), 0, -1):
-            rows, W, offset, col = [], [], [], []
-            for m, j in enumerate(geometry.body_joint):  # set-up only
+            W, offset, col = [], [], []
+            for m in self._order[body_depth[self._order] >= level]:  # set-up only
+                j = geometry.body_joint[m]
                 while depth[j] > level:
                     j = self._parent[j]
-                if depth[j] != level:
-                    continue  # a body above this level (the palm's): nothing to do
                 R0, axis = self._R0[j], a[j][:, None]
                 A3 = R0 @ axis @ axis.T
-                rows.append(m)
                 W.append(np.concatenate([R0 - A3, R0 @ K[j], A3]))
                 offset.append(self._p0[j][:, None])
                 col.append(q_index[j])
-            self._steps.append((np.array(rows), np.stack(W), np.stack(offset), np.array(col)))
+            self._steps.append((len(W), np.stack(W), np.stack(offset), np.array(col)))
 
     def _consts(self, like):
         """The set-up arrays as numpy float64, or as torch tensors in ``like``'s dtype and device."""
         if isinstance(like, np.ndarray):
-            return self._center, self._steps, self.radius
+            return self._center[self._order], self._steps, self.radius
         key = (like.dtype, like.device)
         cache = self.__dict__.setdefault("_torch_consts", {})
         if key not in cache:
             t = lambda a: torch.as_tensor(a, dtype=like.dtype, device=like.device)
-            cache[key] = (t(self._center), [(torch.as_tensor(r, device=like.device), t(W), t(o), torch.as_tensor(c, device=like.device))
-                                            for r, W, o, c in self._steps], t(self.radius))
+            cache[key] = (t(self._center[self._order]),
+                          [(n, t(W), t(o), torch.as_tensor(c, device=like.device)) for n, W, o, c in self._steps],
+                          t(self.radius))
         return cache[key]
 
     def centers(self, Q):
@@ -115,13 +118,15 @@ class BodySpheres:
             cos, sin, V = Qt.cos(), Qt.sin(), center[:, :, None].repeat(1, 1, len(Q))
         else:
             cos, sin, V = np.cos(Qt), np.sin(Qt), np.repeat(center[:, :, None], len(Q), axis=2)  # V: (M, 3, B)
-        for rows, W, offset, col in steps:  # a loop over the tree's depth (the Allegro: 4)
-            Y = W @ V[rows]  # (m, 9, B)
-            V[rows] = cos[col] * Y[:, 0:3] + sin[col] * Y[:, 3:6] + Y[:, 6:9] + offset
-        return V
+        for n, W, offset, col in steps:  # a loop over the tree's depth (the Allegro: 4)
+            Y = W @ V[:n]  # (n, 9, B)
+            V[:n] = cos[col] * Y[:, 0:3] + sin[col] * Y[:, 3:6] + Y[:, 6:9] + offset
+        return V[self._unorder]
 
     #: float32 rounding allowance (m) subtracted from bounds computed in torch float32
     float32_margin = 1e-5
+    #: states per piece in :meth:`point_lower_bounds` (10,000 states: 6 ms; 100,000 at once: 180 ms)
+    chunk_states = 8192
 
     def point_lower_bounds(self, Q, X, radii=None):
         """Lower bounds ``(B, N, G)`` (m) of the signed distance between each group and each point
@@ -130,6 +135,11 @@ class BodySpheres:
         Never above the exact distance (a penetration gives a bound below its negative depth).
         numpy in: float64 numpy out. A torch ``Q`` (any device; ``X`` a tensor or array): a tensor
         in ``Q``'s dtype, lowered by :attr:`float32_margin` below float64."""
+        if len(Q) > self.chunk_states:  # in cache-sized pieces: the temporaries grow with B x bodies
+            cut = lambda a, s: a if np.ndim(a) == 2 else a[s : s + self.chunk_states]
+            parts = [self.point_lower_bounds(Q[s : s + self.chunk_states], cut(X, s), radii)
+                     for s in range(0, len(Q), self.chunk_states)]
+            return torch.cat(parts) if _is_torch(Q) else np.concatenate(parts)
         th = _is_torch(Q)
         c = self.centers(Q)  # (M, 3, B)
         _, _, radius = self._consts(c)

@@ -62,8 +62,8 @@ class DynamicPRMstar(HandPlanner):
         one batch before the lazy search: edges found invalid there never reach it. On the 16-D
         problem 80 % of the edges the lazy search checked were invalid, and the midpoint finds 79 %
         of those (3 points 95 %), so the search needs a few rounds instead of about a hundred.
-        Measured (16-D, 20 seeds, static median / 200-step online median): 1 point 0.11 s / 28 ms,
-        3 points 0.11 s / 42 ms, 0 (off) 0.27 s / 58 ms
+        Measured on the 16-D problem (median of 20 seeds static / of 2 runs x 100 online steps):
+        1 point 0.11 s / 28 ms, 3 points 0.10 s / 42 ms, 0 (off) 0.21 s / 58 ms
     seed : RNG seed (None: random)
     """
 
