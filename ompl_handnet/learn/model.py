@@ -328,6 +328,10 @@ class DistanceModel:
         Gradients are back-propagated by hand (no autograd graph) and only through the network
         output that attains each row's minimum: the self network's in the same pass as its values,
         an object network's only for the rows whose minimum is one of its points.
+
+        With :attr:`prune`, a point's group network runs only where the exact sphere bound of that
+        distance is below the state's self distance (the others cannot be the minimum). numpy inputs
+        of up to :attr:`numpy_max_rows` states (pruned) run in plain numpy, gradients included.
         """
         if precision is not None and precision != self.precision:
             saved, self.precision = self.precision, precision
