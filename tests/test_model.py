@@ -183,3 +183,18 @@ def test_numpy_and_torch_paths_agree(model, rng):
     np_self = model.min_distance(Q, grad=True, precision="float32")
     np.testing.assert_allclose(np_self[0], torch_self[0], atol=1e-6)
     np.testing.assert_allclose(np_self[1], torch_self[1], atol=1e-6)
+
+
+def test_a_hand_the_bounds_cannot_pose_loads_without_pruning(model, rng, monkeypatch, caplog):
+    import ompl_handnet.bounds as bounds
+
+    def refuse(self, geometry):
+        raise ValueError("joint 'slider' is a JointModelPX; BodySpheres handles revolute joints only")
+
+    monkeypatch.setattr(bounds.BodySpheres, "__init__", refuse)
+    m = DistanceModel.load("allegro_left")
+    assert not m.prune and m.spheres is None
+    assert "no pruning" in caplog.text
+    Q = m.hand.sample(5, rng)
+    X = points_near_hand(rng, 3)
+    np.testing.assert_allclose(m.min_distance(Q, X), model.min_distance(Q, X), atol=1e-6)

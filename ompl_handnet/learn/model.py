@@ -42,6 +42,17 @@ def _cpu_has_bf16() -> bool:
 _BF16: bool | None = None
 
 
+def _spheres_or_none(cls, geometry):
+    """``cls(geometry)``, or None (logged) when the hand has joints it cannot pose."""
+    try:
+        return cls(geometry)
+    except ValueError as e:
+        import logging
+
+        logging.getLogger("ompl_handnet").warning("no pruning by sphere bounds: %s", e)
+        return None
+
+
 def shipped_weights(hand: str) -> Path:
     """Path of the weights shipped inside the package for ``hand``."""
     return Path(__file__).resolve().parent.parent / "weights" / f"{hand}.safetensors"
@@ -158,7 +169,8 @@ class DistanceModel:
         objects = {k.split(".", 1)[1]: v for k, v in nets.items() if k.startswith("object.")}
         from ..bounds import BodySpheres
 
-        return cls(h, nets["self"], objects, meta, device, dtype, precision, spheres=BodySpheres(geometry))
+        spheres = _spheres_or_none(BodySpheres, geometry)
+        return cls(h, nets["self"], objects, meta, device, dtype, precision, spheres=spheres, prune=spheres is not None)
 
     def save(self, path: str | os.PathLike, metadata: dict | None = None) -> Path:
         """Write the weights and metadata (merged with ``metadata``) to a safetensors file."""
@@ -192,12 +204,14 @@ class DistanceModel:
 
     @property
     def spheres(self):
-        """The :class:`~ompl_handnet.bounds.BodySpheres` used for pruning (built on first use)."""
-        if self._spheres is None:
+        """The :class:`~ompl_handnet.bounds.BodySpheres` used for pruning (built on first use), or
+        None for a hand it cannot describe (then pruning is off, with a warning)."""
+        if self._spheres is None and self.prune:
             from ..bounds import BodySpheres
             from ..geometry import HandGeometry
 
-            self._spheres = BodySpheres(HandGeometry(self.hand))
+            self._spheres = _spheres_or_none(BodySpheres, HandGeometry(self.hand))
+            self.prune = self._spheres is not None
         return self._spheres
 
     @property
@@ -295,9 +309,8 @@ class DistanceModel:
     def _lower_bounds(self, q, X, radii):
         """Exact lower bounds ``(B, N, G)`` of the point distances, numpy or torch like ``q`` (None
         when pruning is off)."""
-        if not self.prune:
-            return None
-        return self.spheres.point_lower_bounds(q, X, radii)
+        spheres = self.spheres if self.prune else None
+        return None if spheres is None else spheres.point_lower_bounds(q, X, radii)
 
     # ------------------------------------------------------------------ public API
     def self_distances(self, Q):
