@@ -136,6 +136,18 @@ def test_exact_checker_interface(hand, gt, rng):
     assert g.shape == (16,) and np.isfinite(g).all()
     S = hand.sample(5, rng)
     assert chk.distances(S).shape == (5,) and chk.gradients(S).shape == (5, 16)
+    np.testing.assert_array_equal(chk.screen(S), chk.distances(S))  # exact: screening is the answer
+
+
+def test_screening_is_close_to_the_checkers_answer(hand, model, rng):
+    """screen() may use bfloat16 for large batches: within 2 mm of the float32 distances (measured: 0.8 mm)."""
+    space = make_space(hand)
+    si = ob.SpaceInformation(space.space)
+    problem = open_hand_to_fist()
+    chk = HandValidityChecker(si, model, problem.scene, problem.d_safe, space=space)
+    S = hand.sample(2000, rng)
+    assert np.abs(chk.screen(S) - chk.distances(S)).max() < 2e-3
+    assert isinstance(chk.screen(S[0]), float)
 
 
 def test_bad_input(hand, model, right_hand):

@@ -74,7 +74,8 @@ class _Checker(ob.StateValidityChecker):
     def screen(self, S) -> np.ndarray:
         """:meth:`distances` for screening: to discard candidates (edges, samples), never to accept
         them. The learned checker answers in the model's fastest arithmetic (bfloat16 for large
-        batches where the CPU has it, about 0.3 mm from float32); the exact one as :meth:`distances`."""
+        batches where the CPU has it: 99 % of 60,000 random 16-D states within 0.33 mm of float32, all
+        within 0.8 mm); the exact one as :meth:`distances`."""
         return self.distances(S)
 
     def valid(self, S) -> np.ndarray:
