@@ -123,7 +123,8 @@ class BodySpheres:
             V[:n] = cos[col] * Y[:, 0:3] + sin[col] * Y[:, 3:6] + Y[:, 6:9] + offset
         return V[self._unorder]
 
-    #: float32 rounding allowance (m) subtracted from bounds computed in torch float32
+    #: allowance (m) for the rounding of sphere centres posed in torch float32 (~1e-7 m), subtracted
+    #: from their bounds (the distances themselves are computed in float64)
     float32_margin = 1e-5
     #: states per piece in :meth:`point_lower_bounds` (10,000 states: 6 ms; 100,000 at once: 180 ms)
     chunk_states = 8192
@@ -134,7 +135,7 @@ class BodySpheres:
 
         Never above the exact distance (a penetration gives a bound below its negative depth).
         numpy in: float64 numpy out. A torch ``Q`` (any device; ``X`` a tensor or array): a tensor
-        in ``Q``'s dtype, lowered by :attr:`float32_margin` below float64."""
+        in ``Q``'s dtype, lowered by :attr:`float32_margin` when ``Q`` is not float64."""
         if len(Q) > self.chunk_states:  # in cache-sized pieces: the temporaries grow with B x bodies
             cut = lambda a, s: a if np.ndim(a) == 2 else a[s : s + self.chunk_states]
             parts = [self.point_lower_bounds(Q[s : s + self.chunk_states], cut(X, s), radii)
@@ -142,31 +143,34 @@ class BodySpheres:
             return torch.cat(parts) if _is_torch(Q) else np.concatenate(parts)
         th = _is_torch(Q)
         c = self.centers(Q)  # (M, 3, B)
-        _, _, radius = self._consts(c)
         if th:
             X = X.to(c) if _is_torch(X) else torch.as_tensor(np.array(X, dtype=np.float64), dtype=c.dtype, device=c.device)
+            eps, radius = torch.finfo(c.dtype).eps, torch.as_tensor(self.radius, dtype=c.dtype, device=c.device)
         else:
             X = np.asarray(X, dtype=np.float64)
+            eps, radius = np.finfo(np.float64).eps, self.radius
         if X.ndim == 2:  # shared points: |x - c|^2 = |x|^2 - 2 c.x + |c|^2 as one matrix product
             sq = (X * X).sum(1) - 2.0 * (c.transpose(1, 2) if th else c.transpose(0, 2, 1)) @ X.T + (c * c).sum(1)[:, :, None]
         else:  # (M, B, N)
             sq = sum((X[None, :, :, k] - c[:, k, :, None]) ** 2 for k in range(3))
+        if X.shape[-2] and len(Q):  # sq's rounding stays below 8 eps (|x| + |c|)^2 (norms <= sqrt(3) x the
+            s = float(abs(X).max()) + float(abs(c).max())  # largest coordinates): taking it off keeps
+            sq = sq - 24.0 * eps * s * s  # the square root a lower bound in float32 too
         if th:
             lb = sq.clamp_min(0.0).sqrt() - radius[:, None, None]
             ends = [*self._group_start[1:], len(self.radius)]
             lb = torch.stack([lb[a:b].amin(0) for a, b in zip(self._group_start, ends)], dim=-1)  # (B, N, G)
-            if c.dtype != torch.float64:
+            if c.dtype != torch.float64:  # the float32 centres' rounding
                 lb = lb - self.float32_margin
             if radii is not None:
                 lb = lb - torch.as_tensor(np.broadcast_to(np.asarray(radii, dtype=np.float64), (lb.shape[1],)).copy(),
                                           dtype=lb.dtype, device=lb.device)[None, :, None]
             return lb
-        lb = np.sqrt(np.maximum(sq, 0.0)) - self.radius[:, None, None]
+        lb = np.sqrt(np.maximum(sq, 0.0)) - radius[:, None, None]
         lb = np.minimum.reduceat(lb, self._group_start, axis=0).transpose(1, 2, 0)  # (B, N, G)
         if radii is not None:
             lb = lb - np.broadcast_to(np.asarray(radii, dtype=np.float64), (lb.shape[1],))[None, :, None]
         return lb
-
 
 def _is_torch(a) -> bool:
     return isinstance(a, torch.Tensor)
