@@ -145,7 +145,7 @@ def test_screening_is_close_to_the_checkers_answer(hand, model, rng):
     si = ob.SpaceInformation(space.space)
     problem = open_hand_to_fist()
     chk = HandValidityChecker(si, model, problem.scene, problem.d_safe, space=space)
-    S = hand.sample(2000, rng)
+    S = hand.sample(6000, rng)  # enough network rows for bfloat16 (where the CPU has it)
     assert np.abs(chk.screen(S) - chk.distances(S)).max() < 2e-3
     assert isinstance(chk.screen(S[0]), float)
 

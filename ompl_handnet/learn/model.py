@@ -377,7 +377,9 @@ class DistanceModel:
                                 dtype=q.dtype, device=q.device)
         # exact lower bounds of the point distances, in q's dtype on its device (None: no pruning)
         lb = self._lower_bounds(q, X if isinstance(X, np.ndarray) and X.ndim == 2 else x, radii) if has_pts else None
-        rows = len(q) * (1 + (x.shape[1] * G if has_pts else 0))
+        # network rows, for "auto" precision: pruned, a state costs about two (its self row and the few
+        # point rows left); bfloat16 only pays from ~8,192 (smaller batches ran slower than float32)
+        rows = len(q) * (2 if lb is not None else 1 + (x.shape[1] * G if has_pts else 0))
         with torch.inference_mode(), self._precision(q, rows):
             if grad:  # self net: value and the gradient of each row's minimum in one pass
                 ds, _, gq = self.nets(q.device, q.dtype)["self"].value_and_input_grad(q)
