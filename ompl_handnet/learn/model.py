@@ -73,7 +73,8 @@ class DistanceModel:
     precision : "auto" (default), "float32" or "bfloat16". bfloat16 runs float32 CPU inputs through
         bfloat16 copies of the layers (AMX / AVX512-BF16 matrix units; the held-out accuracy
         figures are the same, docs/models.md). "auto" uses it for batches of at least
-        :attr:`bf16_min_rows` network rows on CPUs that have those units, float32 otherwise, so that
+        :attr:`bf16_min_rows` network rows (a pruned state with points counts as two) on CPUs that
+        have those units, float32 otherwise, so that
         small batches (OMPL's per-state and per-edge checks) all see the same float32 arithmetic.
     spheres : BodySpheres, optional (default: built from the hand's geometry when first needed)
     prune : bool, default True
