@@ -109,13 +109,7 @@ class DistanceModel:
         self._on_device: dict[str, dict[str, DistanceNet]] = {}
         # per object model: (served groups, group joint indices (G, J), base rotations (G,3,3), origins (G,3))
         self._object_plan = []
-        self._group_plan: dict[int, tuple] = {}
         for model, served in hand.spec.object_models.items():
-            for g in served:
-                Tg = hand.group_base[g]
-                Jg = hand.group_joints[g] if len(hand.group_joints[g]) else None
-                self._group_plan[hand.groups.index(g)] = (model, Jg, torch.as_tensor(Tg[:3, :3], dtype=torch.float32),
-                                                          torch.as_tensor(Tg[:3, 3], dtype=torch.float32))
             J = np.stack([hand.group_joints[g] for g in served]) if len(hand.group_joints[served[0]]) else None
             T = np.stack([hand.group_base[g] for g in served])
             self._object_plan.append((model, [hand.groups.index(g) for g in served], J,
@@ -284,13 +278,8 @@ class DistanceModel:
                 b, n, k = torch.nonzero(keep[:, :, group_idx], as_tuple=True)
                 if len(b) == 0:
                     continue
-                R, p = R.to(x.device, x.dtype)[k], p.to(x.device, x.dtype)[k]
-                xb = ((x[b, n] - p)[:, None, :] @ R)[:, 0]  # R^T (x - p) per row
-                if J is not None:
-                    Jt = torch.as_tensor(J, device=q.device)
-                    xb = torch.cat([q[b[:, None], Jt[k]], xb], dim=-1)
                 g = torch.as_tensor(group_idx, device=q.device)[k]
-                out[b, n, g] = nets[f"object.{model}"](xb).amin(dim=-1).to(q.dtype)
+                out[b, n, g] = nets[f"object.{model}"](self._inputs(q, x, b, n, k, J, R, p)).amin(dim=-1).to(q.dtype)
             return out
         cols: list[torch.Tensor | None] = [None] * len(self.hand.groups)
         for model, group_idx, J, R, p in self._object_plan:
@@ -306,6 +295,14 @@ class DistanceModel:
             for k, g in enumerate(group_idx):
                 cols[g] = d[k]
         return torch.stack(cols, dim=-1)
+
+    @staticmethod
+    def _inputs(q, x, b, n, k, J, R, p):
+        """Object-network inputs of rows (state b, point n, served group k): ``[q_group, R^T (x - p)]``
+        (torch; :meth:`_np_inputs` is the numpy twin)."""
+        R, p = R.to(x.device, x.dtype)[k], p.to(x.device, x.dtype)[k]
+        xb = ((x[b, n] - p)[:, None, :] @ R)[:, 0]
+        return xb if J is None else torch.cat([q[b[:, None], torch.as_tensor(J, device=q.device)[k]], xb], dim=-1)
 
     def _lower_bounds(self, q, X, radii):
         """Exact lower bounds ``(B, N, G)`` of the point distances, numpy or torch like ``q`` (None
@@ -403,20 +400,20 @@ class DistanceModel:
                 # rows whose minimum is a point: the gradient of that point's group network only
                 gq = gq.clone()
                 n_idx, g_idx = torch.div(p_arg, G, rounding_mode="floor"), p_arg % G
-                for g in range(G):  # one batched call per group
-                    rg = torch.nonzero(win_pts & (g_idx == g))[:, 0]
-                    if len(rg) == 0:
+                for model, group_idx, J, R, p in self._object_plan:  # one batched call per model
+                    k_of = torch.full((G,), -1, dtype=torch.long, device=q.device)
+                    k_of[torch.as_tensor(group_idx, device=q.device)] = torch.arange(len(group_idx), device=q.device)
+                    b = torch.nonzero(win_pts & (k_of[g_idx] >= 0))[:, 0]
+                    if len(b) == 0:
                         continue
-                    model, J, R, p = self._group_plan[g]
-                    R, p = R.to(x.device, x.dtype), p.to(x.device, x.dtype)
-                    xs = x[rg, n_idx[rg]]
-                    xb = (xs - p) @ R  # R^T (x - p)
-                    inp = xb if J is None else torch.cat([q[rg][:, torch.as_tensor(J, device=q.device)], xb], dim=-1)
-                    _, _, gi = self.nets(q.device, q.dtype)[f"object.{model}"].value_and_input_grad(inp)
-                    gq[rg] = 0.0
+                    k = k_of[g_idx[b]]
+                    _, _, gi = self.nets(q.device, q.dtype)[f"object.{model}"].value_and_input_grad(
+                        self._inputs(q, x, b, n_idx[b], k, J, R, p))
+                    gq[b] = 0.0
                     if J is not None:
-                        gq[rg[:, None], torch.as_tensor(J, device=q.device)[None, :]] = gi[:, : len(J)].to(gq.dtype)
-                    gx[rg, n_idx[rg]] = gi[:, -3:].to(gx.dtype) @ R.T  # ∂d/∂x = R ∂d/∂x_base
+                        gq[b[:, None], torch.as_tensor(J, device=q.device)[k]] = gi[:, : J.shape[1]].to(gq.dtype)
+                    Rk = R.to(x.device, x.dtype)[k]
+                    gx[b, n_idx[b]] = (Rk @ gi[:, -3:, None].to(gx.dtype))[:, :, 0]  # ∂d/∂x = R ∂d/∂x_base
         return (self._out(d.to(q.dtype), single, to_np, dev), self._out(gq, single, to_np, dev),
                 None if gx is None else self._out(gx, single, to_np, dev))
 
@@ -439,30 +436,31 @@ class DistanceModel:
             self._np_cache = cache
         return self._np_cache
 
-    def _np_net(self, name: str, x: np.ndarray) -> np.ndarray:
-        layers, c, sc, up, low = self._np_layers[name]
-        h = (x - c) * sc
+    def _np_forward(self, name: str, x: np.ndarray):
+        """Raw inputs ``(R, d_in)`` -> pre-scaling outputs ``y`` and the hidden activations."""
+        layers = self._np_layers[name][0]
+        h = (x - self._np_layers[name][1]) * self._np_layers[name][2]
+        hidden = []
         for W, b in layers[:-1]:
             h = np.maximum(h @ W + b, 0.0)
-        y = h @ layers[-1][0] + layers[-1][1]
+            hidden.append(h)
+        return h @ layers[-1][0] + layers[-1][1], hidden
+
+    def _np_net(self, name: str, x: np.ndarray) -> np.ndarray:
+        _, _, _, up, low = self._np_layers[name]
+        y, _ = self._np_forward(name, x)
         return np.where(y >= 0, y * up, y * low)
 
     def _np_net_grad(self, name: str, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each row's smallest output ``(R,)`` (m) and its gradient ``(R, d_in)`` for raw inputs ``x``
         ``(R, d_in)``: :meth:`DistanceNet.value_and_input_grad` in numpy (same hand-written backward)."""
-        layers, c, sc, up, low = self._np_layers[name]
-        h = (x - c) * sc
-        hidden = []
-        for W, b in layers[:-1]:
-            h = np.maximum(h @ W + b, 0.0)
-            hidden.append(h)
-        Wl, bl = layers[-1]
-        y = h @ Wl + bl
+        layers, _, sc, up, low = self._np_layers[name]
+        y, hidden = self._np_forward(name, x)
         d = np.where(y >= 0, y * up, y * low)
         k = d.argmin(axis=1)
         rows = np.arange(len(x))
         yk = y[rows, k]
-        g = Wl.T[k] * np.where(yk >= 0, up[k], low[k])[:, None]  # ∂d_k/∂(last hidden)
+        g = layers[-1][0].T[k] * np.where(yk >= 0, up[k], low[k])[:, None]  # ∂d_k/∂(last hidden)
         for (W, _), a in zip(reversed(layers[:-1]), reversed(hidden)):
             g = np.where(a > 0, g, 0.0) @ W.T  # through the ReLU, then the layer
         return d[rows, k], g * sc
@@ -513,7 +511,7 @@ class DistanceModel:
 
     @staticmethod
     def _np_inputs(q, X, b, n, k, J, R, p) -> np.ndarray:
-        """Object-network inputs of rows (state b, point n, served group k): ``[q_group, R^T (x - p)]``."""
+        """:meth:`_inputs` in numpy."""
         xb = ((X[b, n].astype(np.float32) - p[k])[:, None, :] @ R[k])[:, 0]
         return xb if J is None else np.concatenate([q[b[:, None], J[k]], xb], axis=1)
 

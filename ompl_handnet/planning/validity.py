@@ -51,9 +51,13 @@ class _Checker(ob.StateValidityChecker):
     # -------------------------------------------------------------- batched API (reduced states)
     def distances(self, S) -> np.ndarray:
         """``d_min`` ``(B,)`` (m) of reduced states ``S`` ``(B, dim)`` (or ``(dim,)`` -> float)."""
+        return self._batched(S, self._min_distance)
+
+    def _batched(self, S, fn):
+        """``fn`` (full configurations -> (B,) distances) on reduced states, counted; float for one."""
         s, single = self.space.check(S)
         self.state_checks += len(s)
-        d = self._min_distance(self.space.to_full(s))
+        d = fn(self.space.to_full(s))
         return float(d[0]) if single else d
 
     def gradients(self, S) -> np.ndarray:
@@ -76,7 +80,10 @@ class _Checker(ob.StateValidityChecker):
         them. The learned checker answers in the model's fastest arithmetic (bfloat16 for large
         batches where the CPU has it: 99 % of 60,000 random 16-D states within 0.33 mm of float32, all
         within 0.8 mm); the exact one as :meth:`distances`."""
-        return self.distances(S)
+        return self._batched(S, self._screen_distance)
+
+    def _screen_distance(self, Q: np.ndarray) -> np.ndarray:
+        return self._min_distance(Q)
 
     def valid(self, S) -> np.ndarray:
         """``d_min > d_safe`` for each reduced state, bool ``(B,)``."""
@@ -148,12 +155,9 @@ class HandValidityChecker(_Checker):
         X, r = self._pts()
         return np.atleast_1d(self.model.min_distance(Q, X, radii=r, precision=self.precision))
 
-    def screen(self, S) -> np.ndarray:
-        s, single = self.space.check(S)
-        self.state_checks += len(s)
+    def _screen_distance(self, Q: np.ndarray) -> np.ndarray:
         X, r = self._pts()
-        d = np.atleast_1d(self.model.min_distance(self.space.to_full(s), X, radii=r, precision="auto"))
-        return float(d[0]) if single else d
+        return np.atleast_1d(self.model.min_distance(Q, X, radii=r, precision="auto"))
 
     def _distance_gradient(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         X, r = self._pts()
