@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .resources import find_hand_file, find_package_share
-from .validation import as_configurations
+from .validation import as_configurations, as_count, as_seed, check_within_limits
 
 __all__ = ["Hand", "HandSpec", "Cut"]
 
@@ -252,9 +252,15 @@ class Hand:
         return (_load_spec_file, (str(self.spec.source),))
 
     # ------------------------------------------------------------------ joints
-    def check_q(self, Q, name: str = "q") -> tuple[np.ndarray, bool]:
-        """Validate configurations: ``(dof,)`` or ``(B, dof)`` finite floats -> ``((B, dof) float64, single)``."""
-        return as_configurations(Q, self.dof, name)
+    def check_q(self, Q, name: str = "q", limits_tol: float | None = None) -> tuple[np.ndarray, bool]:
+        """Validate configurations: ``(dof,)`` or ``(B, dof)`` finite floats -> ``((B, dof) float64, single)``.
+
+        With ``limits_tol`` (rad), configurations outside the joint limits by more than it are refused too.
+        """
+        q, single = as_configurations(Q, self.dof, name)
+        if limits_tol is not None:
+            check_within_limits(q, self.lower, self.upper, self.joint_names, limits_tol, name)
+        return q, single
 
     def within_limits(self, Q, tol: float = 0.0) -> np.ndarray:
         """Whether each configuration lies inside the joint limits (± ``tol`` rad); bool ``(B,)`` or scalar."""
@@ -269,7 +275,8 @@ class Hand:
 
     def sample(self, n: int, rng: np.random.Generator | int | None = None) -> np.ndarray:
         """``n`` configurations uniform within the joint limits, ``(n, dof)``."""
-        rng = np.random.default_rng(rng)
+        n = as_count(n, "n")
+        rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(as_seed(rng, "rng"))
         return rng.uniform(self.lower, self.upper, size=(n, self.dof))
 
     # ------------------------------------------------------------------ forward kinematics

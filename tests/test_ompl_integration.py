@@ -174,7 +174,8 @@ def test_bad_input(hand, model, right_hand):
     with pytest.raises(ValueError, match=r"points must have shape \(N, 3\)"):
         Scene([])  # a malformed empty cloud; an explicit (0, 3) cloud is "self-collision only"
     empty = HandValidityChecker(si, model, Scene(np.zeros((0, 3))), 0.005, space=space)
-    assert empty.distances(np.zeros(16)) == pytest.approx(chk.distances(np.zeros(16)))
+    q_open = np.clip(np.zeros(16), hand.lower, hand.upper)
+    assert empty.distances(q_open) == pytest.approx(chk.distances(q_open))
     with pytest.raises(ValueError, match="joints"):
         make_space(hand, joints=[3, 3])
 

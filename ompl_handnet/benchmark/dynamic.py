@@ -85,7 +85,7 @@ def replanning_benchmark(db, cfg, problem, hand, model, gt, entries, runs: int, 
                 checked = path is not None and k % cfg.verify_every == 0
                 free = None
                 if checked:
-                    free = int(verify_path(space.to_full(path), gt, scene, resolution=0.01).collision_free)
+                    free = int(verify_path(space.to_full(path), gt, scene, resolution=0.01).valid)
                 length = None if path is None else float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
                 q = q_next
                 rows.append((exp_id, e.label, r, k, latency, int(path is not None), length, int(checked), free,

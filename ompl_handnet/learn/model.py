@@ -14,15 +14,17 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import threading
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from ..hand import Hand
+from ..validation import as_float_array, as_radii, check_within_limits
 from .networks import DistanceNet
 
-__all__ = ["DistanceModel", "shipped_weights"]
+__all__ = ["DistanceModel", "shipped_weights", "check_precision"]
 
 _META_KEY = "ompl_handnet"
 
@@ -40,6 +42,30 @@ def _cpu_has_bf16() -> bool:
 
 
 _BF16: bool | None = None
+_PRECISIONS = ("auto", "float32", "bfloat16")
+
+
+def _check_metadata(path: Path, text: str) -> dict:
+    """The weights file's metadata, checked for what :meth:`DistanceModel.load` reads."""
+    try:
+        meta = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: its ompl_handnet metadata is not valid JSON ({e})") from e
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: its ompl_handnet metadata must be a JSON object")
+    missing = [k for k in ("hand", "geometry_hash", "nets") if k not in meta]
+    if missing:
+        raise ValueError(f"{path}: its ompl_handnet metadata lacks {missing}: not a complete DistanceModel weights file")
+    nets = meta["nets"]
+    if not isinstance(nets, dict) or not all(isinstance(a, dict) and {"d_in", "d_out", "hidden"} <= set(a) for a in nets.values()):
+        raise ValueError(f"{path}: metadata 'nets' must map each network to its d_in, d_out and hidden sizes")
+    return meta
+
+
+def check_precision(precision: str) -> str:
+    if precision not in _PRECISIONS:
+        raise ValueError(f"precision must be 'auto', 'float32' or 'bfloat16', got {precision!r}")
+    return precision
 
 
 def _spheres_or_none(cls, geometry):
@@ -100,9 +126,8 @@ class DistanceModel:
             raise ValueError(f"object networks missing for models {missing}")
         self.device = torch.device(device) if device else torch.device("cuda" if torch.cuda.is_available() else "cpu")
         self.dtype = dtype
-        if precision not in ("auto", "float32", "bfloat16"):
-            raise ValueError(f"precision must be 'auto', 'float32' or 'bfloat16', got {precision!r}")
-        self.precision = precision
+        self.precision = check_precision(precision)
+        self._local = threading.local()  # per-thread arithmetic state: queries never share it
         self._nets = {"self": self_net.eval(), **{f"object.{k}": v.eval() for k, v in object_nets.items()}}
         for n in self._nets.values():
             n.requires_grad_(False)
@@ -143,7 +168,10 @@ class DistanceModel:
             raise ValueError(f"{p} is not a safetensors weights file: {e}") from e
         if _META_KEY not in header:
             raise ValueError(f"{p} has no ompl_handnet metadata: not a DistanceModel weights file")
-        meta = json.loads(header[_META_KEY])
+        meta = _check_metadata(p, header[_META_KEY])
+        bad = [k for k, t in tensors.items() if t.is_floating_point() and not torch.isfinite(t).all()]
+        if bad:
+            raise ValueError(f"{p} holds NaN or infinite weights (in {', '.join(sorted(bad)[:3])}): a corrupt or diverged file")
         h = hand if isinstance(hand, Hand) else Hand.load(hand or meta["hand"])
         if meta["hand"] != h.name:
             raise ValueError(f"{p} holds weights for hand {meta['hand']!r}, not {h.name!r}")
@@ -157,10 +185,15 @@ class DistanceModel:
         nets = {}
         for key, arch in meta["nets"].items():
             state = {k[len(key) + 1:]: v for k, v in tensors.items() if k.startswith(key + ".")}
-            net = DistanceNet(np.zeros(arch["d_in"]), np.ones(arch["d_in"]), np.ones(arch["d_out"]),
-                              np.ones(arch["d_out"]), arch["hidden"])
-            net.load_state_dict(state)
+            try:
+                net = DistanceNet(np.zeros(arch["d_in"]), np.ones(arch["d_in"]), np.ones(arch["d_out"]),
+                                  np.ones(arch["d_out"]), arch["hidden"])
+                net.load_state_dict(state)
+            except (KeyError, TypeError, ValueError, RuntimeError) as e:  # torch names missing/unexpected tensors
+                raise ValueError(f"{p}: network {key!r} does not match its metadata: {e}") from e
             nets[key] = net
+        if "self" not in nets:
+            raise ValueError(f"{p} has no self-collision network ('self' in its metadata)")
         objects = {k.split(".", 1)[1]: v for k, v in nets.items() if k.startswith("object.")}
         from ..bounds import BodySpheres
 
@@ -244,15 +277,22 @@ class DistanceModel:
         q, single = self.hand.check_q(Q)
         return torch.as_tensor(q, dtype=self.dtype, device=self.device), single, True, None
 
+    def _check_limits(self, q) -> None:
+        """:attr:`limit_tolerance` policy, after the shapes were checked (numpy or torch ``(B, dof)``)."""
+        if isinstance(q, torch.Tensor):
+            lo = torch.as_tensor(self.hand.lower - self.limit_tolerance, dtype=q.dtype, device=q.device)
+            hi = torch.as_tensor(self.hand.upper + self.limit_tolerance, dtype=q.dtype, device=q.device)
+            if not ((q < lo) | (q > hi)).any():  # one sync; a message is built on the CPU
+                return
+            q = q.detach().cpu().double().numpy()
+        check_within_limits(q, self.hand.lower, self.hand.upper, self.hand.joint_names, self.limit_tolerance)
+
     def _x(self, X, q: torch.Tensor) -> torch.Tensor:
         B = len(q)
         if isinstance(X, torch.Tensor):
             x = X.to(device=q.device, dtype=q.dtype)
         else:
-            try:
-                x = torch.as_tensor(np.array(X, dtype=np.float64), dtype=q.dtype, device=q.device)
-            except (TypeError, ValueError) as e:
-                raise ValueError(f"X must be numeric, got {type(X).__name__}") from e
+            x = torch.as_tensor(np.array(as_float_array(X, "X")), dtype=q.dtype, device=q.device)
         if x.ndim == 1 and x.shape == (3,):
             x = x[None]
         if not torch.isfinite(x).all():  # before expanding: shared points are checked once
@@ -260,7 +300,7 @@ class DistanceModel:
         if x.ndim == 2 and x.shape[1] == 3:
             x = x.expand(B, *x.shape)
         if x.ndim != 3 or x.shape[2] != 3 or x.shape[0] != B:
-            raise ValueError(f"X must have shape (N, 3) or ({B}, N, 3), got {tuple(X.shape)}")
+            raise ValueError(f"X must have shape (N, 3) or ({B}, N, 3), got {tuple(x.shape)}")
         return x
 
     # ------------------------------------------------------------------ core (torch)
@@ -314,6 +354,9 @@ class DistanceModel:
     def self_distances(self, Q):
         """``(B, 10)`` predicted signed group-pair distances (m), columns = :attr:`group_pairs`."""
         q, single, to_np, dev = self._q(Q)
+        self._check_limits(q)
+        if len(q) == 0:
+            return self._out(q.new_zeros((0, len(self.group_pairs))), single, to_np, dev)
         with torch.inference_mode(), self._precision(q, len(q)):
             d = self._self(q).to(q.dtype)
         return self._out(d, single, to_np, dev)
@@ -322,8 +365,10 @@ class DistanceModel:
         """``(B, N, 5)`` predicted signed point-to-group distances (m), columns = :attr:`groups`."""
         q, single, to_np, dev = self._q(Q)
         x = self._x(X, q)
+        self._check_limits(q)
         with torch.inference_mode(), self._precision(q, len(q) * x.shape[1] * len(self.groups)):
-            d = self._points(q, x).to(q.dtype) if x.shape[1] else x.new_empty((len(q), 0, len(self.groups)))
+            empty = x.shape[1] == 0 or len(q) == 0
+            d = x.new_empty((len(q), x.shape[1], len(self.groups))) if empty else self._points(q, x).to(q.dtype)
         return self._out(d, single, to_np, dev)
 
     def min_distance(self, Q, X=None, grad: bool = False, radii=None, precision: str | None = None):
@@ -344,19 +389,18 @@ class DistanceModel:
         distance is below the state's self distance (the others cannot be the minimum). numpy inputs
         of up to :attr:`numpy_max_rows` states (pruned) run in plain numpy, gradients included.
         """
-        if precision is not None and precision != self.precision:
-            saved, self.precision = self.precision, precision
-            try:
-                return self.min_distance(Q, X, grad, radii)
-            finally:
-                self.precision = saved
+        precision = self.precision if precision is None else check_precision(precision)  # never stored: threads share the model
         if not isinstance(Q, torch.Tensor) and not isinstance(X, torch.Tensor):
             qn, single = self.hand.check_q(Q)
             Xn = None if X is None else self._np_points(X, len(qn))
             n_pts = 0 if Xn is None else Xn.shape[1]
+            radii = None if radii is None or Xn is None else as_radii(radii, n_pts)
+            self._check_limits(qn)
+            if len(qn) == 0:  # an empty batch: empty results of the right shapes
+                return self._empty(len(qn), n_pts if X is not None else None, grad)
             # pruned, a state costs about one network row (its self row; few point rows are left)
             rows = len(qn) * (1 if self.prune else 1 + 5 * n_pts)
-            if rows <= self.numpy_max_rows and self.precision != "bfloat16":
+            if rows <= self.numpy_max_rows and precision != "bfloat16":
                 lb = self._lower_bounds(qn, X if np.ndim(X) == 2 else Xn, radii) if n_pts else None
                 out = self._np_min_distance(qn, Xn, radii, lb, grad)
                 if not grad:
@@ -367,18 +411,26 @@ class DistanceModel:
                 return d, gq, gx
         q, single, to_np, dev = self._q(Q)
         x = None if X is None else self._x(X, q)
+        if x is not None and radii is not None:
+            radii = as_radii(radii.detach().cpu().numpy() if isinstance(radii, torch.Tensor) else radii, x.shape[1])
+        self._check_limits(q)
+        if len(q) == 0:
+            out = self._empty(0, None if x is None else x.shape[1], grad)
+            if not grad:
+                return self._out(torch.as_tensor(out, dtype=q.dtype), single, to_np, dev)
+            return tuple(None if a is None else self._out(torch.as_tensor(a, dtype=q.dtype), single, to_np, dev)
+                         for a in out)
         has_pts = x is not None and x.shape[1] > 0
         G = len(self.hand.groups)
         r = None
         if has_pts and radii is not None:
-            r = torch.as_tensor(np.broadcast_to(np.asarray(radii, dtype=np.float64), (x.shape[1],)).copy(),
-                                dtype=q.dtype, device=q.device)
+            r = torch.as_tensor(radii, dtype=q.dtype, device=q.device)
         # exact lower bounds of the point distances, in q's dtype on its device (None: no pruning)
         lb = self._lower_bounds(q, X if isinstance(X, np.ndarray) and X.ndim == 2 else x, radii) if has_pts else None
         # network rows, for "auto" precision: pruned, a state costs about two (its self row and the few
         # point rows left); bfloat16 only pays from ~8,192 (smaller batches ran slower than float32)
         rows = len(q) * (2 if lb is not None else 1 + (x.shape[1] * G if has_pts else 0))
-        with torch.inference_mode(), self._precision(q, rows):
+        with torch.inference_mode(), self._precision(q, rows, precision):
             if grad:  # self net: value and the gradient of each row's minimum in one pass
                 ds, _, gq = self.nets(q.device, q.dtype)["self"].value_and_input_grad(q)
                 d = ds.amin(dim=1)
@@ -421,6 +473,11 @@ class DistanceModel:
     #: numpy inputs with at most this many network rows go through plain numpy (float32): torch's
     #: per-operation overhead (~10 µs) dominates tiny batches such as OMPL's one-state isValid calls.
     numpy_max_rows = 600  # measured crossover with torch: ~600 rows unpruned, ~1,000 states pruned
+    #: configurations further than this outside the joint limits (rad) are refused with a ValueError:
+    #: the networks were trained inside the limits and extrapolate without bound beyond them (at
+    #: 1e6 rad: -63 km). Up to 0.1 rad outside, the error against the exact distance is that inside
+    #: (400 states, one joint out: median 0.48 mm, 95th percentile 3.1 mm; inside 0.41 / 2.8 mm).
+    limit_tolerance = 0.1
     #: "auto" precision: batches with at least this many network rows run in bfloat16 (if supported)
     bf16_min_rows = 8192
 
@@ -527,20 +584,32 @@ class DistanceModel:
 
         return as_points(X, B)
 
-    _bf16_active = False
+    @property
+    def _bf16_active(self) -> bool:
+        """Whether this thread is inside a bfloat16 :meth:`_precision` context."""
+        return getattr(self._local, "bf16", False)
 
     @contextlib.contextmanager
-    def _precision(self, q: torch.Tensor, rows: int | None = None):
-        """Within this context, float32 CPU inputs run through bfloat16 layers when the model's
-        precision asks for it (normalisation, frame changes and outputs stay float32)."""
-        use = self.precision == "bfloat16" or (
-            self.precision == "auto" and _cpu_has_bf16() and rows is not None and rows >= self.bf16_min_rows)
+    def _precision(self, q: torch.Tensor, rows: int | None = None, precision: str | None = None):
+        """Within this context (this thread only), float32 CPU inputs run through bfloat16 layers when
+        ``precision`` (default: the model's) asks for it (normalisation, frame changes and outputs
+        stay float32)."""
+        precision = precision or self.precision
+        use = precision == "bfloat16" or (
+            precision == "auto" and _cpu_has_bf16() and rows is not None and rows >= self.bf16_min_rows)
         use = use and q.device.type == "cpu" and q.dtype == torch.float32
-        prev, self._bf16_active = self._bf16_active, use
+        prev, self._local.bf16 = self._bf16_active, use
         try:
             yield
         finally:
-            self._bf16_active = prev
+            self._local.bf16 = prev
+
+    def _empty(self, B: int, n_points: int | None, grad: bool):
+        """:meth:`min_distance`'s result for an empty batch (numpy)."""
+        d = np.zeros(B)
+        if not grad:
+            return d
+        return d, np.zeros((B, self.hand.dof)), None if n_points is None else np.zeros((B, n_points, 3))
 
     @staticmethod
     def _out(t: torch.Tensor, single: bool, to_np: bool, dev):

@@ -21,7 +21,8 @@ class PlanResult:
     """What :func:`plan` found.
 
     solved : an exact solution under the learned checker
-    exact_valid : the path verified collision-free on the exact ground truth (at 0.01 rad)
+    exact_valid : the path verified on the exact ground truth: collision-free at 0.01 rad and inside
+        the joint limits
     path : (K, dof) full configurations, canonical joint order (rad)
     time : planning time (s)
     length : path length (rad, sum of segment L2 norms)
@@ -93,6 +94,14 @@ def make_setup(hand: Hand, start, goal, scene: Scene, d_safe: float, joints=None
     return ss, space, chk
 
 
+def _one_configuration(hand: Hand, q, name: str) -> np.ndarray:
+    """One full configuration ``(dof,)`` inside the joint limits, or a ``ValueError`` naming the joint."""
+    a, single = hand.check_q(q, name, limits_tol=0.0)
+    if not single:
+        raise ValueError(f"{name} must be one configuration of shape ({hand.dof},), got {np.shape(q)}")
+    return a[0]
+
+
 def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: float = 1.0, d_safe: float = 0.005,
          joints=None, seed: int | None = None, model=None, hand: str | Hand = "allegro_left",
          resolution: float = 0.03, **planner_params) -> PlanResult:
@@ -111,17 +120,31 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
     resolution : rad between states checked on an edge while planning (the result is re-verified
         on the exact geometry at 0.01 rad)
     planner_params : passed to the planner (ours: keyword arguments; OMPL's: setter names)
+
+    Raises
+    ------
+    ValueError
+        Bad input, named: ``start`` or ``goal`` of the wrong shape, non-finite or outside the joint
+        limits; a non-positive or non-finite ``time_limit`` or ``resolution``; negative ``d_safe`` or
+        ``seed``; unknown joints, planner or planner parameters; a model for another hand.
+        A start or goal in collision is not an error: the result is unsolved with OMPL's status
+        ("Invalid start" / "Invalid goal").
     """
     from ompl import geometric as og
     from ompl import util as ou
 
     from .planners import PYTHON_PLANNERS, make_planner
 
+    from ..validation import as_margin, as_number, as_seed
+
     hand = hand if isinstance(hand, Hand) else Hand.load(hand)
+    q0, q1 = (_one_configuration(hand, q, name) for q, name in ((start, "start"), (goal, "goal")))
+    time_limit = as_number(time_limit, "time_limit", positive=True)
+    d_safe = as_margin(d_safe, "d_safe")
+    seed = as_seed(seed)
+    if model is not None and model.hand.name != hand.name:
+        raise ValueError(f"the model is for hand {model.hand.name!r}, not {hand.name!r}")
     model = model or _default_model(hand.name)
-    q0, _ = hand.check_q(start, "start")
-    q1, _ = hand.check_q(goal, "goal")
-    q0, q1 = q0[0], q1[0]
     scene = obstacles if isinstance(obstacles, Scene) else (Scene() if obstacles is None else Scene(obstacles))
     ss, space, chk = make_setup(hand, q0, q1, scene, d_safe, joints, model, resolution)
     si = ss.getSpaceInformation()
@@ -141,6 +164,6 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
     else:
         path = q0[None].copy()
     check = verify_path(path, _ground_truth(hand.name), scene)
-    return PlanResult(solved=solved, exact_valid=solved and check.collision_free, path=path, time=elapsed,
+    return PlanResult(solved=solved, exact_valid=solved and check.valid, path=path, time=elapsed,
                       length=check.length, planner=planner, min_exact_distance=check.min_distance,
                       status=status.asString(), counters=dict(getattr(p, "counters", {}) or {}))

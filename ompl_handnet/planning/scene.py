@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..validation import as_float_array, as_radii
+
 __all__ = ["Scene"]
 
 
@@ -88,17 +90,16 @@ class Scene:
 
     def set_points(self, X, t: float | None = None, radii=None) -> None:
         """Replace the cloud. With time stamps on both updates and the same N, velocity = ΔX / Δt."""
-        X = np.asarray(X, dtype=np.float64)
+        X = as_float_array(X, "points")
         if X.ndim == 1 and X.shape == (3,):
             X = X[None]
         if X.ndim != 2 or X.shape[1] != 3:
             raise ValueError(f"points must have shape (N, 3), got {X.shape}")
         if not np.isfinite(X).all():
             raise ValueError("points contain NaN or inf")
-        r = self.radii if radii is None and len(self.radii) == len(X) else np.broadcast_to(
-            np.asarray(0.0 if radii is None else radii, dtype=np.float64), (len(X),)).copy()
-        if (r < 0).any() or not np.isfinite(r).all():
-            raise ValueError("radii must be finite and >= 0")
+        r = self.radii if radii is None and len(self.radii) == len(X) else as_radii(radii, len(X))
+        if t is not None and not np.isfinite(t):
+            raise ValueError(f"t must be a finite time stamp (s), got {t}")
         if t is not None and self.t is not None and t > self.t and len(X) == len(self.points):
             self.velocity = (X - self.points) / (t - self.t)
         else:

@@ -57,16 +57,18 @@ class HandSpace:
     def __init__(self, hand: Hand, joints=None, fixed=None, resolution: float = 0.01):
         from ompl import base as ob
 
+        from ..validation import as_joint_indices, as_number
+
         self.hand = hand
-        joints = np.arange(hand.dof) if joints is None else np.asarray(
-            [hand.joint_names.index(j) if isinstance(j, str) else int(j) for j in joints], dtype=np.int64)
-        if len(joints) == 0 or len(set(joints.tolist())) != len(joints) or joints.min() < 0 or joints.max() >= hand.dof:
-            raise ValueError(f"joints must be distinct joint names or indices in [0, {hand.dof}), got {joints.tolist()}")
-        self.joints = joints
+        self.joints = np.arange(hand.dof) if joints is None else as_joint_indices(joints, hand.joint_names)
         if fixed is None:
             fixed = np.clip(np.zeros(hand.dof), hand.lower, hand.upper)
-        self.fixed, _ = hand.check_q(fixed, "fixed")
-        self.fixed = self.fixed[0].copy()
+        fixed, single = hand.check_q(fixed, "fixed")
+        if not single:
+            raise ValueError(f"fixed must be one configuration of shape ({hand.dof},), got {fixed.shape}")
+        self.fixed = fixed[0].copy()
+        resolution = as_number(resolution, "resolution", positive=True)
+        joints = self.joints
         self.dim = len(joints)
         self.space = ob.RealVectorStateSpace(self.dim)
         bounds = ob.RealVectorBounds(self.dim)
@@ -108,9 +110,21 @@ class HandSpace:
         s = q[:, self.joints]
         return s[0] if single else s
 
-    def read(self, state) -> np.ndarray:
-        """An OMPL state -> a new numpy ``(dim,)`` array."""
+    def read(self, state, si=None) -> np.ndarray:
+        """An OMPL state of this space -> a new numpy ``(dim,)`` array.
+
+        An OMPL state carries no dimension: a state of another space would be read past its end.
+        Pass the ``si`` it was allocated from to have that checked (:meth:`check_si`).
+        """
+        if si is not None:
+            self.check_si(si)
         return self._buffer.read(state).copy()
+
+    def check_si(self, si, what: str = "space information") -> None:
+        """Raise a ``ValueError`` unless ``si`` (an ``ob.SpaceInformation``) is built on this space."""
+        if si.getStateSpace() is not self.space:
+            raise ValueError(f"the {what} is built on another state space (dimension {si.getStateDimension()}) "
+                             f"than this HandSpace ({self.dim}-D over {self.hand.name}): its states cannot be read here")
 
     def write(self, state, values) -> None:
         """numpy ``(dim,)`` -> an existing OMPL state (validated: no NaN, right length)."""

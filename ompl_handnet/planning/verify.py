@@ -7,6 +7,7 @@ import numpy as np
 
 from ..groundtruth import GroundTruth
 from ..hand import Hand
+from ..validation import as_margin, as_number
 from .scene import Scene
 from .space import HandSpace
 
@@ -22,9 +23,15 @@ class PathCheck:
     worst_state: np.ndarray  # full configuration (dof,) where it is attained
     n_states: int  # states checked
     length: float  # rad, sum of the segments' L2 lengths
+    within_limits: bool = True  # every waypoint (so every straight segment) inside the joint limits
+
+    @property
+    def valid(self) -> bool:
+        """Collision-free and inside the joint limits: what "verified" means."""
+        return self.collision_free and self.within_limits
 
     def __bool__(self) -> bool:
-        return self.collision_free
+        return self.valid
 
 
 def _as_array(path, space: HandSpace | None) -> np.ndarray:
@@ -35,7 +42,7 @@ def _as_array(path, space: HandSpace | None) -> np.ndarray:
             if space is None:
                 raise ValueError("an og.PathGeometric needs the HandSpace its states live in (space=...)")
             n = path.getStateCount()
-            return np.array([space.read(path.getState(i)) for i in range(n)])
+            return np.array([space.read(path.getState(i)) for i in range(n)]).reshape(n, space.dim)
     except ImportError:  # pragma: no cover
         pass
     a = np.asarray(path, dtype=np.float64)
@@ -79,9 +86,14 @@ def verify_path(path, hand: Hand | GroundTruth, scene: Scene | None = None, reso
         P = space.to_full(P)
     elif P.shape[1] != gt.hand.dof:
         raise ValueError(f"path states have dimension {P.shape[1]}; give the HandSpace of a {P.shape[1]}-D space")
+    resolution = as_number(resolution, "resolution", positive=True)
+    margin = as_margin(margin, "margin")
+    if scene is not None and not isinstance(scene, Scene):
+        raise ValueError(f"scene must be a Scene (or None), got {type(scene).__name__}")
     D = densify(P, resolution)
     sc = scene if scene is not None else Scene()
     d = np.atleast_1d(gt.min_distance(D, None if sc.empty else sc.points, None if sc.empty else sc.radii))
     k = int(np.argmin(d))
     return PathCheck(bool(d.min() > margin), float(d.min()), D[k].copy(), len(D),
-                     float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum()))
+                     float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum()),
+                     within_limits=bool(gt.hand.within_limits(P, tol=1e-9).all()))
