@@ -2,9 +2,83 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from . import __version__
+
+
+class _Parser(argparse.ArgumentParser):
+    """Bad arguments: one line ``ompl-handnet: error: ...`` and exit status 2 (no usage dump)."""
+
+    def error(self, message):
+        sub = self.prog.removeprefix("ompl-handnet").strip()
+        self.exit(2, f"ompl-handnet: error: {sub + ': ' if sub else ''}{message} (see {self.prog} --help)\n")
+
+
+def _int_at_least(minimum: int):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {text!r}") from None
+        if v < minimum:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {text!r}")
+        return v
+
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+def _finite(minimum: float | None = None, strict: bool = False, maximum: float | None = None):
+    """A finite float (>= minimum, or > minimum if strict; <= maximum)."""
+    bound = "" if minimum is None else f" {'>' if strict else '>='} {minimum:g}"
+    bound += "" if maximum is None else f"{' and' if bound else ''} <= {maximum:g}"
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if (not math.isfinite(v) or (minimum is not None and (v < minimum or (strict and v <= minimum)))
+                or (maximum is not None and v > maximum)):
+            raise argparse.ArgumentTypeError(f"must be a finite number{bound}, got {text!r}")
+        return v
+
+    parse.__name__ = "number"
+    return parse
+
+
+def _folder(text: str) -> str:
+    """An output folder: it may not exist yet, but must not be a file."""
+    from pathlib import Path
+
+    p = Path(text)
+    if not text or (p.exists() and not p.is_dir()):
+        raise argparse.ArgumentTypeError(f"{text!r} exists and is not a folder")
+    for q in p.absolute().parents:
+        if q.exists():
+            if not q.is_dir():
+                raise argparse.ArgumentTypeError(f"{text!r}: {q} is not a folder")
+            break
+    return text
+
+
+def _out_file(text: str) -> str:
+    """An output file: its folder must exist and it must not be a folder."""
+    from pathlib import Path
+
+    p = Path(text)
+    if not text or p.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a folder, not a file name")
+    if not p.absolute().parent.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r}: folder {p.absolute().parent} does not exist")
+    return text
+
+
+_POS_INT = _int_at_least(1)
+_SEED = _int_at_least(0)
+_TIME = _finite(0.0, strict=True)
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -56,6 +130,17 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_suite(args: argparse.Namespace) -> int:
+    from .suite import generate_suite, load_index
+
+    f = generate_suite(args.family, args.n, args.seed, args.out, hand=args.hand, workers=args.workers,
+                       baseline_limit=args.baseline_limit, progress=not args.quiet)
+    index = load_index(f.parent)
+    print(f"{f}: {index['n']} {index['family']} problems (seed {index['seed']}), exact baseline median "
+          f"{index['median_exact_baseline_s']:.2f} s")
+    return 0
+
+
 def _dataset_folder(data: str, hand: str):
     from pathlib import Path
 
@@ -79,6 +164,17 @@ def _models_folder(folder: str | None, hand: str):
     return Path(folder) if folder else cache_dir("models", hand)
 
 
+def _check_device(name: str) -> None:
+    import torch
+
+    try:
+        dev = torch.device(name)
+    except (RuntimeError, ValueError) as e:
+        raise ValueError(f"--device {name!r} is not a torch device (e.g. cpu, cuda, cuda:1)") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"--device {name!r}: CUDA is not available here (use cpu)")
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     import shlex
 
@@ -88,6 +184,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from .learn.train import TrainConfig, train_net
 
     hand = Hand.load(args.hand)
+    if args.device is not None:
+        _check_device(args.device)
     if args.search:
         return _run_search(args, hand)
     if args.kind is None:
@@ -172,6 +270,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         if "=" not in item:
             raise ValueError(f"--object-data takes MODEL=DATASET, got {item!r}")
         m, d = item.split("=", 1)
+        if m not in hand.spec.object_models:
+            raise ValueError(f"--object-data {item!r}: unknown object model {m!r}; {hand.name} has "
+                             f"{', '.join(hand.spec.object_models)}")
+        if not d:
+            raise ValueError(f"--object-data {item!r}: no dataset after '='")
         data[f"object.{m}"] = d
     results = {}
     for comp, name in data.items():
@@ -227,27 +330,12 @@ def _evaluation_markdown(report: dict) -> str:
 
 
 def _load_problem(args):
-    import json
-    from pathlib import Path
-
-    import numpy as np
-
-    from .planning import Scene
     from .planning import problems
+    from .planning.scenefile import load_problem_file
 
     if args.problem_file:
-        path = Path(args.problem_file)
-        try:
-            raw = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise ValueError(f"cannot read problem file {path}: {e}") from e
-        for key in ("start", "goal"):
-            if key not in raw:
-                raise ValueError(f"{path}: missing key {key!r} (a list of 16 joint angles, rad)")
-        obs = raw.get("obstacles") or {}
-        scene = Scene(np.asarray(obs.get("points", np.zeros((0, 3))), dtype=float).reshape(-1, 3),
-                      obs.get("radii", 0.0)) if obs else Scene()
-        return raw["start"], raw["goal"], scene, raw.get("joints"), float(raw.get("d_safe", 0.005))
+        P = load_problem_file(args.problem_file, hand=args.hand)
+        return P.start, P.goal, P.scene, P.joints, P.d_safe
     builders = {"open_hand_to_fist": problems.open_hand_to_fist, "middle_finger_2d": problems.middle_finger_2d}
     if args.problem not in builders:
         raise ValueError(f"unknown problem {args.problem!r}; built-in: {', '.join(builders)}")
@@ -298,23 +386,30 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)  # errors name the line before anything runs
     r = run_benchmark(cfg, runs=args.runs, time_limit=args.time_limit, out=args.out, steps=args.steps, quiet=args.quiet)
     for k, v in r["summary"].items():
-        print(f"{k}: verified success {v['success']:.2f} over {v['runs']} runs")
+        crashed = f", {v['crashed']} crashed" if v.get("crashed") else ""
+        print(f"{k}: verified success {v['success']:.2f} over {v['runs']} runs{crashed}")
     print(f"database {r['db']} (logs: {', '.join(str(p) for p in r['logs'])}); {r['wall_s']:.0f} s")
-    return 0
+    for k in r.get("crashed", []):
+        v = r["summary"][k]
+        print(f"ompl-handnet: error: planner {k} crashed in {v['crashed']} of {v['runs']} runs and never succeeded "
+              f"(its exceptions are logged above; runs in {v['log']})", file=sys.stderr)
+    return 1 if r.get("crashed") else 0
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from .benchmark import plot_database
+    from .benchmark.plot import check_database
 
-    files = plot_database(args.db, args.out or Path(args.db).parent)
+    db = check_database(args.db)  # before any output folder is made
+    files = plot_database(db, args.out or db.parent)
     print("\n".join(str(f) for f in files))
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="ompl-handnet", description="Collision-free finger motion planning for multi-fingered hands.")
+    p = _Parser(prog="ompl-handnet", description="Collision-free finger motion planning for multi-fingered hands.")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     info = sub.add_parser("info", help="print the hand: joints, limits, groups, collision bodies, excluded pairs, files")
@@ -326,16 +421,35 @@ def build_parser() -> argparse.ArgumentParser:
                                     "($OMPL_HANDNET_CACHE or ~/.cache/ompl_handnet). Rerunning the same "
                                     "command resumes an interrupted generation.")
     ds.add_argument("kind", choices=["self", "object"], help="self-collision or hand-object")
-    ds.add_argument("--n", type=int, required=True, help="number of samples")
-    ds.add_argument("--seed", type=int, default=0, help="base seed (use another seed for a held-out set)")
+    ds.add_argument("--n", type=_POS_INT, required=True, help="number of samples")
+    ds.add_argument("--seed", type=_SEED, default=0, help="base seed (use another seed for a held-out set)")
     ds.add_argument("--model", help="object model: a key of the hand's object_models (palm, thumb, index)")
     ds.add_argument("--hand", default="allegro_left")
-    ds.add_argument("--balance", type=float, default=0.5, help="self: fraction of collision-free samples (0: none)")
-    ds.add_argument("--shard-size", type=int, default=50_000)
-    ds.add_argument("--root", help="dataset root folder (default: the cache folder)")
-    ds.add_argument("--workers", type=int, help="worker processes (default: all cores)")
+    ds.add_argument("--balance", type=_finite(0.0, maximum=1.0), default=0.5,
+                    help="self: fraction of collision-free samples (0: none)")
+    ds.add_argument("--shard-size", type=_POS_INT, default=50_000)
+    ds.add_argument("--root", type=_folder, help="dataset root folder (default: the cache folder)")
+    ds.add_argument("--workers", type=_SEED, help="worker processes (default: all cores; 0 or 1: in this process)")
     ds.add_argument("--quiet", action="store_true", help="no progress bar")
     ds.set_defaults(func=_cmd_dataset)
+
+    su = sub.add_parser("suite", help="problem suites: generate a family of planning problems (resumable)")
+    su_sub = su.add_subparsers(dest="suite_command", required=True)
+    sg = su_sub.add_parser("generate", help="generate N problems of a family with exact baselines",
+                           description="Draw problems of FAMILY from seed S, keep those that are real planning "
+                                       "problems (start and goal free with the margin, the straight segment "
+                                       "not, solved by OMPL's RRTConnect with the exact checker) into --out "
+                                       "(one scene file each, and index.json). Rerunning resumes.")
+    sg.add_argument("family", help="fist16, cloud16, random16, regrasp8, finger2 or dynamic16 (docs/suite.md)")
+    sg.add_argument("--n", type=_POS_INT, required=True, help="number of problems")
+    sg.add_argument("--seed", type=_SEED, default=0, help="seed (the shipped splits: train 0, test 1)")
+    sg.add_argument("--out", type=_folder, required=True, help="output folder")
+    sg.add_argument("--hand", default="allegro_left")
+    sg.add_argument("--baseline-limit", type=_finite(0.0, strict=True), default=60.0,
+                    help="s: the exact RRTConnect baseline must solve a problem within this (default 60)")
+    sg.add_argument("--workers", type=_SEED, help="worker processes (default: all cores; 0 or 1: in this process)")
+    sg.add_argument("--quiet", action="store_true", help="no progress bar")
+    sg.set_defaults(func=_cmd_suite)
 
     tr = sub.add_parser("train", help="train one distance network (self or one object model)",
                         description="Train a network on a dataset (a folder or a dataset name in the cache). "
@@ -347,30 +461,30 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--data", required=True, help="dataset folder or name (e.g. self-n2000000-s0)")
     tr.add_argument("--model", help="object model (palm, thumb, index)")
     tr.add_argument("--hand", default="allegro_left")
-    tr.add_argument("--hidden", type=int, nargs="+", help="hidden widths (default: self 350 175 90, object 250 130 50)")
-    tr.add_argument("--epochs", type=int, default=100)
-    tr.add_argument("--batch-size", type=int, default=4096)
-    tr.add_argument("--lr", type=float, default=2e-3, help="peak learning rate (one-cycle schedule)")
-    tr.add_argument("--w", type=float, nargs=3, default=[0.1, 6.0, 4.0], metavar=("W1", "W2", "W3"),
+    tr.add_argument("--hidden", type=_POS_INT, nargs="+", help="hidden widths (default: self 350 175 90, object 250 130 50)")
+    tr.add_argument("--epochs", type=_POS_INT, default=100)
+    tr.add_argument("--batch-size", type=_POS_INT, default=4096)
+    tr.add_argument("--lr", type=_finite(0.0, strict=True), default=2e-3, help="peak learning rate (one-cycle schedule)")
+    tr.add_argument("--w", type=_finite(0.0), nargs=3, default=[0.1, 6.0, 4.0], metavar=("W1", "W2", "W3"),
                     help="loss weights of the paper's Table II")
-    tr.add_argument("--max-samples", type=int, help="train on a random subset")
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--max-samples", type=_POS_INT, help="train on a random subset")
+    tr.add_argument("--seed", type=_SEED, default=0)
     tr.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
-    tr.add_argument("--out", help="model folder")
+    tr.add_argument("--out", type=_folder, help="model folder")
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(func=_cmd_train)
 
     ex = sub.add_parser("export", help="assemble trained components into one weights file")
     ex.add_argument("--hand", default="allegro_left")
     ex.add_argument("--models", help="model folder (default: the cache's models/<hand>/)")
-    ex.add_argument("--weights", required=True, help="output .safetensors file")
+    ex.add_argument("--weights", type=_out_file, required=True, help="output .safetensors file")
     ex.set_defaults(func=_cmd_export)
 
     ev = sub.add_parser("evaluate", help="evaluate a DistanceModel on held-out data (paper Tables III-IV)")
     ev.add_argument("--weights", default="allegro_left", help="hand name (shipped weights) or weights file")
     ev.add_argument("--self-data", required=True, help="held-out self-collision dataset")
     ev.add_argument("--object-data", nargs="*", metavar="MODEL=DATASET", help="held-out object datasets")
-    ev.add_argument("--out", default="docs", help="folder for model_evaluation.{json,md} and images/")
+    ev.add_argument("--out", type=_folder, default="docs", help="folder for model_evaluation.{json,md} and images/")
     ev.add_argument("--figures", action="store_true", help="also draw the C-space slices")
     ev.add_argument("--store", action="store_true", help="store the figures and safety margin in the weights file")
     ev.add_argument("--precision", default="float32", choices=["float32", "bfloat16"],
@@ -380,15 +494,16 @@ def build_parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plan", help="plan a collision-free path (verified on the exact geometry)",
                         description="Plan from start to goal. A problem file is JSON: {\"start\": [16 rad], "
                                     "\"goal\": [16 rad], \"obstacles\": {\"points\": [[x, y, z], ...], "
-                                    "\"radii\": [...]}, \"joints\": [active joints, optional], \"d_safe\": 0.005}. "
+                                    "\"radii\": [...]}, \"joints\": [active joints, optional], \"d_safe\": 0.005}; unknown keys "
+                                    "and malformed values are errors (exit status 2). "
                                     "Exit status 0 only for a path verified collision-free.")
     pl.add_argument("problem_file", nargs="?", help="JSON problem file")
     pl.add_argument("--problem", default="open_hand_to_fist", help="built-in problem when no file is given")
     pl.add_argument("--planner", default="DSRRTstar")
-    pl.add_argument("--time-limit", type=float, default=5.0)
-    pl.add_argument("--seed", type=int)
+    pl.add_argument("--time-limit", type=_TIME, default=5.0)
+    pl.add_argument("--seed", type=_SEED)
     pl.add_argument("--hand", default="allegro_left")
-    pl.add_argument("--out", help="write the path as CSV")
+    pl.add_argument("--out", type=_out_file, help="write the path as CSV")
     pl.set_defaults(func=_cmd_plan)
 
     de = sub.add_parser("demo", help="plan open hand -> fist with DSRRTstar, verify, execute in MuJoCo, write demo.png/gif",
@@ -396,9 +511,9 @@ def build_parser() -> argparse.ArgumentParser:
                                     "(four obstacles, self-collision) with DSRRTstar, verify the path on the exact "
                                     "geometry, execute it in MuJoCo at 200 Hz and write demo.png, demo.gif and "
                                     "demo.json. Exit status 0 when the path verifies and the simulation has no contact.")
-    de.add_argument("--out", default="demo_out", help="output folder (default: ./demo_out)")
-    de.add_argument("--seed", type=int, default=1)
-    de.add_argument("--time-limit", type=float, default=30.0)
+    de.add_argument("--out", type=_folder, default="demo_out", help="output folder (default: ./demo_out)")
+    de.add_argument("--seed", type=_SEED, default=1)
+    de.add_argument("--time-limit", type=_TIME, default=30.0)
     de.set_defaults(func=_cmd_demo)
 
     si = sub.add_parser("sim", help="run one of the paper's experiments in MuJoCo (headless) and write frames, GIF, JSON",
@@ -406,8 +521,8 @@ def build_parser() -> argparse.ArgumentParser:
                                     "controller), regrasp (8-D grasp change), rope (DSRRTstar's online loop around a "
                                     "moving rope), sliding (fingertip sliding on three objects).")
     si.add_argument("scenario", choices=["reactive", "regrasp", "rope", "sliding"])
-    si.add_argument("--out", default="sim_out", help="output folder (default: ./sim_out)")
-    si.add_argument("--steps", type=int, help="limit the control steps (a short form)")
+    si.add_argument("--out", type=_folder, default="sim_out", help="output folder (default: ./sim_out)")
+    si.add_argument("--steps", type=_POS_INT, help="limit the control steps (a short form)")
     si.set_defaults(func=_cmd_sim)
 
     be = sub.add_parser("benchmark", help="run an OMPL-style benchmark config into OMPL's log and SQLite database",
@@ -416,16 +531,16 @@ def build_parser() -> argparse.ArgumentParser:
                                     ".log and convert it with ompl_benchmark_statistics into a database (Planner "
                                     "Arena reads it). Dynamic scenes add the replanning table.")
     be.add_argument("config", help="benchmark config (.cfg)")
-    be.add_argument("--runs", type=int, help="override run_count")
-    be.add_argument("--time-limit", type=float, help="override time_limit (s)")
-    be.add_argument("--steps", type=int, help="override dynamic_steps")
-    be.add_argument("--out", help="output folder (default: benchmarks/results)")
+    be.add_argument("--runs", type=_POS_INT, help="override run_count")
+    be.add_argument("--time-limit", type=_TIME, help="override time_limit (s)")
+    be.add_argument("--steps", type=_POS_INT, help="override dynamic_steps")
+    be.add_argument("--out", type=_folder, help="output folder (default: benchmarks/results)")
     be.add_argument("--quiet", action="store_true")
     be.set_defaults(func=_cmd_benchmark)
 
     pt = sub.add_parser("plot", help="figures (PNG/PDF) and the paper-style Markdown table of a benchmark database")
     pt.add_argument("db", help="benchmark database (.db)")
-    pt.add_argument("--out", help="output folder (default: the database's folder)")
+    pt.add_argument("--out", type=_folder, help="output folder (default: the database's folder)")
     pt.set_defaults(func=_cmd_plot)
     return p
 
@@ -439,6 +554,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except BrokenPipeError:  # output piped into head & co.
         return 0
+    except KeyboardInterrupt:
+        print("ompl-handnet: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ import numpy as np
 
 from .geometry import HandGeometry
 from .hand import Hand, HandSpec
-from .validation import as_points
+from .validation import as_points, as_radii
 
 __all__ = ["GroundTruth"]
 
@@ -302,8 +302,11 @@ def process_kernel(spec_path: str) -> _Kernel:
     return _KERNELS[spec_path]
 
 
-def _worker_init(spec_path: str) -> None:
+def _worker_init(spec_path: str, die_with_parent: bool = True) -> None:
     global _WORKER
+    from .interrupts import worker_init
+
+    worker_init(die_with_parent)  # SIGINT ignored (the parent handles Ctrl-C); killed with the parent
     _WORKER = process_kernel(spec_path)
 
 
@@ -403,8 +406,8 @@ class GroundTruth:
         """
         q, single = self.hand.check_q(Q)
         P = as_points(X, len(q))
-        if P.shape[1] == 0:
-            d = np.empty((len(q), 0, len(self.groups)))
+        if P.shape[1] == 0 or len(q) == 0:
+            d = np.empty((len(q), P.shape[1], len(self.groups)))
         else:
             d = self._run("mesh" if exact_mesh else "points", q, P, len(q) * P.shape[1])
         return d[0] if single else d
@@ -416,29 +419,38 @@ class GroundTruth:
         Returns ``(B,)`` (or a float for a single configuration), metres.
         """
         q, single = self.hand.check_q(Q)
-        d = self.self_distances(q).min(axis=1)
-        if X is not None:
-            pd = self.point_distances(q, X)
-            if pd.shape[1]:
-                if radii is not None:
-                    pd = pd - np.broadcast_to(np.asarray(radii, dtype=float), (pd.shape[1],))[None, :, None]
-                d = np.minimum(d, pd.min(axis=(1, 2)))
+        P = None if X is None else as_points(X, len(q))
+        r = None if P is None or radii is None else as_radii(radii, P.shape[1])  # checked before any work
+        d = self.self_distances(q).min(axis=1, initial=np.inf)
+        if P is not None and P.shape[1]:
+            pd = self.point_distances(q, P)
+            if r is not None:
+                pd = pd - r[None, :, None]
+            d = np.minimum(d, pd.min(axis=(1, 2), initial=np.inf))
         return float(d[0]) if single else d
 
-    def close(self) -> None:
-        """Shut the worker processes down (they are also shut down at exit)."""
-        if self._pool is not None:
-            self._pool.shutdown(cancel_futures=True)
-            self._pool = None
+    def close(self, kill: bool = False) -> None:
+        """Shut the worker processes down (they are also shut down at exit); ``kill``: at once,
+        without waiting for running tasks (on an interrupt)."""
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            if kill:
+                from .interrupts import kill_pool
+
+                kill_pool(pool)
+            else:
+                pool.shutdown(cancel_futures=True)
 
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
-        self.close()
+    def __exit__(self, exc_type, *exc):
+        self.close(kill=exc_type is not None and not issubclass(exc_type, Exception))
 
     # ---------------------------------------------------------------- batching
     def _get_pool(self) -> ProcessPoolExecutor:
+        from .interrupts import die_with_parent
+
         if self._pool is None:
             # Workers rebuild the kernel from the hand's description file and only run coal,
             # Pinocchio and numpy, so forking a parent that holds torch threads is safe.
@@ -446,7 +458,7 @@ class GroundTruth:
                 self.workers,
                 mp_context=mp.get_context(self.start_method),
                 initializer=_worker_init,
-                initargs=(str(self.hand.spec.source),),
+                initargs=(str(self.hand.spec.source), die_with_parent()),
             )
             weakref.finalize(self, self._pool.shutdown, cancel_futures=True)
             atexit.register(self._pool.shutdown, cancel_futures=True)
@@ -472,9 +484,17 @@ class GroundTruth:
                     pool.submit(_worker_run, kind, q[s : s + step], None if X is None else np.ascontiguousarray(X[s : s + step]))
                     for s in starts
                 ]
-                for s, f in zip(starts, futs):
-                    out.append(f.result())
-                    bar.update(min(step, B - s))
+                try:
+                    for s, f in zip(starts, futs):
+                        out.append(f.result())
+                        bar.update(min(step, B - s))
+                except Exception:
+                    for f in futs:
+                        f.cancel()
+                    raise
+                except BaseException:  # Ctrl-C: do not wait for the running tasks
+                    self.close(kill=True)
+                    raise
             else:
                 for s in starts:
                     out.append(self._kernel.run(kind, q[s : s + step], None if X is None else X[s : s + step]))

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .resources import find_hand_file, find_package_share
+from .resources import find_hand_file, find_package_share, read_text
 from .validation import as_configurations, as_count, as_seed, check_within_limits
 
 __all__ = ["Hand", "HandSpec", "Cut"]
@@ -54,7 +54,7 @@ class HandSpec:
     def from_file(cls, path: str | os.PathLike) -> "HandSpec":
         path = Path(path)
         try:
-            raw = tomllib.loads(path.read_text())
+            raw = tomllib.loads(read_text(path, "hand description"))
         except tomllib.TOMLDecodeError as e:
             raise ValueError(f"{path}: not valid TOML: {e}") from e
 

@@ -6,7 +6,7 @@ import os
 import sys
 from pathlib import Path
 
-__all__ = ["robots_dirs", "available_hands", "find_hand_file", "find_package_share", "cache_dir"]
+__all__ = ["robots_dirs", "available_hands", "find_hand_file", "find_package_share", "cache_dir", "read_text"]
 
 _HAND_FILE = "hand.toml"
 
@@ -85,3 +85,24 @@ def cache_dir(*parts: str) -> Path:
     d = base.joinpath(*parts)
     d.mkdir(parents=True, exist_ok=True)
     return d
+
+
+def read_text(path: str | os.PathLike, what: str = "file") -> str:
+    """The text of ``path`` (UTF-8, a BOM allowed). A missing, unreadable, binary or non-UTF-8 file is a
+    ``ValueError`` naming ``what`` (e.g. "scene file") and the file."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except FileNotFoundError:
+        raise ValueError(f"cannot read {what} {p}: no such file") from None
+    except IsADirectoryError:
+        raise ValueError(f"cannot read {what} {p}: it is a folder") from None
+    except OSError as e:
+        raise ValueError(f"cannot read {what} {p}: {e.strerror or e}") from None
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise ValueError(f"cannot read {what} {p}: not a UTF-8 text file (undecodable byte at offset {e.start})") from None
+    if "\0" in text:
+        raise ValueError(f"cannot read {what} {p}: not a text file (it contains NUL bytes)")
+    return text

@@ -22,12 +22,17 @@
     RRTConnect.exact = range=0.5 checker=exact   ; NAME.LABEL: another entry; checker=exact uses the
                                                  ; exact ground truth (its own experiment)
 
-Errors name the file and line and nothing is run.
+Errors name the file and line and nothing is run: unknown sections, keys, planners and planner
+parameters; values of the wrong type (our planners' parameters must have their default's type, OMPL's
+the type their setter takes, tried on a dummy planner); NaN, inf and out-of-range numbers; a scene
+that is neither shipped nor a file.
 """
 from __future__ import annotations
 
 import ast
 import configparser
+import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -85,10 +90,75 @@ def _line_of(text: str, section: str, key: str | None) -> int:
 
 
 def _value(text: str) -> object:
+    if text.lower() in ("true", "false"):
+        return text.lower() == "true"
     try:
         return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
+    except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
         return text
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _type_error(v, kind: str) -> str | None:
+    """Why ``v`` is not a value of ``kind`` (bool | int | float: what OMPL's setters take), or None."""
+    if kind == "bool":
+        return None if isinstance(v, bool) else "must be True or False"
+    if kind == "int":
+        return None if isinstance(v, int) and not isinstance(v, bool) else "must be an integer"
+    if kind == "float":
+        if not _is_number(v):
+            return "must be a number"
+        return None if math.isfinite(v) else "must be finite"
+    return None
+
+
+def _dummy_si():
+    """A tiny space information to try planner constructors and setters on (nothing is planned)."""
+    from ompl import base as ob
+
+    space = ob.RealVectorStateSpace(2)
+    b = ob.RealVectorBounds(2)
+    b.setLow(0.0)
+    b.setHigh(1.0)
+    space.setBounds(b)
+    return space, ob.SpaceInformation(space)
+
+
+_SETTER = re.compile(r"^set\w*\(self, \w+: (float|int|bool)\) -> None$")
+
+
+def _bad_params(name: str, params: dict, raw: dict) -> str | None:
+    """Why the parameters of planner ``name`` are bad (type, value, or rejected by the planner), or None.
+    ``raw`` holds the values as written."""
+    from ompl import geometric as og
+
+    from ..planning.planners import PYTHON_PLANNERS, make_planner
+
+    if name in PYTHON_PLANNERS:
+        try:  # the planners' own check, the one their constructor makes
+            PYTHON_PLANNERS[name].check_params(params)
+        except ValueError as e:
+            return str(e)
+    else:
+        cls = getattr(og, name)
+        for k, v in params.items():
+            setter = "set" + k[:1].upper() + k[1:]
+            doc = (getattr(cls, setter).__doc__ or "").strip()
+            m = _SETTER.match(doc.splitlines()[0] if doc else "")
+            if m is None:
+                return f"{name} parameter {k}: {setter} does not take one number or boolean"
+            why = _type_error(v, m.group(1))
+            if why:
+                return f"{name} parameter {k}={raw[k]}: {why} ({setter} takes a {m.group(1)})"
+    space, si = _dummy_si()
+    try:
+        make_planner(name, si, **params)
+    except (TypeError, ValueError, RuntimeError, OverflowError) as e:
+        return f"{name} rejects its parameters {' '.join(f'{k}={raw[k]}' for k in params)}: {e}"
+    return None
 
 
 def _unknown_params(name: str, params: dict) -> list[str]:
@@ -102,22 +172,40 @@ def _unknown_params(name: str, params: dict) -> list[str]:
     return sorted(k for k in params if not hasattr(cls, "set" + k[:1].upper() + k[1:]))
 
 
+def _parse_error(path: Path, e: configparser.Error) -> str:
+    """``file:line: what`` for configparser's errors."""
+    if isinstance(e, configparser.DuplicateSectionError):
+        return f"{path}:{e.lineno}: section [{e.section}] appears twice"
+    if isinstance(e, configparser.DuplicateOptionError):
+        return f"{path}:{e.lineno}: {e.option!r} appears twice in [{e.section}]"
+    if isinstance(e, configparser.MissingSectionHeaderError):
+        return f"{path}:{e.lineno}: a config starts with a [section] header, got {e.line.strip()!r}"
+    if isinstance(e, configparser.ParsingError) and e.errors:
+        n, line = e.errors[0]
+        try:
+            line = str(ast.literal_eval(line))  # configparser keeps the line's repr
+        except (ValueError, SyntaxError):
+            pass
+        return f"{path}:{n}: cannot parse {str(line).strip()!r} (expected [section] or key = value)"
+    return f"{path}: malformed config: {e}"
+
+
 def load_config(path: str | Path) -> BenchmarkConfig:
     """Parse and check a benchmark config (unknown sections, keys, planners and malformed values are
     errors naming the line)."""
     from ..planning.planners import planner_names
 
+    from ..planning.scenefile import scene_names
+    from ..resources import read_text
+
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise ValueError(f"cannot read benchmark config {path}: {e}") from None
+    text = read_text(path, "benchmark config")
     cp = configparser.ConfigParser(inline_comment_prefixes=(";", "#"), interpolation=None)
     cp.optionxform = str  # planner names are case-sensitive
     try:
         cp.read_string(text, source=str(path))
     except configparser.Error as e:
-        raise ValueError(f"{path}: malformed config: {e}") from None
+        raise ValueError(_parse_error(path, e)) from None
 
     def err(section, key, msg):
         return ValueError(f"{path}:{_line_of(text, section, key)}: {msg}")
@@ -133,7 +221,7 @@ def load_config(path: str | Path) -> BenchmarkConfig:
                 if k not in keys:
                     raise err(sec, k, f"unknown key {k!r} in [{sec}]; known: {', '.join(sorted(keys))}")
 
-    def num(sec, key, default, kind=float, minimum=0.0):
+    def num(sec, key, default, kind=float, minimum=0.0, strict=False):
         if key not in cp[sec]:
             if default is None:
                 raise ValueError(f"{path}: [{sec}] needs {key!r}")
@@ -143,24 +231,44 @@ def load_config(path: str | Path) -> BenchmarkConfig:
             v = kind(raw)
         except ValueError:
             raise err(sec, key, f"{key} must be a{'n integer' if kind is int else ' number'}, got {raw!r}") from None
-        if v < minimum or v != v:
-            raise err(sec, key, f"{key} must be >= {minimum}, got {raw!r}")
+        if not math.isfinite(v):
+            raise err(sec, key, f"{key} must be a finite number, got {raw!r}")
+        if v < minimum or (strict and v <= minimum):
+            raise err(sec, key, f"{key} must be {'>' if strict else '>='} {minimum}, got {raw!r}")
         return v
 
     pr = cp["problem"]
     if "scene" not in pr:
         raise ValueError(f"{path}: [problem] needs 'scene'")
+    exp_name = pr.get("name", path.stem)
+    if not slug(exp_name):
+        raise err("problem", "name", f"name must contain letters or digits, got {exp_name!r}")
+    scene = pr["scene"]
+    if scene.endswith(".toml"):
+        if not (path.parent / scene).is_file():
+            raise err("problem", "scene", f"scene file {path.parent / scene} does not exist")
+    elif scene not in scene_names():
+        raise err("problem", "scene", f"unknown scene {scene!r}; shipped scenes: {', '.join(scene_names())} "
+                                      f"(or a .toml file relative to the config)")
+    values = dict(
+        resolution=num("problem", "resolution", 0.03, strict=True), time_limit=num("benchmark", "time_limit", None, strict=True),
+        mem_limit=num("benchmark", "mem_limit", 4096.0, strict=True), run_count=num("benchmark", "run_count", None, int, 1),
+        seed=num("benchmark", "seed", 1, int), dynamic_steps=num("benchmark", "dynamic_steps", 200, int, 1),
+        verify_every=num("benchmark", "verify_every", 10, int, 1))
     planners: list[PlannerEntry] = []
     known = planner_names()
     for label, raw in cp["planner"].items():
         name = label.split(".", 1)[0]
         if name not in known:
             raise err("planner", label, f"unknown planner {name!r}; known: {', '.join(known)}")
-        params, checker = {}, "learned"
+        params, written, checker = {}, {}, "learned"
         for tok in raw.split():
-            if "=" not in tok:
+            if "=" not in tok or not tok.split("=", 1)[0]:
                 raise err("planner", label, f"planner parameters are key=value pairs, got {tok!r}")
             k, v = tok.split("=", 1)
+            if k in written or (k == "checker" and "checker" in written):
+                raise err("planner", label, f"parameter {k!r} is given twice")
+            written[k] = v
             if k == "checker":
                 if v not in _CHECKERS:
                     raise err("planner", label, f"checker must be one of {', '.join(_CHECKERS)}, got {v!r}")
@@ -170,12 +278,10 @@ def load_config(path: str | Path) -> BenchmarkConfig:
         bad = _unknown_params(name, params)
         if bad:
             raise err("planner", label, f"{name} has no parameters {bad}")
+        why = _bad_params(name, params, written)
+        if why:
+            raise err("planner", label, why)
         planners.append(PlannerEntry(label, name, params, checker))
     if not planners:
         raise err("planner", None, "[planner] lists no planners")
-    return BenchmarkConfig(
-        path=path, name=pr.get("name", path.stem), scene=pr["scene"],
-        resolution=num("problem", "resolution", 0.03), time_limit=num("benchmark", "time_limit", None),
-        mem_limit=num("benchmark", "mem_limit", 4096.0), run_count=num("benchmark", "run_count", None, int, 1),
-        seed=num("benchmark", "seed", 1, int), dynamic_steps=num("benchmark", "dynamic_steps", 200, int, 1),
-        verify_every=num("benchmark", "verify_every", 10, int, 1), planners=planners)
+    return BenchmarkConfig(path=path, name=exp_name, scene=scene, planners=planners, **values)

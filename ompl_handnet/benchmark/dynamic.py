@@ -29,8 +29,10 @@ REPLANNING_SCHEMA = """CREATE TABLE IF NOT EXISTS replanning (
 
 
 def _solve_initial(planner, ss, limit: float) -> bool:
+    from .. import interrupts
+
     ss.setPlanner(planner)
-    ss.solve(limit)
+    interrupts.solve(ss, limit)  # Ctrl-C ends the solve at once, then raises here
     return bool(ss.haveExactSolutionPath())
 
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from .config import slug
 
-__all__ = ["PAPER", "load_runs", "plot_database"]
+__all__ = ["PAPER", "check_database", "load_runs", "plot_database"]
 
 #: the paper's Table VI (2-D) and Table VII (16-D): planner -> (success, time s, length rad)
 PAPER = {
@@ -27,13 +27,54 @@ PAPER = {
 PAPER_LATENCY_S = 0.030  # "update all nodes' collision state and query a path within 30 ms"
 
 
+_SQLITE_HEADER = b"SQLite format 3\0"
+_TABLES = ("experiments", "plannerConfigs", "runs")
+
+
+def check_database(db) -> Path:
+    """``db`` as a Path, after checking that it is a benchmark database (an SQLite file with OMPL's
+    ``experiments``, ``plannerConfigs`` and ``runs`` tables); else a ``ValueError`` naming it."""
+    db = Path(db)
+    if not db.exists():
+        raise ValueError(f"no database {db}: no such file")
+    if not db.is_file():
+        raise ValueError(f"{db} is not a benchmark database (it is a folder)")
+    try:
+        with open(db, "rb") as fh:
+            head = fh.read(len(_SQLITE_HEADER))
+    except OSError as e:
+        raise ValueError(f"cannot read database {db}: {e.strerror or e}") from None
+    if head != _SQLITE_HEADER:
+        what = "an empty file" if not head else "an OMPL log (convert it with ompl-handnet benchmark)" \
+            if db.suffix == ".log" else "not an SQLite file"
+        raise ValueError(f"{db} is not a benchmark database: {what}")
+    try:
+        con = _connect(db)
+        try:
+            tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        finally:
+            con.close()
+    except sqlite3.Error as e:
+        raise ValueError(f"{db} is not a readable benchmark database: {e}") from None
+    missing = [t for t in _TABLES if t not in tables]
+    if missing:
+        raise ValueError(f"{db} is not a benchmark database: no {', '.join(missing)} table(s) "
+                         f"(OMPL's ompl_benchmark_statistics schema)")
+    return db
+
+
+def _connect(db: Path):
+    """Read-only: reading never creates or changes a file."""
+    return sqlite3.connect(f"{Path(db).resolve().as_uri()}?mode=ro", uri=True)
+
+
 def _cols(con, table: str) -> set[str]:
     return {r[1] for r in con.execute(f"PRAGMA table_info({table})")}
 
 
 def load_runs(db) -> dict:
     """``{experiment: {planner: dict of numpy arrays}}`` with time, length, success, verified and status."""
-    con = sqlite3.connect(db)
+    con = _connect(check_database(db))
     cols = _cols(con, "runs")
     vs = "verified_success" if "verified_success" in cols else "0"
     ec = "exact_collision_free" if "exact_collision_free" in cols else "NULL"
@@ -59,7 +100,7 @@ def load_runs(db) -> dict:
 
 def load_replanning(db) -> dict:
     """``{planner: dict of arrays}`` from the replanning table (empty if the database has none)."""
-    con = sqlite3.connect(db)
+    con = _connect(check_database(db))
     if not con.execute("SELECT name FROM sqlite_master WHERE name = 'replanning'").fetchone():
         con.close()
         return {}
@@ -136,12 +177,16 @@ def plot_database(db, out) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    db, out = Path(db), Path(out)
-    if not db.exists():
-        raise ValueError(f"no database {db}")
+    db, out = check_database(db), Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"output folder {out} exists and is not a folder")
+    try:
+        runs, rep = load_runs(db), load_replanning(db)  # a database with the tables but not their columns fails here
+    except sqlite3.Error as e:
+        raise ValueError(f"{db}: cannot read the benchmark tables: {e}") from None
     out.mkdir(parents=True, exist_ok=True)
     files = []
-    for exp, planners in load_runs(db).items():
+    for exp, planners in runs.items():
         names = list(planners)
         fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
         succ = [planners[n]["success"].mean() for n in names]
@@ -161,7 +206,6 @@ def plot_database(db, out) -> list[Path]:
         fig.suptitle(f"{exp}: {n_runs} runs per planner")
         fig.tight_layout()
         files += _save(fig, out / f"{db.stem}_{slug(exp)}")
-    rep = load_replanning(db)
     if rep:
         fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
         names = list(rep)

@@ -10,7 +10,10 @@ OMPL's ``ompl_benchmark_statistics`` turns the logs into the database. Dynamic s
 replanning harness (:mod:`~ompl_handnet.benchmark.dynamic`), stored in the same database.
 
 Everything is written into a temporary folder and moved into ``out`` at the end: an interrupted or
-failed benchmark leaves nothing half-written.
+failed benchmark leaves nothing half-written. Ctrl-C ends the current run within about 0.2 s (the
+run's termination condition is made true, :mod:`ompl_handnet.interrupts`); ``KeyboardInterrupt`` is
+then raised out of ``run_benchmark``, after the temporary folder is removed and the ground truth's
+worker processes are shut down; earlier results in ``out`` are untouched.
 """
 from __future__ import annotations
 
@@ -24,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import interrupts
 from .config import BenchmarkConfig, PlannerEntry, load_config, slug
 
 __all__ = ["run_benchmark"]
@@ -61,13 +65,39 @@ def _statistics(logs: list[Path], db: Path) -> None:
         raise RuntimeError(f"ompl_benchmark_statistics failed: {r.stdout}{r.stderr}")
 
 
+def _check_overrides(cfg: BenchmarkConfig, runs, time_limit, steps) -> tuple[int, float]:
+    """``(runs, time limit)``: the overrides (None: the config's), checked."""
+    runs = cfg.run_count if runs is None else runs
+    if isinstance(runs, (bool, np.bool_)) or not isinstance(runs, (int, np.integer)) or runs < 1:
+        raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
+    limit = cfg.time_limit if time_limit is None else time_limit
+    if isinstance(limit, (bool, np.bool_)) or not isinstance(limit, (int, float, np.integer, np.floating)) \
+            or not np.isfinite(limit) or limit <= 0:
+        raise ValueError(f"the time limit must be a finite number of seconds > 0, got {limit!r}")
+    if steps is not None and (isinstance(steps, (bool, np.bool_)) or not isinstance(steps, (int, np.integer)) or steps < 1):
+        raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+    return int(runs), float(limit)
+
+
+def _crashes(summary: dict) -> list[str]:
+    """The planners (``experiment/label``) whose runs all crashed, or that crashed and never succeeded."""
+    return [k for k, v in summary.items()
+            if v.get("crashed", 0) and (v["crashed"] == v["runs"] or v["success"] == 0)]
+
+
 def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None, time_limit: float | None = None,
                   out: str | Path | None = None, steps: int | None = None, quiet: bool = False) -> dict:
     """Run ``config``; return the paths written (``db``, ``logs``) and a per-planner summary.
 
-    ``runs``, ``time_limit`` and ``steps`` (dynamic replanning steps) override the config. ``out``
-    defaults to ``benchmarks/results`` beside the config's folder.
+    ``runs``, ``time_limit`` and ``steps`` (dynamic replanning steps) override the config (None: the
+    config's; a run count or step count < 1, or a time limit that is not a finite number > 0, is a
+    ``ValueError``). ``out`` defaults to ``benchmarks/results`` beside the config's folder.
+
+    The summary has, per ``experiment/label``: ``success`` (verified), ``runs``, ``crashed`` (runs with
+    status CRASH) and ``log``. ``crashed`` in the result lists the planners that crashed in every run,
+    or crashed and never succeeded: the benchmark of those planners says nothing (the CLI fails).
     """
+    from ompl import base as ob
     from ompl import tools as ot
     from ompl import util as ou
     from tqdm import tqdm
@@ -81,10 +111,9 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
     from ..planning.verify import verify_path
 
     cfg = config if isinstance(config, BenchmarkConfig) else load_config(config)
-    runs = int(runs or cfg.run_count)
-    limit = float(time_limit or cfg.time_limit)
-    if runs < 1 or limit <= 0:
-        raise ValueError("runs must be >= 1 and the time limit > 0")
+    runs, limit = _check_overrides(cfg, runs, time_limit, steps)
+    if out is not None and Path(out).exists() and not Path(out).is_dir():
+        raise ValueError(f"output folder {out} exists and is not a folder")
     # a scene file relative to the config, or a shipped scene's name
     problem_src = cfg.path.parent / cfg.scene if cfg.scene.endswith(".toml") else cfg.scene
     problem = load_scene(problem_src, validate=False)
@@ -102,7 +131,8 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
     bar = tqdm(total=total, desc=f"benchmark {cfg.name}", unit="run", disable=quiet)
     t_start = time.perf_counter()
     summary: dict = {}
-    with tempfile.TemporaryDirectory(dir=out, prefix=".partial-") as tmp:
+    # on Ctrl-C (raised in Python, see ompl_handnet.interrupts) both exit: workers killed, folder removed
+    with tempfile.TemporaryDirectory(dir=out, prefix=".partial-") as tmp, gt:
         tmp = Path(tmp)
         logs = []
         for checker, entries in groups.items():
@@ -120,12 +150,14 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
             state = {}
 
             def pre(planner, chk=chk, counter=counter, state=state):
+                interrupts.check()  # Ctrl-C during the last run: out of benchmark() (no C++ thread here)
                 k = counter[planner.getName()]
                 if hasattr(planner, "params_dict"):
                     planner.seed = cfg.seed + k  # run k of our planners: seed + k
                 state["checks"] = chk.state_checks
 
             def post(planner, run, chk=chk, extra=extra, counter=counter, state=state, space=space):
+                interrupts.check()
                 name = planner.getName()
                 counter[name] += 1
                 pdef = planner.getProblemDefinition()
@@ -138,7 +170,7 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
                     check = verify_path(path, gt, problem.scene, resolution=0.01, space=space)
                     row["exact_collision_free"] = bool(check.collision_free)
                     row["min_exact_clearance"] = float(check.min_distance - problem.d_safe)
-                    row["verified_success"] = bool(pdef.hasExactSolution() and check.collision_free)
+                    row["verified_success"] = bool(pdef.hasExactSolution() and check.valid)  # collision-free and inside the limits
                 for k, v in (getattr(planner, "counters", None) or {}).items():
                     row[f"planner_{k}"] = v
                 extra[name].append(row)
@@ -148,12 +180,16 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
             b.setPostRunEvent(post)
             for e in entries:
                 b.addPlannerAllocator(lambda si, e=e: _make(e, si, cfg.seed))
-            b.benchmark(ot.Request(limit, cfg.mem_limit, runs, 0.5, False, False, False))
+            with interrupts.solving(benchmark_max_mem_mb=cfg.mem_limit):  # Ctrl-C ends the run at once
+                b.benchmark(ot.Request(limit, cfg.mem_limit, runs, 0.5, False, False, False))
             data = b.getRecordedExperimentData()
             planners = list(data.planners)
             for p, e in zip(planners, entries):
                 rows = extra[e.label]
                 recorded = list(p.runs)
+                # read before `p.runs = recorded`: the assignment moves the C++ maps out of these objects
+                crash = str(ob.PlannerStatus.CRASH.value)
+                crashed = sum(1 for rp in recorded if str(rp.to_dict().get("status ENUM", "")).strip() == crash)
                 for rp, row in zip(recorded, rows):
                     for k, v in row.items():
                         col = _column(k, v)
@@ -170,7 +206,8 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
                         common[k] = str(v)
                 p.common = common
                 ok = [r["verified_success"] for r in rows]
-                summary[f"{exp_name}/{e.label}"] = {"success": float(np.mean(ok)) if ok else 0.0, "runs": len(rows)}
+                summary[f"{exp_name}/{e.label}"] = {"success": float(np.mean(ok)) if ok else 0.0, "runs": len(rows),
+                                                    "crashed": crashed, "log": out / f"{slug(exp_name)}.log"}
             data.planners = planners
             lp = tmp / f"{slug(exp_name)}.log"
             b.saveResultsToFile(str(lp))
@@ -190,5 +227,6 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
             dest = out / f.name
             shutil.move(str(f), dest)
             final[f.suffix] = final.get(f.suffix, []) + [dest]
-    return {"db": final[".db"][0], "logs": final[".log"], "summary": summary, "wall_s": time.perf_counter() - t_start}
+    return {"db": final[".db"][0], "logs": final[".log"], "summary": summary, "crashed": _crashes(summary),
+            "wall_s": time.perf_counter() - t_start}
 

@@ -14,10 +14,17 @@ A dataset is a folder of shards (``shard_00000.npz`` ...) and a ``metadata.json`
 hash, sampling settings, seed, package version). Shard k is drawn from seed ``(seed, k)``, so an
 interrupted generation resumes where it stopped and gives the same data. Loading checks the geometry
 hash against the current hand: data labelled on other geometry is refused.
+
+Shards (and the metadata) are written atomically (temporary file, fsync, rename, folder fsync). On
+resume every existing shard is verified (it opens as npz, its arrays have the expected dtype and
+shape) and a bad one is generated again; :func:`load` verifies them too and names a bad shard in a
+``ValueError`` that says how to regenerate it. Worker processes ignore Ctrl-C (the parent handles
+it: the pool is killed, no waiting for running shards) and die with the parent, even a SIGKILLed one.
 """
 from __future__ import annotations
 
 import json
+import logging
 import multiprocessing as mp
 import os
 import time
@@ -35,6 +42,8 @@ from ..resources import cache_dir
 __all__ = ["DatasetSpec", "Dataset", "dataset_path", "generate", "load"]
 
 _FORMAT = 1
+
+log = logging.getLogger("ompl_handnet")
 
 
 @dataclass(frozen=True)
@@ -175,10 +184,105 @@ def _make_shard(spec: DatasetSpec, spec_path: str, k: int, n: int) -> tuple[np.n
     return _object_shard(kernel, hand, rng, n, spec.model, spec.scales)
 
 
+def _shard_file(folder: Path, k: int) -> Path:
+    return folder / f"shard_{k:05d}.npz"
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:  # not possible everywhere (Windows)
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
 def _write_shard(folder: Path, k: int, inputs: np.ndarray, targets: np.ndarray) -> None:
-    tmp = folder / f".shard_{k:05d}.tmp.npz"
-    np.savez(tmp, inputs=inputs.astype(np.float32), targets=targets.astype(np.float32))
-    tmp.rename(folder / f"shard_{k:05d}.npz")  # atomic: a shard is either whole or absent
+    """Write shard ``k`` atomically: a temporary file, flushed and fsynced, renamed over the shard,
+    the folder fsynced. A crash or kill leaves the old shard or none, never a part of one."""
+    tmp = folder / f".shard_{k:05d}.{os.getpid()}.tmp.npz"
+    try:
+        with open(tmp, "wb") as f:
+            np.savez(f, inputs=inputs.astype(np.float32), targets=targets.astype(np.float32))
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, _shard_file(folder, k))
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_dir(folder)
+
+
+class _BadShard(Exception):
+    pass
+
+
+def _read_shard(path: Path, n: int, d_in: int, d_out: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(inputs, targets)`` of the shard file at ``path``, checked: it opens as npz and holds float32
+    ``inputs`` ``(n, d_in)`` and ``targets`` ``(n, d_out)``, all readable (zip CRCs checked). Raises
+    :class:`_BadShard` saying what is wrong."""
+    import zipfile
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            names = set(z.files)
+            if names != {"inputs", "targets"}:
+                raise _BadShard(f"holds arrays {sorted(names)}, not ['inputs', 'targets']")
+            out = []
+            for key, cols in (("inputs", d_in), ("targets", d_out)):
+                a = z[key]  # reads the array: a truncated or corrupt member fails here
+                if a.dtype != np.float32 or a.shape != (n, cols):
+                    raise _BadShard(f"has {key} {a.dtype} {a.shape}, expected float32 {(n, cols)}")
+                out.append(a)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as e:
+        raise _BadShard(f"cannot be read ({type(e).__name__}: {e})") from None
+    return out[0], out[1]
+
+
+def _shard_problem(path: Path, n: int, d_in: int, d_out: int) -> str | None:
+    """Why the shard file at ``path`` is not a whole shard of ``n`` rows (``None``: it is)."""
+    try:
+        _read_shard(path, n, d_in, d_out)
+    except _BadShard as e:
+        return str(e)
+    return None
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
+def _shard_sizes(spec: DatasetSpec) -> list[int]:
+    return [min(spec.shard_size, spec.n - s) for s in range(0, spec.n, spec.shard_size)]
+
+
+def _regenerate_hint(spec: DatasetSpec, folder: Path) -> str:
+    """How to regenerate a dataset's bad or missing shards (generate again: they are deterministic)."""
+    default_scales = DatasetSpec.__dataclass_fields__["scales"].default
+    if tuple(spec.scales) != tuple(default_scales):
+        return f"run ompl_handnet.data.generate({spec!r}, root={str(folder.parent.parent)!r}) again"
+    cmd = [f"ompl-handnet dataset {spec.kind} --n {spec.n} --seed {spec.seed}"]
+    if spec.model:
+        cmd.append(f"--model {spec.model}")
+    cmd.append(f"--hand {spec.hand} --balance {0 if spec.balance is None else spec.balance} "
+               f"--shard-size {spec.shard_size} --root {folder.parent.parent}")
+    return f"run `{' '.join(cmd)}` (or generate() with the same settings) again: it replaces bad shards"
+
+
+def _pool_init(die_with_parent: bool) -> None:
+    from ..interrupts import worker_init
+
+    worker_init(die_with_parent)  # SIGINT ignored (the parent handles Ctrl-C); killed with the parent, even by SIGKILL
 
 
 def generate(
@@ -209,9 +313,19 @@ def generate(
             raise ValueError(f"{folder} holds a dataset with other settings or geometry; remove it or choose another root")
     else:
         meta["created"] = time.strftime("%Y-%m-%dT%H:%M:%S")
-        meta_file.write_text(json.dumps(meta, indent=1))
-    sizes = [min(spec.shard_size, spec.n - s) for s in range(0, spec.n, spec.shard_size)]
-    todo = [k for k in range(len(sizes)) if not (folder / f"shard_{k:05d}.npz").exists()]
+        _write_atomic(meta_file, json.dumps(meta, indent=1))
+    sizes = _shard_sizes(spec)
+    for stale in folder.glob(".shard_*.tmp.npz"):  # left by a killed writer
+        stale.unlink(missing_ok=True)
+    d_in, d_out = len(meta["inputs"]), len(meta["targets"])
+    todo = []
+    for k in range(len(sizes)):
+        f = _shard_file(folder, k)
+        if not f.exists():
+            todo.append(k)
+        elif (why := _shard_problem(f, sizes[k], d_in, d_out)) is not None:
+            log.warning("shard %s %s: regenerating it", f, why)
+            todo.append(k)
     bar = tqdm(total=spec.n, initial=spec.n - sum(sizes[k] for k in todo), unit="sample",
                desc=f"dataset {spec.name}", disable=not progress, smoothing=0.05)
     workers = (os.cpu_count() or 1) if workers is None else workers
@@ -221,16 +335,25 @@ def generate(
             for k in todo:
                 _write_shard(folder, k, *_make_shard(spec, spec_path, k, sizes[k]))
                 bar.update(sizes[k])
-        else:
-            ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-            with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-                futs = {pool.submit(_make_shard, spec, spec_path, k, sizes[k]): k for k in todo}
-                from concurrent.futures import as_completed
+        elif todo:
+            from concurrent.futures import as_completed
 
+            from ..interrupts import die_with_parent, kill_pool
+
+            ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+            pool = ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_pool_init,
+                                       initargs=(die_with_parent(),))
+            try:
+                futs = {pool.submit(_make_shard, spec, spec_path, k, sizes[k]): k for k in todo}
                 for f in as_completed(futs):
                     k = futs[f]
                     _write_shard(folder, k, *f.result())
                     bar.update(sizes[k])
+            except BaseException:  # an error or Ctrl-C: no waiting for the shards being computed
+                kill_pool(pool)
+                raise
+            else:
+                pool.shutdown()
     finally:
         bar.close()
     return folder
@@ -257,9 +380,20 @@ def load(path: str | os.PathLike, hand: Hand | str | None = None, check: bool = 
             )
         if len(shards) != n_shards:
             raise ValueError(f"dataset {folder} is incomplete ({len(shards)} of {n_shards} shards): run generate again")
-    parts = [np.load(s) for s in shards]
-    return Dataset(
-        inputs=np.concatenate([p["inputs"] for p in parts]),
-        targets=np.concatenate([p["targets"] for p in parts]),
-        metadata=meta,
-    )
+    sizes = _shard_sizes(spec)
+    d_in, d_out = len(meta["inputs"]), len(meta["targets"])
+    inputs, targets = [], []
+    for s in shards:
+        try:
+            k = int(s.stem.split("_")[1])
+        except (IndexError, ValueError):
+            raise ValueError(f"dataset {folder}: unexpected shard file {s.name}; remove it") from None
+        try:
+            if k >= len(sizes):
+                raise _BadShard(f"is not one of its {len(sizes)} shards")
+            a, b = _read_shard(s, sizes[k], d_in, d_out)
+        except _BadShard as e:
+            raise ValueError(f"dataset shard {s} {e}: {_regenerate_hint(spec, folder)}") from None
+        inputs.append(a)
+        targets.append(b)
+    return Dataset(inputs=np.concatenate(inputs), targets=np.concatenate(targets), metadata=meta)

@@ -155,7 +155,9 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
     p = make_planner(planner, si, **planner_params)
     ss.setPlanner(p)
     t = time.perf_counter()
-    status = ss.solve(float(time_limit))
+    from .. import interrupts
+
+    status = interrupts.solve(ss, time_limit)  # Ctrl-C ends the solve at once, then raises here
     elapsed = time.perf_counter() - t
     solved = bool(ss.haveExactSolutionPath())
     if ss.haveSolutionPath():

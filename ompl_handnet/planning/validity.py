@@ -11,7 +11,9 @@ A state is valid iff ``d_min(q, X) > d_safe``; ``clearance = d_min - d_safe`` (m
 
 Exceptions inside callbacks that OMPL's C++ code calls (``isValid``, ``clearance``, ``checkMotion``)
 are caught and logged, and the state or motion is treated as invalid: an exception escaping into
-OMPL would abort a solve or a whole benchmark.
+OMPL would abort a solve or a whole benchmark. ``KeyboardInterrupt``/``SystemExit`` there become a
+pending interrupt (:mod:`ompl_handnet.interrupts`) that terminates the solve; while one is pending
+the callbacks answer "invalid" at once.
 """
 from __future__ import annotations
 
@@ -20,6 +22,8 @@ import logging
 import numpy as np
 from ompl import base as ob
 
+from ..validation import as_margin
+from .. import interrupts
 from .scene import Scene
 from .space import HandSpace, StateBuffer
 
@@ -37,13 +41,12 @@ class _Checker(ob.StateValidityChecker):
             raise ValueError(f"{type(self).__name__} needs the HandSpace the SpaceInformation was built from")
         if hand.name != space.hand.name:
             raise ValueError(f"{source} is for hand {hand.name!r}, the space for {space.hand.name!r}")
-        if si.getStateDimension() != space.dim:
-            raise ValueError(f"space information has dimension {si.getStateDimension()}, the hand space {space.dim}")
-        if not np.isfinite(d_safe):
-            raise ValueError("d_safe must be finite")
+        space.check_si(si)
+        if scene is not None and not isinstance(scene, Scene):
+            raise ValueError(f"scene must be a Scene (or None), got {type(scene).__name__}")
         self.space = space
         self.scene = scene if scene is not None else Scene()
-        self.d_safe = float(d_safe)
+        self.d_safe = as_margin(d_safe, "d_safe")
         self._buf = StateBuffer(space.space, space.dim)
         self.state_checks = 0  # states evaluated (single and batched)
         self.errors = 0
@@ -55,6 +58,7 @@ class _Checker(ob.StateValidityChecker):
 
     def _batched(self, S, fn):
         """``fn`` (full configurations -> (B,) distances) on reduced states, counted; float for one."""
+        interrupts.check()  # a pending interrupt surfaces in the first batched query after a solve
         s, single = self.space.check(S)
         self.state_checks += len(s)
         d = fn(self.space.to_full(s))
@@ -95,6 +99,8 @@ class _Checker(ob.StateValidityChecker):
         return s.copy() if np.isfinite(s).all() else None
 
     def isValid(self, state) -> bool:
+        if interrupts.requested():  # a pending Ctrl-C: answer at once, the solve is terminating
+            return False
         try:
             s = self._read(state)
             return bool(s is not None and self.distances(s[None])[0] > self.d_safe)  # a Python bool for OMPL
@@ -102,14 +108,22 @@ class _Checker(ob.StateValidityChecker):
             self.errors += 1
             log.exception("isValid failed; the state is treated as invalid")
             return False
+        except BaseException as e:  # KeyboardInterrupt/SystemExit: terminate the solve instead
+            interrupts.request(e)
+            return False
 
     def clearance(self, state) -> float:
+        if interrupts.requested():
+            return -np.inf
         try:
             s = self._read(state)
             return -np.inf if s is None else float(self.distances(s[None])[0] - self.d_safe)
         except Exception:
             self.errors += 1
             log.exception("clearance failed")
+            return -np.inf
+        except BaseException as e:
+            interrupts.request(e)
             return -np.inf
 
     def clearance_gradient(self, state) -> np.ndarray:
@@ -120,6 +134,8 @@ class _Checker(ob.StateValidityChecker):
         return self.gradients(s[None])[0]
 
     def set_scene(self, scene: Scene) -> None:
+        if not isinstance(scene, Scene):
+            raise ValueError(f"scene must be a Scene, got {type(scene).__name__}")
         self.scene = scene
 
 
@@ -144,8 +160,10 @@ class HandValidityChecker(_Checker):
     def __init__(self, si, model, scene: Scene | None = None, d_safe: float = 0.005, space: HandSpace | None = None,
                  precision: str = "float32"):
         super().__init__(si, space, scene, d_safe, model.hand, "the model")
+        from ..learn.model import check_precision
+
         self.model = model
-        self.precision = precision
+        self.precision = check_precision(precision)
 
     def _pts(self):
         sc = self.scene
@@ -221,6 +239,9 @@ class BatchMotionValidator(ob.MotionValidator):
     stride = 8
 
     def __init__(self, si, checker: _Checker):
+        if not isinstance(checker, _Checker):
+            raise ValueError(f"BatchMotionValidator needs an ompl_handnet validity checker, got {type(checker).__name__}")
+        checker.space.check_si(si, "motion validator's space information")
         super().__init__(si)
         self.checker = checker  # holds the HandSpace, not si (a reference to si would make a cycle)
         self._a = StateBuffer(checker.space.space, checker.space.dim)
@@ -229,6 +250,8 @@ class BatchMotionValidator(ob.MotionValidator):
         self.states = 0
 
     def checkMotion(self, s1, s2) -> bool:
+        if interrupts.requested():
+            return False
         try:
             a, b = self._a.read(s1).copy(), self._b.read(s2).copy()
             if not (np.isfinite(a).all() and np.isfinite(b).all()):
@@ -248,4 +271,7 @@ class BatchMotionValidator(ob.MotionValidator):
         except Exception:
             self.checker.errors += 1
             log.exception("checkMotion failed; the motion is treated as invalid")
+            return False
+        except BaseException as e:
+            interrupts.request(e)
             return False

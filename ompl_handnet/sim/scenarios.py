@@ -128,8 +128,10 @@ def rope(hand, model, gt, steps=None):
     scene = Scene(_rope(0), 0.002, t=0.0)
     ss, space, chk = make_setup(hand, start, goal, scene, 0.005, joints, model)
     planner = og.DSRRTstar(ss.getSpaceInformation(), seed=0)
+    from .. import interrupts
+
     ss.setPlanner(planner)
-    ss.solve(10.0)
+    interrupts.solve(ss, 10.0)
     if not ss.haveExactSolutionPath():
         raise RuntimeError("DSRRTstar found no initial path for the rope scenario")
     sim = HandSim(hand, scene)
@@ -152,41 +154,6 @@ def rope(hand, model, gt, steps=None):
 
 
 # ---------------------------------------------------------------------- (d) sliding
-def sliding_objects() -> dict:
-    """Three trimesh objects (m, centred at the origin): banana, fork, bottle."""
-    import trimesh
-
-    def banana():
-        parts = []
-        for a0, a1 in zip(np.linspace(-0.6, 0.6, 7)[:-1], np.linspace(-0.6, 0.6, 7)[1:]):
-            p0 = 0.08 * np.array([np.cos(a0) - 1, 0, np.sin(a0)])
-            p1 = 0.08 * np.array([np.cos(a1) - 1, 0, np.sin(a1)])
-            c = trimesh.creation.capsule(height=float(np.linalg.norm(p1 - p0)), radius=0.012)
-            T = trimesh.geometry.align_vectors([0, 0, 1], p1 - p0)
-            T[:3, 3] = (p0 + p1) / 2
-            c.apply_transform(T)
-            parts.append(c)
-        return trimesh.util.concatenate(parts)
-
-    def fork():
-        handle = trimesh.creation.box([0.008, 0.016, 0.09])
-        handle.apply_translation([0, 0, -0.045])
-        head = trimesh.creation.box([0.008, 0.03, 0.012])
-        head.apply_translation([0, 0, 0.006])
-        tines = []
-        for y in (-0.012, -0.004, 0.004, 0.012):
-            t = trimesh.creation.box([0.006, 0.004, 0.04])
-            t.apply_translation([0, y, 0.032])
-            tines.append(t)
-        return trimesh.util.concatenate([handle, head, *tines])
-
-    def bottle():
-        profile = np.array([[0.0, -0.05], [0.025, -0.05], [0.025, 0.01], [0.01, 0.035], [0.01, 0.05], [0.0, 0.05]])
-        return trimesh.creation.revolve(profile, sections=32)
-
-    return {"banana": banana(), "fork": fork(), "bottle": bottle()}
-
-
 #: where each object sits (hand base frame, m): in front of the index fingertip's workspace
 _OBJECT_POSE = {"banana": (0.095, -0.05, 0.06), "fork": (0.085, -0.05, 0.07), "bottle": (0.1, -0.05, 0.05)}
 
@@ -205,6 +172,8 @@ def sliding(hand, model, gt, steps=None, objects=("banana", "fork", "bottle")):
     from ..planning import Scene
     from ..planning.sliding import project_to_boundary
     from .simulate import HandSim, exact_min_distances
+
+    from ..objects import sliding_objects
 
     meshes = sliding_objects()
     joints = [0, 1, 2, 3]

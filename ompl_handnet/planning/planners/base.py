@@ -3,7 +3,8 @@
 A planner gets the batched distance API from the space information's validity checker, which must
 be a :class:`~ompl_handnet.planning.validity.HandValidityChecker` (or the exact one): that is where
 the hand space, the scene and d_safe live. ``solve`` never raises into OMPL: any exception is
-logged and reported as ``PlannerStatus.CRASH``.
+logged and reported as ``PlannerStatus.CRASH``; ``KeyboardInterrupt``/``SystemExit`` become a pending
+interrupt (:mod:`ompl_handnet.interrupts`) and ``PlannerStatus.ABORT``.
 """
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ import time
 import numpy as np
 from ompl import base as ob
 from ompl import geometric as og
+
+from ... import interrupts
 
 __all__ = ["HandPlanner", "status"]
 
@@ -33,14 +36,43 @@ class HandPlanner(ob.Planner):
 
     def __init__(self, si, name: str | None = None, **params):
         super().__init__(si, name or type(self).__name__)
-        unknown = set(params) - set(self.defaults)
-        if unknown:
-            raise ValueError(f"{type(self).__name__} has no parameters {sorted(unknown)}; it has {sorted(self.defaults)}")
-        self.params_dict = {**self.defaults, **params}
+        self.params_dict = {**self.defaults, **self.check_params(params)}
         for k, v in self.params_dict.items():
             setattr(self, k, v)
         self.counters: dict = {}
         self._si = si
+
+    @classmethod
+    def check_params(cls, params: dict) -> dict:
+        """Validate keyword parameters against :attr:`defaults` -> the values converted to their
+        defaults' types (an int where a float is expected is fine).
+
+        Raises ``ValueError`` naming the planner and parameter: unknown names, a value of another type,
+        NaN or inf, a negative count or seed.
+        """
+        from ...validation import as_count, as_number, as_seed
+
+        unknown = set(params) - set(cls.defaults)
+        if unknown:
+            raise ValueError(f"{cls.__name__} has no parameters {sorted(unknown)}; it has {sorted(cls.defaults)}")
+        out = {}
+        for k, v in params.items():
+            d, what = cls.defaults[k], f"{cls.__name__} parameter {k!r}"
+            if k == "seed":
+                out[k] = as_seed(v, what)
+            elif isinstance(d, bool):
+                if not isinstance(v, (bool, np.bool_)):
+                    raise ValueError(f"{what} must be true or false, got {v!r}")
+                out[k] = bool(v)
+            elif isinstance(d, int):
+                out[k] = as_count(v, what)
+            elif isinstance(d, float):
+                out[k] = as_number(v, what)
+            elif d is None or isinstance(d, str):
+                out[k] = v
+            else:
+                raise ValueError(f"{what}: cannot check a value against a default of type {type(d).__name__}")
+        return out
 
     # -------------------------------------------------------------- OMPL anatomy
     def setup(self):
@@ -64,15 +96,17 @@ class HandPlanner(ob.Planner):
             pdef = self.getProblemDefinition()
             pis = self.getPlannerInputStates()
             starts = []
-            while (s := pis.nextStart()) is not None:
+            while (s := pis.nextStart()) is not None:  # OMPL skips starts out of bounds or invalid
                 starts.append(self.space.read(s))
-            if not starts:
+            if not starts or not self._admissible(np.asarray(starts[0])):
                 return status("INVALID_START")
             goal = pdef.getGoal()
             try:
                 q_goal = self.space.read(goal.getState())
             except AttributeError:
                 return status("UNRECOGNIZED_GOAL_TYPE")
+            if not self._admissible(q_goal):  # as OMPL's own planners: no path to a goal out of bounds or in collision
+                return status("INVALID_GOAL")
             tol = float(goal.getThreshold()) if hasattr(goal, "getThreshold") else 1e-3
             t0 = time.perf_counter()
             path, exact = self._solve(np.asarray(starts[0]), q_goal, tol, ptc)
@@ -85,8 +119,16 @@ class HandPlanner(ob.Planner):
         except Exception:
             log.exception("%s.solve failed", self.getName())
             return status("CRASH")
+        except BaseException as e:  # KeyboardInterrupt/SystemExit must not unwind through C++
+            interrupts.request(e)  # pending: raised again in Python once the C++ solve returned
+            return status("ABORT")
 
     # -------------------------------------------------------------- helpers
+    def _admissible(self, s: np.ndarray) -> bool:
+        """A reduced state inside the joint limits (the space's bounds) and valid for the checker."""
+        inside = bool(np.all((s >= self.space.lower) & (s <= self.space.upper)))
+        return inside and bool(self.checker.valid(s[None])[0])
+
     def _snapshot_scene(self, scene) -> None:
         """Remember the obstacles as last evaluated (for :meth:`_scene_shift`)."""
         self._scene_points = (scene.points.copy(), scene.radii.copy())
