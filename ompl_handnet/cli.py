@@ -384,7 +384,8 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     from .benchmark import load_config, run_benchmark
 
     cfg = load_config(args.config)  # errors name the line before anything runs
-    r = run_benchmark(cfg, runs=args.runs, time_limit=args.time_limit, out=args.out, steps=args.steps, quiet=args.quiet)
+    r = run_benchmark(cfg, runs=args.runs, time_limit=args.time_limit, out=args.out, steps=args.steps, quiet=args.quiet,
+                      problems=args.problems)
     for k, v in r["summary"].items():
         crashed = f", {v['crashed']} crashed" if v.get("crashed") else ""
         print(f"{k}: verified success {v['success']:.2f} over {v['runs']} runs{crashed}")
@@ -394,6 +395,24 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         print(f"ompl-handnet: error: planner {k} crashed in {v['crashed']} of {v['runs']} runs and never succeeded "
               f"(its exceptions are logged above; runs in {v['log']})", file=sys.stderr)
     return 1 if r.get("crashed") else 0
+
+
+def _cmd_spheres(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .geometry import HandGeometry
+    from .hand import Hand
+    from .spheres import FLAVOURS, fit_spheres, sphere_file, write_spheres
+
+    hand = Hand.load(args.hand)
+    geo = HandGeometry(hand)
+    for flavour in (FLAVOURS if args.flavour == "both" else (args.flavour,)):
+        model = fit_spheres(geo, flavour, seed=args.seed,
+                            progress=None if args.quiet else (lambda name, k: print(f"  {name}: {k} spheres", flush=True)))
+        path = Path(args.out) / sphere_file(hand, flavour).name if args.out else sphere_file(hand, flavour)
+        write_spheres(model, path)
+        print(f"{flavour}: {len(model['spheres'])} spheres -> {path}")
+    return 0
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
@@ -534,6 +553,7 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--runs", type=_POS_INT, help="override run_count")
     be.add_argument("--time-limit", type=_TIME, help="override time_limit (s)")
     be.add_argument("--steps", type=_POS_INT, help="override dynamic_steps")
+    be.add_argument("--problems", type=_POS_INT, help="a suite config: only its first N problems")
     be.add_argument("--out", type=_folder, help="output folder (default: benchmarks/results)")
     be.add_argument("--quiet", action="store_true")
     be.set_defaults(func=_cmd_benchmark)
@@ -542,6 +562,19 @@ def build_parser() -> argparse.ArgumentParser:
     pt.add_argument("db", help="benchmark database (.db)")
     pt.add_argument("--out", type=_folder, help="output folder (default: the database's folder)")
     pt.set_defaults(func=_cmd_plot)
+
+    sp = sub.add_parser("spheres", help="sphere models of the hand (the peers' way): fit them to the collision hulls")
+    sp_sub = sp.add_subparsers(dest="spheres_command", required=True)
+    sf = sp_sub.add_parser("fit", help="fit the coarse and/or covering sphere model into robots/<hand>/spheres_<flavour>.toml",
+                           description="Fit sphere models to the hand's convex collision hulls: 'coarse' (the peers' "
+                                       "density, the palm as one sphere) and 'covering' (every hull inside its spheres, "
+                                       "certified on samples). Writes robots/<hand>/spheres_<flavour>.toml (docs/hand.md).")
+    sf.add_argument("hand", nargs="?", default="allegro_left", help="hand name or path to a hand.toml (default: allegro_left)")
+    sf.add_argument("--flavour", choices=("coarse", "covering", "both"), default="both")
+    sf.add_argument("--seed", type=_SEED, default=0)
+    sf.add_argument("--out", type=_folder, help="output folder (default: the hand's folder under robots/)")
+    sf.add_argument("--quiet", action="store_true")
+    sf.set_defaults(func=_cmd_spheres)
     return p
 
 

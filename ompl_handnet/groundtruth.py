@@ -422,12 +422,46 @@ class GroundTruth:
         P = None if X is None else as_points(X, len(q))
         r = None if P is None or radii is None else as_radii(radii, P.shape[1])  # checked before any work
         d = self.self_distances(q).min(axis=1, initial=np.inf)
-        if P is not None and P.shape[1]:
-            pd = self.point_distances(q, P)
-            if r is not None:
-                pd = pd - r[None, :, None]
-            d = np.minimum(d, pd.min(axis=(1, 2), initial=np.inf))
+        if P is not None and P.shape[1] and len(q):
+            spheres = self._spheres
+            if spheres is None:
+                pd = self.point_distances(q, P)
+                if r is not None:
+                    pd = pd - r[None, :, None]
+                return self._single(np.minimum(d, pd.min(axis=(1, 2), initial=np.inf)), single)
+            # exact pruning: a point whose sphere bound is not below an upper bound of the state's
+            # minimum cannot be it (bounds.BodySpheres: never above the exact distance). First each
+            # state's most promising point, then those whose bound is below the minimum found so far.
+            lb = spheres.point_lower_bounds(q, P, r).min(axis=2)  # (B, N)
+            b = np.arange(len(q))
+            n = lb.argmin(axis=1)
+            b, n = b[lb[b, n] < d], n[lb[b, n] < d]
+            self._min_points(d, q, P, r, b, n)
+            lb[b, n] = np.inf  # evaluated
+            self._min_points(d, q, P, r, *np.nonzero(lb < d[:, None]))
+        return self._single(d, single)
+
+    def _min_points(self, d, q, P, r, b, n) -> None:
+        """``d[b] = min(d[b], exact distance of point P[b, n] (minus its radius))``, in place."""
+        if len(b):
+            pd = self._run("points", np.ascontiguousarray(q[b]), np.ascontiguousarray(P[b, n][:, None, :]), len(b))
+            np.minimum.at(d, b, pd[:, 0, :].min(axis=1) - (0.0 if r is None else r[n]))
+
+    @staticmethod
+    def _single(d: np.ndarray, single: bool):
         return float(d[0]) if single else d
+
+    @property
+    def _spheres(self):
+        """The bodies' bounding spheres (built on first use; None for a hand they cannot pose)."""
+        if not hasattr(self, "_body_spheres"):
+            from .bounds import BodySpheres
+
+            try:
+                self._body_spheres = BodySpheres(self.geometry)
+            except ValueError:
+                self._body_spheres = None
+        return self._body_spheres
 
     def close(self, kill: bool = False) -> None:
         """Shut the worker processes down (they are also shut down at exit); ``kill``: at once,

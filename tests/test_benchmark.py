@@ -19,15 +19,18 @@ def cli(*args, timeout=900):
 
 @pytest.mark.parametrize("config", CONFIGS, ids=[c.stem for c in CONFIGS])
 def test_config_short_form(tmp_path, config):
-    r = cli("benchmark", config, "--runs", 2, "--time-limit", 0.5, "--steps", 4, "--out", tmp_path, "--quiet")
+    suite = ["--problems", 2] if config.stem.startswith("suite_") else []  # a suite's short form: 2 problems
+    r = cli("benchmark", config, "--runs", 2, "--time-limit", 0.5, "--steps", 4, "--out", tmp_path, "--quiet", *suite)
     assert r.returncode == 0, r.stdout + r.stderr
     db = tmp_path / f"{config.stem}.db"
-    assert db.exists() and (tmp_path / f"{config.stem}.log").exists()
+    logs = tmp_path / f"{config.stem}_logs" if suite else tmp_path  # a suite: one OMPL log per problem, in a folder
+    assert db.exists() and (len(list(logs.glob("*.log"))) == 2 if suite else (logs / f"{config.stem}.log").exists())
     assert not list(tmp_path.glob(".partial-*"))
     con = sqlite3.connect(db)
     cols = {c[1] for c in con.execute("PRAGMA table_info(runs)")}
     assert {"exact_collision_free", "verified_success", "model_queries", "time", "status"} <= cols
     n_planners = con.execute("SELECT COUNT(*) FROM plannerConfigs").fetchone()[0]
+    n_problems = 2 if suite else 1  # one experiment per problem (and checker), each with its plannerConfigs
     assert con.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == 2 * n_planners
     # a verified success is an exact solution whose path is collision-free on the exact geometry
     bad = con.execute("SELECT COUNT(*) FROM runs WHERE verified_success = 1 AND (exact_collision_free IS NOT 1)").fetchone()[0]
@@ -37,7 +40,7 @@ def test_config_short_form(tmp_path, config):
     assert not ds or "alpha2" in ds[0]
     if "dynamic" in config.stem:
         n = con.execute("SELECT COUNT(*) FROM replanning").fetchone()[0]
-        assert n == 2 * 2 * 4  # two planners, two runs, four steps
+        assert n == 2 * 2 * 4 * n_problems  # two planners, two runs, four steps
     con.close()
     p = cli("plot", db, "--out", tmp_path)
     assert p.returncode == 0, p.stdout + p.stderr

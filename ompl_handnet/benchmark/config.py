@@ -3,8 +3,10 @@
 ::
 
     [problem]
-    name = 16d_static            ; experiment name in the database
+    name = 16d_static            ; experiment name in the database (for a suite: the database's name)
     scene = 16d_static           ; a shipped scene name, or a scene file (relative to this config)
+    ; suite = fist16/test        ; instead of scene: a shipped suite (family/split) or a suite folder
+    ; problems = 2               ; with a suite: only its first N problems (optional)
     resolution = 0.03            ; rad between the states checked on an edge (optional)
 
     [benchmark]
@@ -14,6 +16,7 @@
     seed = 1                     ; run k of our planners uses seed + k; OMPL's sampler gets seed + 1 once
     dynamic_steps = 200          ; dynamic scenes only: replanning steps per run (default 200)
     verify_every = 10            ; dynamic: exact check of the current path every N steps (default 10)
+    simplify = false             ; OMPL's path simplification after each run (simplified_* columns)
 
     [planner]
     DSRRTstar =                  ; a planner name; its parameters as key=value pairs
@@ -21,6 +24,7 @@
     RRTConnect = range=0.5
     RRTConnect.exact = range=0.5 checker=exact   ; NAME.LABEL: another entry; checker=exact uses the
                                                  ; exact ground truth (its own experiment)
+    RRTConnect.sph = range=0.5 checker=spheres:covering  ; the hand as spheres (spheres:coarse | spheres:covering)
 
 Errors name the file and line and nothing is run: unknown sections, keys, planners and planner
 parameters; values of the wrong type (our planners' parameters must have their default's type, OMPL's
@@ -38,16 +42,17 @@ from pathlib import Path
 
 __all__ = ["BenchmarkConfig", "PlannerEntry", "load_config", "slug"]
 
-_SECTIONS = {"problem": {"name", "scene", "resolution"},
-             "benchmark": {"time_limit", "mem_limit", "run_count", "seed", "dynamic_steps", "verify_every"},
+_SECTIONS = {"problem": {"name", "scene", "suite", "problems", "resolution"},
+             "benchmark": {"time_limit", "mem_limit", "run_count", "seed", "dynamic_steps", "verify_every", "simplify"},
              "planner": None}
-_CHECKERS = ("learned", "exact")
+_CHECKERS = ("learned", "exact", "spheres:coarse", "spheres:covering")  # spheres: SphereValidityChecker
 
 
 @dataclass
 class PlannerEntry:
     """One ``[planner]`` line: ``label`` (unique, as in the database), ``planner`` (registry name),
-    ``params`` (keyword arguments or OMPL setter names), ``checker`` (learned | exact)."""
+    ``params`` (keyword arguments or OMPL setter names), ``checker`` (learned | exact | spheres:coarse |
+    spheres:covering)."""
 
     label: str
     planner: str
@@ -59,7 +64,7 @@ class PlannerEntry:
 class BenchmarkConfig:
     path: Path
     name: str
-    scene: str
+    scene: str | None
     resolution: float
     time_limit: float
     mem_limit: float
@@ -68,6 +73,9 @@ class BenchmarkConfig:
     dynamic_steps: int
     verify_every: int
     planners: list[PlannerEntry]
+    suite: str | None = None  # a shipped suite (family/split) or a folder relative to the config
+    max_problems: int | None = None  # with a suite: its first N problems
+    simplify: bool = False  # OMPL simplifies each solution (the runs' simplified_* columns)
 
 
 def slug(name: str) -> str:
@@ -238,13 +246,24 @@ def load_config(path: str | Path) -> BenchmarkConfig:
         return v
 
     pr = cp["problem"]
-    if "scene" not in pr:
-        raise ValueError(f"{path}: [problem] needs 'scene'")
+    if ("scene" in pr) == ("suite" in pr):
+        raise ValueError(f"{path}: [problem] needs either 'scene' or 'suite'")
     exp_name = pr.get("name", path.stem)
     if not slug(exp_name):
         raise err("problem", "name", f"name must contain letters or digits, got {exp_name!r}")
-    scene = pr["scene"]
-    if scene.endswith(".toml"):
+    scene, suite, max_problems = pr.get("scene"), pr.get("suite"), None
+    if suite is not None:
+        from ..suite import suite_path
+
+        try:
+            suite_path(suite, path.parent)
+        except ValueError as e:
+            raise err("problem", "suite", str(e)) from None
+        if "problems" in pr:
+            max_problems = num("problem", "problems", None, int, 1)
+    elif "problems" in pr:
+        raise err("problem", "problems", "'problems' is for a suite")
+    elif scene.endswith(".toml"):
         if not (path.parent / scene).is_file():
             raise err("problem", "scene", f"scene file {path.parent / scene} does not exist")
     elif scene not in scene_names():
@@ -284,4 +303,8 @@ def load_config(path: str | Path) -> BenchmarkConfig:
         planners.append(PlannerEntry(label, name, params, checker))
     if not planners:
         raise err("planner", None, "[planner] lists no planners")
-    return BenchmarkConfig(path=path, name=exp_name, scene=scene, planners=planners, **values)
+    simplify = cp["benchmark"].get("simplify", "false").strip().lower()
+    if simplify not in ("true", "false"):
+        raise err("benchmark", "simplify", f"simplify must be true or false, got {simplify!r}")
+    return BenchmarkConfig(path=path, name=exp_name, scene=scene, planners=planners, suite=suite,
+                           max_problems=max_problems, simplify=simplify == "true", **values)

@@ -2,11 +2,12 @@
 
 For each online planner (DSRRTstar, DynamicPRMstar) and run: solve the scene at step 0 (the run's
 seed, the benchmark's time limit), then for every step k move the obstacles to ``scene_at(k)`` and
-time the planner's online call: ``DSRRTstar.step(q, scene)`` (tree update, plan re-validation or
-replanning, next waypoint) or ``DynamicPRMstar.update(scene)`` + ``query(q, goal)``. The robot then
-moves: to DSRRTstar's waypoint, or 1 rad/s along DynamicPRMstar's path. Every ``verify_every`` steps
-the current path is verified on the exact ground truth at that step's scene. Rows go into the
-database's ``replanning`` table (one per planner, run and step).
+time the planner's online call ``step(q, scene)`` (both planners: scene update, plan re-validation
+or replanning, the next command; without a path an evasive command). The robot then moves to the
+commanded state. Every step records whether the command was valid (the checker) and the exact d_min
+of the state the robot reached, in the scene of the next step (the executed motion's safety); every
+``verify_every`` steps the current path is verified on the exact ground truth at that step's scene.
+Rows go into the database's ``replanning`` table (one per planner, run and step).
 """
 from __future__ import annotations
 
@@ -24,7 +25,9 @@ REPLANNING_SCHEMA = """CREATE TABLE IF NOT EXISTS replanning (
     path_length REAL,             -- rad
     exact_checked INTEGER,        -- the path was verified on the exact ground truth at this step
     exact_collision_free INTEGER, -- its result (NULL when not checked)
-    goal_distance REAL            -- rad, robot to goal after the step
+    goal_distance REAL,           -- rad, robot to goal after the step
+    command_valid INTEGER,        -- the commanded state (a path's waypoint or an evasive one) is valid (checker)
+    executed_exact_distance REAL  -- m: exact d_min of the state the robot reached, in the next step's scene
 )"""
 
 
@@ -37,8 +40,9 @@ def _solve_initial(planner, ss, limit: float) -> bool:
 
 
 def replanning_benchmark(db, cfg, problem, hand, model, gt, entries, runs: int, limit: float, steps: int,
-                         quiet: bool = False, robot_speed: float = 1.0) -> list[tuple]:
-    """Run the harness and append its rows to ``db``'s ``replanning`` table; returns the rows."""
+                         quiet: bool = False, experiment: str | None = None) -> list[tuple]:
+    """Run the harness and append its rows to ``db``'s ``replanning`` table (under ``experiment``, by
+    default the config's name); returns the rows."""
     from tqdm import tqdm
 
     from ..planning.scene import Scene
@@ -47,11 +51,12 @@ def replanning_benchmark(db, cfg, problem, hand, model, gt, entries, runs: int, 
     from .runner import _make
 
     con = sqlite3.connect(db)
-    row = con.execute("SELECT id FROM experiments WHERE name = ?", (cfg.name,)).fetchone()
+    experiment = experiment or cfg.name
+    row = con.execute("SELECT id FROM experiments WHERE name = ?", (experiment,)).fetchone()
     exp_id = row[0] if row else None
     con.execute(REPLANNING_SCHEMA)
     rows: list[tuple] = []
-    bar = tqdm(total=len(entries) * runs * steps, desc=f"replanning {cfg.name}", unit="step", disable=quiet)
+    bar = tqdm(total=len(entries) * runs * steps, desc=f"replanning {experiment}", unit="step", disable=quiet)
     dt = problem.motion.dt
     for e in entries:
         for r in range(runs):
@@ -60,42 +65,31 @@ def replanning_benchmark(db, cfg, problem, hand, model, gt, entries, runs: int, 
             planner = _make(e, ss.getSpaceInformation(), cfg.seed + r)
             if not _solve_initial(planner, ss, limit):
                 bar.update(steps)
-                rows += [(exp_id, e.label, r, k, None, 0, None, 0, None, None) for k in range(1, steps + 1)]
+                rows += [(exp_id, e.label, r, k, None, 0, None, 0, None, None, 0, None) for k in range(1, steps + 1)]
                 continue
             q = space.from_full(problem.start)
             goal = space.from_full(problem.goal)
             scene = Scene(problem.scene.points, problem.scene.radii, t=0.0)  # one cloud, moved: velocity estimate
             for k in range(1, steps + 1):
                 scene.set_points(problem.scene_at(k).points, t=k * dt)
-                t0 = time.perf_counter()
-                if e.planner == "DSRRTstar":
-                    res = planner.step(q, scene, dt=dt)
-                    latency, path = time.perf_counter() - t0, res.path
-                    q_next = res.waypoint
-                else:
-                    planner.update(scene)
-                    path = planner.query(q, goal)
-                    latency = time.perf_counter() - t0
-                    q_next = q
-                    if path is not None and len(path) > 1:  # move along the path at robot_speed
-                        seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-                        s = min(robot_speed * dt, seg.sum())
-                        i = int(np.searchsorted(np.cumsum(seg), s))
-                        i = min(i, len(seg) - 1)
-                        before = np.r_[0.0, np.cumsum(seg)][i]
-                        q_next = path[i] + (path[i + 1] - path[i]) * (s - before) / max(seg[i], 1e-12)
+                res = planner.step(q, scene, dt=dt)  # the online protocol: scene update, path, next command
+                path = res.path
                 checked = path is not None and k % cfg.verify_every == 0
                 free = None
                 if checked:
                     free = int(verify_path(space.to_full(path), gt, scene, resolution=0.01).valid)
                 length = None if path is None else float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
-                q = q_next
-                rows.append((exp_id, e.label, r, k, latency, int(path is not None), length, int(checked), free,
-                             float(np.linalg.norm(q - goal))))
+                valid_cmd = int(bool(chk.valid(res.waypoint[None])[0]))
+                q = res.waypoint
+                nxt = problem.scene_at(k + 1)  # where the obstacles are when the robot gets there
+                executed = float(gt.min_distance(space.to_full(q), None if nxt.empty else nxt.points,
+                                                 None if nxt.empty else nxt.radii))
+                rows.append((exp_id, e.label, r, k, res.latency, int(res.feasible), length, int(checked), free,
+                             float(np.linalg.norm(q - goal)), valid_cmd, executed))
                 bar.update(1)
             del planner, ss
     bar.close()
-    con.executemany("INSERT INTO replanning VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", rows)
+    con.executemany("INSERT INTO replanning VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", rows)
     con.commit()
     con.close()
     return rows

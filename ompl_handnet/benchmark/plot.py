@@ -104,15 +104,31 @@ def load_replanning(db) -> dict:
     if not con.execute("SELECT name FROM sqlite_master WHERE name = 'replanning'").fetchone():
         con.close()
         return {}
-    rows = con.execute("SELECT planner, run, step, latency, feasible, exact_checked, exact_collision_free "
-                       "FROM replanning ORDER BY planner, run, step").fetchall()
+    cols = _cols(con, "replanning")
+    extra = [c for c in ("goal_distance", "command_valid", "executed_exact_distance") if c in cols]
+    rows = con.execute(f"SELECT planner, experimentid, run, step, latency, feasible, exact_checked, exact_collision_free"
+                       f"{''.join(', ' + c for c in extra)} FROM replanning ORDER BY planner, experimentid, run, step").fetchall()
     con.close()
+    keys = ("experiment", "run", "step", "latency", "feasible", "checked", "free", *extra)
     out: dict = {}
-    for planner, run, step, lat, feas, chk, free in rows:
-        d = out.setdefault(planner, {"run": [], "step": [], "latency": [], "feasible": [], "checked": [], "free": []})
-        for k, v in zip(("run", "step", "latency", "feasible", "checked", "free"), (run, step, lat, feas, chk, free)):
+    for planner, *vals in rows:
+        d = out.setdefault(planner, {k: [] for k in keys})
+        for k, v in zip(keys, vals):
             d[k].append(np.nan if v is None else v)
     return {p: {k: np.asarray(v, dtype=float) for k, v in d.items()} for p, d in out.items()}
+
+
+GOAL_REACHED_RAD = 0.05  # a replanning run reached the goal when the robot came this close (rad)
+
+
+def _goal_reached(d: dict) -> str:
+    """``reached/runs`` of a planner's replanning rows (runs: experiment and run)."""
+    if "goal_distance" not in d:
+        return "–"
+    runs = {}
+    for e, r, g in zip(d["experiment"], d["run"], d["goal_distance"]):
+        runs[(e, r)] = runs.get((e, r), False) or (np.isfinite(g) and g <= GOAL_REACHED_RAD)
+    return f"{sum(runs.values())}/{len(runs)}"
 
 
 def _fmt(v, f="{:.2f}"):
@@ -135,15 +151,27 @@ def table_markdown(db, scene: str | None = None) -> str:
             lines.append(f"| {name} | {len(ok)} | {ok.mean():.2f} | {_fmt(t)} | {_fmt(L)} | "
                          f"{_fmt(ps[0] if ps else None)} | {_fmt(ps[1] if ps else None)} | {_fmt(ps[2] if ps else None)} |")
         lines.append("")
+    lines.append(replanning_markdown(db))
+    return "\n".join(lines)
+
+
+def replanning_markdown(db) -> str:
+    """The replanning table (latency, commands, safety of the executed motion, goal reached) of a
+    database with a ``replanning`` table; empty otherwise."""
+    lines: list[str] = []
     rep = load_replanning(db)
     if rep:
         lines += ["### replanning (scene update -> new valid path)", "",
                   "Latency: the online call's time on the steps where it returned a valid path (the target's "
                   "measure); call time: every step, including those where no path was found and the planner "
                   "used its replanning budget.", "",
+                  "Valid commands: steps whose command (a path's waypoint, or the evasive one without a path) is "
+                  "valid for the checker. Executed in collision: steps after which the robot's state is in collision "
+                  "on the exact geometry (in the next step's scene). Goal reached: runs that came within "
+                  f"{GOAL_REACHED_RAD} rad of the goal.", "",
                   "| planner | steps | with a path | median latency (ms) | 90th pct (ms) | median call time, all steps (ms) "
-                  "| max call (ms) | exact checks collision-free | paper |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+                  "| max call (ms) | exact checks collision-free | valid commands | executed in collision | goal reached | paper |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         ms = lambda a, f: _fmt(1e3 * f(a) if len(a) else None, "{:.1f}")
         for name, d in rep.items():
             timed = np.isfinite(d["latency"])
@@ -151,9 +179,11 @@ def table_markdown(db, scene: str | None = None) -> str:
             calls = d["latency"][timed]
             chk = d["checked"] == 1
             free = f"{int(np.nansum(d['free'][chk]))}/{int(chk.sum())}"
+            valid = f"{np.nanmean(d['command_valid']):.3f}" if "command_valid" in d else "–"
+            hit = f"{int(np.sum(d['executed_exact_distance'] <= 0))}" if "executed_exact_distance" in d else "–"
             lines.append(f"| {name} | {len(d['step'])} | {np.nanmean(d['feasible']):.2f} | {ms(lat, np.median)} | "
                          f"{ms(lat, lambda a: np.percentile(a, 90))} | {ms(calls, np.median)} | {ms(calls, np.max)} | "
-                         f"{free} | ≤ {1e3 * PAPER_LATENCY_S:.0f} ms |")
+                         f"{free} | {valid} | {hit} | {_goal_reached(d)} | ≤ {1e3 * PAPER_LATENCY_S:.0f} ms |")
         lines.append("")
     return "\n".join(lines)
 
@@ -185,6 +215,10 @@ def plot_database(db, out) -> list[Path]:
     except sqlite3.Error as e:
         raise ValueError(f"{db}: cannot read the benchmark tables: {e}") from None
     out.mkdir(parents=True, exist_ok=True)
+    from .suites import is_suite_database, plot_suite
+
+    if is_suite_database(db):  # one experiment per problem: figures over the suite, not per problem
+        return plot_suite(db, out)
     files = []
     for exp, planners in runs.items():
         names = list(planners)

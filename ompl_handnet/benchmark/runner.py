@@ -85,41 +85,67 @@ def _crashes(summary: dict) -> list[str]:
             if v.get("crashed", 0) and (v["crashed"] == v["runs"] or v["success"] == 0)]
 
 
+def _problem_sources(cfg: BenchmarkConfig) -> list:
+    """The scene files (or shipped scene names) a config runs: its scene, or its suite's problems."""
+    if cfg.suite is None:
+        return [cfg.path.parent / cfg.scene if cfg.scene.endswith(".toml") else cfg.scene]
+    from ..suite import load_index, suite_path
+
+    index = load_index(suite_path(cfg.suite, cfg.path.parent))
+    files = [p["path"] for p in index["problems"]]
+    return files[: cfg.max_problems] if cfg.max_problems else files
+
+
+def _experiment_name(cfg: BenchmarkConfig, problem, checker: str) -> str:
+    """One experiment per problem and checker; no spaces (OMPL's log keeps the last word)."""
+    base = cfg.name if cfg.suite is None else problem.name
+    return base if checker == "learned" else f"{base}_{checker.replace(':', '_')}_checker"
+
+
 def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None, time_limit: float | None = None,
-                  out: str | Path | None = None, steps: int | None = None, quiet: bool = False) -> dict:
+                  out: str | Path | None = None, steps: int | None = None, quiet: bool = False,
+                  problems: int | None = None) -> dict:
     """Run ``config``; return the paths written (``db``, ``logs``) and a per-planner summary.
 
-    ``runs``, ``time_limit`` and ``steps`` (dynamic replanning steps) override the config (None: the
-    config's; a run count or step count < 1, or a time limit that is not a finite number > 0, is a
-    ``ValueError``). ``out`` defaults to ``benchmarks/results`` beside the config's folder.
+    ``runs``, ``time_limit``, ``steps`` (dynamic replanning steps) and ``problems`` (a suite's first N)
+    override the config (None: the config's; a run, step or problem count < 1, or a time limit that
+    is not a finite number > 0, is a ``ValueError``). ``out`` defaults to ``benchmarks/results``
+    beside the config's folder.
+
+    A config with a scene gives one experiment per checker (named after the config); a config with
+    a suite gives one per problem and checker (named after the problem), all in one database, with
+    the problem's family and exact baseline as experiment parameters.
 
     The summary has, per ``experiment/label``: ``success`` (verified), ``runs``, ``crashed`` (runs with
     status CRASH) and ``log``. ``crashed`` in the result lists the planners that crashed in every run,
     or crashed and never succeeded: the benchmark of those planners says nothing (the CLI fails).
     """
-    from ompl import base as ob
-    from ompl import tools as ot
-    from ompl import util as ou
-    from tqdm import tqdm
-
     from ..groundtruth import GroundTruth
     from ..hand import Hand
     from ..learn.model import DistanceModel
-    from ..planning.api import _seed_ompl, make_setup
-    from ..planning.planners import PYTHON_PLANNERS
+    from ..planning.api import _seed_ompl
     from ..planning.scenefile import load_scene
-    from ..planning.verify import verify_path
+    from ompl import util as ou
+    from tqdm import tqdm
 
     cfg = config if isinstance(config, BenchmarkConfig) else load_config(config)
     runs, limit = _check_overrides(cfg, runs, time_limit, steps)
+    if problems is not None:
+        from dataclasses import replace
+
+        from ..validation import as_count
+
+        if cfg.suite is None:
+            raise ValueError(f"{cfg.path} names a scene, not a suite: 'problems' is for a suite")
+        cfg = replace(cfg, max_problems=as_count(problems, "problems", minimum=1))
     if out is not None and Path(out).exists() and not Path(out).is_dir():
         raise ValueError(f"output folder {out} exists and is not a folder")
-    # a scene file relative to the config, or a shipped scene's name
-    problem_src = cfg.path.parent / cfg.scene if cfg.scene.endswith(".toml") else cfg.scene
-    problem = load_scene(problem_src, validate=False)
-    hand = Hand.load(problem.extra.get("hand", "allegro_left"))
+    sources = _problem_sources(cfg)
+    hand = Hand.load(load_scene(sources[0], validate=False).extra.get("hand", "allegro_left"))
     gt = GroundTruth(hand, progress=False)
-    problem = load_scene(problem_src, validate=True, groundtruth=gt)
+    problems = [load_scene(s, validate=True, groundtruth=gt) for s in sources]
+    if any(p.extra.get("hand", hand.name) != hand.name for p in problems):
+        raise ValueError(f"the problems of {cfg.path} are for several hands: one benchmark is for one hand")
     model = DistanceModel.load(hand.name)
     out = Path(out) if out is not None else cfg.path.parent.parent / "results"
     out.mkdir(parents=True, exist_ok=True)
@@ -127,106 +153,140 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
     groups: dict[str, list[PlannerEntry]] = {}
     for e in cfg.planners:
         groups.setdefault(e.checker, []).append(e)
-    total = runs * len(cfg.planners)
-    bar = tqdm(total=total, desc=f"benchmark {cfg.name}", unit="run", disable=quiet)
+    bar = tqdm(total=runs * len(cfg.planners) * len(problems), desc=f"benchmark {cfg.name}", unit="run", disable=quiet)
     t_start = time.perf_counter()
     summary: dict = {}
+    ctx = dict(cfg=cfg, hand=hand, model=model, gt=gt, runs=runs, limit=limit, bar=bar)
     # on Ctrl-C (raised in Python, see ompl_handnet.interrupts) both exit: workers killed, folder removed
     with tempfile.TemporaryDirectory(dir=out, prefix=".partial-") as tmp, gt:
         tmp = Path(tmp)
         logs = []
-        for checker, entries in groups.items():
-            exp_name = cfg.name if checker == "learned" else f"{cfg.name}_exact_checker"  # no spaces: OMPL's log keeps the last word
-            ss, space, chk = make_setup(hand, problem.start, problem.goal, problem.scene, problem.d_safe, problem.joints,
-                                        model, cfg.resolution, checker, gt)
-            b = ot.Benchmark(ss, exp_name)
-            b.addExperimentParameter("scene", "VARCHAR(64)", problem.name)
-            b.addExperimentParameter("checker", "VARCHAR(16)", checker)
-            b.addExperimentParameter("dimension", "INTEGER", str(space.dim))
-            b.addExperimentParameter("d_safe", "REAL", repr(problem.d_safe))
-            b.addExperimentParameter("resolution", "REAL", repr(cfg.resolution))
-            extra: dict[str, list[dict]] = {e.label: [] for e in entries}
-            counter = {e.label: 0 for e in entries}
-            state = {}
-
-            def pre(planner, chk=chk, counter=counter, state=state):
-                interrupts.check()  # Ctrl-C during the last run: out of benchmark() (no C++ thread here)
-                k = counter[planner.getName()]
-                if hasattr(planner, "params_dict"):
-                    planner.seed = cfg.seed + k  # run k of our planners: seed + k
-                state["checks"] = chk.state_checks
-
-            def post(planner, run, chk=chk, extra=extra, counter=counter, state=state, space=space):
-                interrupts.check()
-                name = planner.getName()
-                counter[name] += 1
-                pdef = planner.getProblemDefinition()
-                row = {"model_queries": int(chk.state_checks - state.get("checks", 0)),
-                       "verified_success": False}
-                if pdef.hasSolution():
-                    from ompl import geometric as og
-
-                    path = og.PathGeometric(pdef.getSolutionPath())
-                    check = verify_path(path, gt, problem.scene, resolution=0.01, space=space)
-                    row["exact_collision_free"] = bool(check.collision_free)
-                    row["min_exact_clearance"] = float(check.min_distance - problem.d_safe)
-                    row["verified_success"] = bool(pdef.hasExactSolution() and check.valid)  # collision-free and inside the limits
-                for k, v in (getattr(planner, "counters", None) or {}).items():
-                    row[f"planner_{k}"] = v
-                extra[name].append(row)
-                bar.update(1)
-
-            b.setPreRunEvent(pre)
-            b.setPostRunEvent(post)
-            for e in entries:
-                b.addPlannerAllocator(lambda si, e=e: _make(e, si, cfg.seed))
-            with interrupts.solving(benchmark_max_mem_mb=cfg.mem_limit):  # Ctrl-C ends the run at once
-                b.benchmark(ot.Request(limit, cfg.mem_limit, runs, 0.5, False, False, False))
-            data = b.getRecordedExperimentData()
-            planners = list(data.planners)
-            for p, e in zip(planners, entries):
-                rows = extra[e.label]
-                recorded = list(p.runs)
-                # read before `p.runs = recorded`: the assignment moves the C++ maps out of these objects
-                crash = str(ob.PlannerStatus.CRASH.value)
-                crashed = sum(1 for rp in recorded if str(rp.to_dict().get("status ENUM", "")).strip() == crash)
-                for rp, row in zip(recorded, rows):
-                    for k, v in row.items():
-                        col = _column(k, v)
-                        if col is not None:
-                            rp[col[0]] = col[1]
-                p.runs = recorded
-                common = p.common
-                common["checker"] = checker
-                if e.planner in PYTHON_PLANNERS:
-                    for k, v in PYTHON_PLANNERS[e.planner].defaults.items():
-                        common[k] = str(e.params.get(k, v))
-                else:
-                    for k, v in e.params.items():
-                        common[k] = str(v)
-                p.common = common
-                ok = [r["verified_success"] for r in rows]
-                summary[f"{exp_name}/{e.label}"] = {"success": float(np.mean(ok)) if ok else 0.0, "runs": len(rows),
-                                                    "crashed": crashed, "log": out / f"{slug(exp_name)}.log"}
-            data.planners = planners
-            lp = tmp / f"{slug(exp_name)}.log"
-            b.saveResultsToFile(str(lp))
-            logs.append(lp)
-            del b, ss  # the Benchmark holds a raw reference to ss: drop them together
+        for problem in problems:
+            for checker, entries in groups.items():
+                exp_name = _experiment_name(cfg, problem, checker)
+                lp = tmp / f"{slug(exp_name)}.log"
+                summary.update(_run_experiment(problem, exp_name, checker, entries, lp, out, **ctx))
+                logs.append(lp)
         db = tmp / f"{slug(cfg.name)}.db"
         _statistics(logs, db)
-        if problem.motion is not None:
-            from .dynamic import replanning_benchmark
+        for problem in problems:
+            if problem.motion is not None:
+                from .dynamic import replanning_benchmark
 
-            online = [e for e in cfg.planners if e.checker == "learned" and e.planner in ("DSRRTstar", "DynamicPRMstar")]
-            replanning_benchmark(db, cfg, problem, hand, model, gt, online, runs, limit, int(steps or cfg.dynamic_steps),
-                                 quiet=quiet)
+                online = [e for e in cfg.planners if e.checker == "learned" and e.planner in ("DSRRTstar", "DynamicPRMstar")]
+                replanning_benchmark(db, cfg, problem, hand, model, gt, online, runs, limit,
+                                     int(steps or cfg.dynamic_steps), quiet=quiet,
+                                     experiment=_experiment_name(cfg, problem, "learned"))
         bar.close()
-        final = {}
-        for f in [db, *logs]:
-            dest = out / f.name
+        dest_db = out / db.name
+        shutil.move(str(db), dest_db)
+        log_dir = out if cfg.suite is None else out / f"{slug(cfg.name)}_logs"  # a suite: one log per experiment
+        if log_dir != out:
+            shutil.rmtree(log_dir, ignore_errors=True)
+            log_dir.mkdir()
+        dest_logs = [log_dir / f.name for f in logs]
+        for f, dest in zip(logs, dest_logs):
             shutil.move(str(f), dest)
-            final[f.suffix] = final.get(f.suffix, []) + [dest]
-    return {"db": final[".db"][0], "logs": final[".log"], "summary": summary, "crashed": _crashes(summary),
+    for v in summary.values():
+        v["log"] = log_dir / v["log"].name
+    return {"db": dest_db, "logs": dest_logs, "summary": summary, "crashed": _crashes(summary),
             "wall_s": time.perf_counter() - t_start}
 
+
+def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerEntry], log_path: Path, out: Path, *,
+                    cfg: BenchmarkConfig, hand, model, gt, runs: int, limit: float, bar) -> dict:
+    """One ``ompl.tools.Benchmark`` experiment (a problem, a checker, its planners) -> ``log_path``;
+    returns its summary entries."""
+    from ompl import base as ob
+    from ompl import tools as ot
+
+    from ..planning.api import make_setup
+    from ..planning.planners import PYTHON_PLANNERS
+
+    ss, space, chk = make_setup(hand, problem.start, problem.goal, problem.scene, problem.d_safe, problem.joints,
+                                model, cfg.resolution, checker, gt)
+    b = ot.Benchmark(ss, exp_name)
+    b.addExperimentParameter("scene", "VARCHAR(64)", problem.name)
+    b.addExperimentParameter("checker", "VARCHAR(16)", checker)
+    b.addExperimentParameter("dimension", "INTEGER", str(space.dim))
+    b.addExperimentParameter("d_safe", "REAL", repr(problem.d_safe))
+    b.addExperimentParameter("resolution", "REAL", repr(cfg.resolution))
+    rec = problem.extra.get("suite")
+    if rec is not None:
+        b.addExperimentParameter("family", "VARCHAR(32)", rec["family"])
+        b.addExperimentParameter("exact_baseline_s", "REAL", repr(float(rec["exact_baseline_s"])))
+    extra: dict[str, list[dict]] = {e.label: [] for e in entries}
+    counter = {e.label: 0 for e in entries}
+    state = {}
+
+    def pre(planner):
+        interrupts.check()  # Ctrl-C during the last run: out of benchmark() (no C++ thread here)
+        k = counter[planner.getName()]
+        if hasattr(planner, "params_dict"):
+            planner.seed = cfg.seed + k  # run k of our planners: seed + k
+        state["checks"] = chk.state_checks
+
+    def post(planner, run):
+        interrupts.check()
+        name = planner.getName()
+        counter[name] += 1
+        extra[name].append(_verified_row(planner, problem, gt, space, chk.state_checks - state.get("checks", 0)))
+        bar.update(1)
+
+    b.setPreRunEvent(pre)
+    b.setPostRunEvent(post)
+    for e in entries:
+        b.addPlannerAllocator(lambda si, e=e: _make(e, si, cfg.seed))
+    with interrupts.solving(benchmark_max_mem_mb=cfg.mem_limit):  # Ctrl-C ends the run at once
+        b.benchmark(ot.Request(limit, cfg.mem_limit, runs, 0.5, False, False, cfg.simplify))
+    data = b.getRecordedExperimentData()
+    planners = list(data.planners)
+    summary = {}
+    for p, e in zip(planners, entries):
+        rows = extra[e.label]
+        recorded = list(p.runs)
+        # read before `p.runs = recorded`: the assignment moves the C++ maps out of these objects
+        crash = str(ob.PlannerStatus.CRASH.value)
+        crashed = sum(1 for rp in recorded if str(rp.to_dict().get("status ENUM", "")).strip() == crash)
+        for rp, row in zip(recorded, rows):
+            for k, v in row.items():
+                col = _column(k, v)
+                if col is not None:
+                    rp[col[0]] = col[1]
+        p.runs = recorded
+        common = p.common
+        common["checker"] = checker
+        if e.planner in PYTHON_PLANNERS:
+            for k, v in PYTHON_PLANNERS[e.planner].defaults.items():
+                common[k] = str(e.params.get(k, v))
+        else:
+            for k, v in e.params.items():
+                common[k] = str(v)
+        p.common = common
+        ok = [r["verified_success"] for r in rows]
+        summary[f"{exp_name}/{e.label}"] = {"success": float(np.mean(ok)) if ok else 0.0, "runs": len(rows),
+                                            "crashed": crashed, "log": out / log_path.name}
+    data.planners = planners
+    b.saveResultsToFile(str(log_path))
+    del b, ss  # the Benchmark holds a raw reference to ss: drop them together
+    return summary
+
+
+def _verified_row(planner, problem, gt, space, queries: int) -> dict:
+    """Extra run columns: the solution verified on the exact geometry, the model queries, the
+    planner's counters."""
+    from ompl import geometric as og
+
+    from ..planning.verify import verify_path
+
+    pdef = planner.getProblemDefinition()
+    row = {"model_queries": int(queries), "verified_success": False}
+    if pdef.hasSolution():
+        path = og.PathGeometric(pdef.getSolutionPath())
+        check = verify_path(path, gt, problem.scene, resolution=0.01, space=space)
+        row["exact_collision_free"] = bool(check.collision_free)
+        row["min_exact_clearance"] = float(check.min_distance - problem.d_safe)
+        row["verified_success"] = bool(pdef.hasExactSolution() and check.valid)  # collision-free and inside the limits
+    for k, v in (getattr(planner, "counters", None) or {}).items():
+        row[f"planner_{k}"] = v
+    return row

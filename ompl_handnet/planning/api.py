@@ -75,7 +75,8 @@ def _ground_truth(hand: str):
 def make_setup(hand: Hand, start, goal, scene: Scene, d_safe: float, joints=None, model=None, resolution: float = 0.03,
                checker: str = "learned", groundtruth=None):
     """``(ss, space, chk)``: an ``og.SimpleSetup`` over ``joints`` (the others fixed at ``start``) with our
-    checker (``"learned"``: the model; ``"exact"``: the ground truth) and the batched motion validator,
+    checker (``"learned"``: the model; ``"exact"``: the ground truth; ``"spheres:coarse"`` /
+    ``"spheres:covering"``: a sphere model, :class:`~.spheres.SphereValidityChecker`) and the batched motion validator,
     start and goal (full configurations, rad) set with a 1e-3 goal threshold."""
     from ompl import geometric as og
 
@@ -86,8 +87,12 @@ def make_setup(hand: Hand, start, goal, scene: Scene, d_safe: float, joints=None
         chk = ExactValidityChecker(si, groundtruth or _ground_truth(hand.name), scene, d_safe, space=space)
     elif checker == "learned":
         chk = HandValidityChecker(si, model or _default_model(hand.name), scene, d_safe, space=space)
+    elif checker in ("spheres:coarse", "spheres:covering"):
+        from .spheres import SphereValidityChecker
+
+        chk = SphereValidityChecker(si, hand, scene, d_safe, space=space, spheres=checker.split(":", 1)[1])
     else:
-        raise ValueError(f"checker must be 'learned' or 'exact', got {checker!r}")
+        raise ValueError(f"checker must be 'learned', 'exact', 'spheres:coarse' or 'spheres:covering', got {checker!r}")
     ss.setStateValidityChecker(chk)
     si.setMotionValidator(BatchMotionValidator(si, chk))
     ss.setStartAndGoalStates(space.new_state(si, space.from_full(start)), space.new_state(si, space.from_full(goal)), 1e-3)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["modulate", "nominal_velocity", "ds_velocity", "reactive_velocity"]
+__all__ = ["modulate", "nominal_velocity", "ds_velocity", "reactive_velocity", "evasive_velocity"]
 
 
 def modulate(f: np.ndarray, n: np.ndarray, gamma: np.ndarray, rho: float = 1.0, tail: bool = True) -> np.ndarray:
@@ -95,3 +95,30 @@ def reactive_velocity(S, s_home, checker, d_react: float = 0.015, push: float = 
     v = modulate(f, alpha1 * g, alpha1 * (d - checker.d_safe) + 1.0)
     w = np.where(d < d_react, push * (d_react - d) / d_react, 0.0)
     return v + w[:, None] * g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-9)
+
+
+def evasive_velocity(S, checker, band: float = 0.01, gain: float = 20.0, max_speed: float = 2.0) -> np.ndarray:
+    """A safe command where no path is known: the velocity ``(B, dim)`` (rad/s) along ∂d/∂q that keeps
+    d_min from falling, at reduced states ``S`` ``(B, dim)``.
+
+    The obstacles' motion changes d_min at the rate ``ḋ_x = Σ ∂d/∂x · ẋ`` (the scene's velocity
+    estimate, :meth:`Scene.set_points` with time stamps); the command ``v = g r / ‖g‖²`` (g = ∂d/∂q)
+    makes ``ḋ = g·v + ḋ_x`` at least ``gain (d_safe + band − d)`` inside the band (pushing out, m/s
+    per m) and at least 0 wherever an obstacle approaches. Elsewhere it is 0: the hand stays. Capped
+    at ``max_speed``. One batched model query.
+    """
+    S = np.atleast_2d(np.asarray(S, dtype=float))
+    scene = checker.scene
+    moving = not scene.empty and np.any(scene.velocity)
+    if moving and hasattr(checker, "distances_and_point_gradients"):
+        d, g, gx = checker.distances_and_point_gradients(S)
+        d_x = np.einsum("bni,ni->b", gx, scene.velocity)  # m/s: how fast the obstacles close in
+    else:
+        d, g = checker.distances_and_gradients(S)
+        d, g, d_x = np.atleast_1d(d), np.atleast_2d(g), np.zeros(len(S))
+    need = np.maximum(np.maximum(0.0, -d_x) * (d < checker.d_safe + 4 * band), 0.0)  # cancel an approach near the hand
+    need = np.maximum(need, gain * (checker.d_safe + band - d))  # and push out inside the band
+    gg = np.einsum("bi,bi->b", g, g)
+    v = g * (need / np.maximum(gg, 1e-12))[:, None]
+    speed = np.linalg.norm(v, axis=1, keepdims=True)
+    return v * np.minimum(1.0, max_speed / np.maximum(speed, 1e-12))

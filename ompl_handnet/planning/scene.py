@@ -66,9 +66,16 @@ class Scene:
     @classmethod
     def mesh(cls, mesh, n: int = 200, seed: int | None = 0, transform=None) -> "Scene":
         """``n`` points sampled evenly on a trimesh surface (optionally moved by a ``(4, 4)`` transform)."""
+        import logging
+
         import trimesh
 
-        pts, _ = trimesh.sample.sample_surface_even(mesh, n, seed=seed)
+        tlog = logging.getLogger("trimesh")
+        level, _ = tlog.level, tlog.setLevel(logging.ERROR)  # "only got k/n samples": topped up below
+        try:
+            pts, _ = trimesh.sample.sample_surface_even(mesh, n, seed=seed)
+        finally:
+            tlog.setLevel(level)
         if len(pts) < n:  # sample_surface_even may return fewer; top up uniformly
             more, _ = trimesh.sample.sample_surface(mesh, n - len(pts), seed=seed)
             pts = np.concatenate([pts, more])

@@ -23,6 +23,12 @@ path. Format::
     amplitude = 0.018
     steps_per_radian = 20
     dt = 0.005                       # s per step
+    # or type = "tracks": per obstacle point, moved by velocity t + amplitude sin(2 pi t / period + phase)
+    # (t = step dt): dt, horizon (s: start and goal are checked over it), velocity (N x 3, m/s),
+    # amplitude (N x 3, m), period (N, s), phase (N, rad); velocity and amplitude optional
+
+    [suite]                          # optional: written by ompl_handnet.suite for its problems
+    family = "fist16"                # seed, index, exact_baseline_s (s), exact_baseline_planner
 
 Loading checks (``validate=True``) that start and goal are collision-free with the margin on the exact
 ground truth (for dynamic scenes at every step of one period of the motion) and that the straight
@@ -105,10 +111,10 @@ class Motion:
         return self.velocity * t + self.amplitude * wave[..., None]
 
     def speed(self) -> float:
-        """The largest speed of any point (m/s)."""
-        v = np.atleast_2d(self.velocity)
-        a = np.atleast_2d(self.amplitude) * (2 * np.pi / np.atleast_1d(self.period))[:, None]
-        return float(np.max(np.linalg.norm(v, axis=1)) + np.max(np.linalg.norm(a, axis=1)))
+        """The largest speed of any point (m/s): per point, its drift plus its periodic peak speed (a bound)."""
+        v = np.linalg.norm(np.atleast_2d(self.velocity), axis=1)
+        a = np.linalg.norm(np.atleast_2d(self.amplitude), axis=1) * 2 * np.pi / np.atleast_1d(self.period)
+        return float(np.max(v + a))
 
     @property
     def period_steps(self) -> int:  # the name older code knows

@@ -42,7 +42,7 @@ SWEEP_LINKS = ["link_3.0_tip", "link_7.0_tip", "link_11.0_tip", "link_15.0_tip",
                "link_14.0"]
 D_SAFE = 0.005  # m, as the shipped scenes
 DT = 0.005  # s per step of a moving scene (200 Hz)
-HORIZON = 1.0  # s over which a moving scene's start and goal must stay valid
+HORIZON = 2.0  # s over which a moving scene's start and goal must stay valid (the replanning run: 400 steps)
 
 
 @dataclass(frozen=True)
@@ -150,25 +150,31 @@ def _random16(rng, hand):
     return Problem("random16", start, goal, scene, D_SAFE)
 
 
+TIP_RADIUS = 0.0125  # m, about the fingertips' half-width (the URDF's tip spheres: 12 mm)
+
+
 def _regrasp8(rng, hand):
-    from ..objects import primitive
+    import trimesh
 
     moving = [("middle", "ring"), ("index", "middle"), ("index", "ring")][int(rng.integers(3))]
     joints = FINGERS[moving[0]][0] + FINGERS[moving[1]][0]
-    base = closed_pose(rng, hand, "random")  # the holding fingers
-    base[12] = rng.uniform(0.9, 1.39)
+    holder = [f for f in ("index", "middle", "ring") if f not in moving][0]
+    base = closed_pose(rng, hand, "pinch")  # the holding finger and the thumb close on the object
+    base[FINGERS["index"][0]], base[FINGERS[holder][0]] = base[FINGERS[holder][0]], base[FINGERS["index"][0]]
+    tips = hand.fk(base, [FINGERS[holder][1], FINGERS["thumb"][1]])[:, :3, 3]
+    axis = tips[1] - tips[0]
+    gap = np.linalg.norm(axis) - 2 * TIP_RADIUS - 2 * (D_SAFE + 0.002)  # room for the object between the tips
+    radius = float(np.clip(gap / 2, 0.005, 0.015))
+    length = float(rng.uniform(0.05, 0.12))
+    mesh = (trimesh.creation.cylinder if rng.uniform() < 0.5 else trimesh.creation.capsule)(radius=radius, height=length)
+    side = np.cross(axis, rng.normal(size=3))  # the object lies across the tip-to-tip line
+    T = trimesh.geometry.align_vectors([0, 0, 1], side)
+    T[:3, 3] = tips.mean(axis=0)
     start, goal = base.copy(), base.copy()
     lo, hi = hand.lower[joints], hand.upper[joints]
     start[joints], goal[joints] = rng.uniform(lo, hi), rng.uniform(lo, hi)
-    kind = ["cylinder", "capsule", "box"][int(rng.integers(3))]
-    holders = [f for f in ("index", "middle", "ring", "thumb") if f not in moving]
-    tips = hand.fk(base, [FINGERS[f][1] for f in holders])[:, :3, 3]
-    import trimesh
-
-    T = trimesh.transformations.random_rotation_matrix(rng.uniform(size=3))
-    T[:3, 3] = tips.mean(axis=0) + rng.normal(scale=0.01, size=3)
-    scene = Scene.mesh(primitive(kind, rng), 120, seed=int(rng.integers(2**31)), transform=T)
-    return Problem("regrasp8", start, goal, scene, D_SAFE, joints=list(joints), extra={"object": kind})
+    scene = Scene.mesh(mesh, 120, seed=int(rng.integers(2**31)), transform=T)
+    return Problem("regrasp8", start, goal, scene, D_SAFE, joints=list(joints), extra={"object": "rod"})
 
 
 def _finger2(rng, hand):

@@ -29,7 +29,7 @@ import numpy as np
 from ..planning.problems import Problem
 from .families import FAMILIES
 
-__all__ = ["generate_suite", "check_candidate", "exact_baseline", "load_index", "INDEX"]
+__all__ = ["generate_suite", "check_candidate", "exact_baseline", "load_index", "suite_path", "shipped_suites", "INDEX"]
 
 log = logging.getLogger("ompl_handnet")
 
@@ -116,7 +116,7 @@ def _problem_file(out: Path, k: int) -> Path:
 
 
 def generate_suite(family: str, n: int, seed: int, out: str | Path, hand: str = "allegro_left", workers: int | None = None,
-                   baseline_limit: float = 60.0, max_attempts: int = 200, progress: bool = True,
+                   baseline_limit: float = 60.0, max_attempts: int = 2000, progress: bool = True,
                    executor=None) -> Path:
     """Generate (or finish generating) ``n`` problems of ``family`` into the folder ``out``; returns
     the index file. Problems already in ``out`` (same family and seed) are kept."""
@@ -168,6 +168,26 @@ def write_index(out: Path, family: str, seed: int, n: int) -> Path:
     tmp.write_text(json.dumps(index, indent=1) + "\n")
     tmp.replace(f)
     return f
+
+
+def shipped_suites() -> list[str]:
+    """The suites shipped with the package, as ``family/split`` (``fist16/train``, ``fist16/test``, ...)."""
+    root = Path(__file__).resolve().parent.parent / "suites"
+    return sorted(f"{p.parent.parent.name}/{p.parent.name}" for p in root.glob(f"*/*/{INDEX}"))
+
+
+def suite_path(name_or_folder: str | Path, base: str | Path | None = None) -> Path:
+    """A suite folder: ``name_or_folder`` relative to ``base`` (or as given) if it holds an index,
+    else a shipped suite ``family/split``. ``ValueError`` naming the shipped ones otherwise."""
+    p = Path(name_or_folder)
+    for cand in ([Path(base) / p] if base is not None and not p.is_absolute() else []) + [p]:
+        if (cand / INDEX).is_file():
+            return cand
+    shipped = Path(__file__).resolve().parent.parent / "suites" / p
+    if (shipped / INDEX).is_file():
+        return shipped
+    raise ValueError(f"no suite {str(name_or_folder)!r} (a folder with {INDEX}, or a shipped suite: "
+                     f"{', '.join(shipped_suites()) or 'none'})")
 
 
 def load_index(folder: str | Path) -> dict:

@@ -12,7 +12,8 @@ from typing import Callable
 from ompl import geometric as og
 
 from .base import HandPlanner
-from .dsrrtstar import DSRRTstar, PRRTstar, StepResult, VariableStepRRTstar
+from .base import StepResult
+from .dsrrtstar import DSRRTstar, PRRTstar, VariableStepRRTstar
 from .dynprm import DynamicPRMstar
 from .ilqr import ILQR
 

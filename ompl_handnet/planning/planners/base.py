@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass
 
 import numpy as np
 from ompl import base as ob
@@ -17,13 +18,47 @@ from ompl import geometric as og
 
 from ... import interrupts
 
-__all__ = ["HandPlanner", "status"]
+__all__ = ["HandPlanner", "StepResult", "status", "follow_path"]
 
 log = logging.getLogger("ompl_handnet")
 
 
 def status(kind: str) -> "ob.PlannerStatus":
     return ob.PlannerStatus(getattr(ob.PlannerStatus, kind))
+
+
+@dataclass
+class StepResult:
+    """One control step of an online planner (``DSRRTstar.step``, ``DynamicPRMstar.step``).
+
+    feasible : a collision-free path to the goal is known
+    waypoint : (dim,) the next commanded state (rad): ``q_actual + velocity * dt``
+    velocity : (dim,) rad/s; when no path is known, the evasive command of
+        :func:`~ompl_handnet.planning.ds.evasive_velocity` (zero unless an obstacle is near or
+        approaching; Algorithm 3 would stay)
+    path : (K, dim) from ``q_actual`` to the goal, or None
+    latency : s spent in this call (scene update and replanning included)
+    replanned : the previous path was invalid (or there was none) and a new one was searched
+    """
+
+    feasible: bool
+    waypoint: np.ndarray
+    velocity: np.ndarray
+    path: np.ndarray | None
+    latency: float
+    replanned: bool
+
+
+def follow_path(s: np.ndarray, path: np.ndarray, distance: float) -> np.ndarray:
+    """The point ``distance`` (rad) along the polyline ``path`` ``(K, dim)`` from its start (its end
+    if shorter); ``s`` if the path has one point."""
+    if len(path) < 2:
+        return s.copy()
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    along = min(distance, seg.sum())
+    i = min(int(np.searchsorted(np.cumsum(seg), along)), len(seg) - 1)
+    before = np.r_[0.0, np.cumsum(seg)][i]
+    return path[i] + (path[i + 1] - path[i]) * (along - before) / max(seg[i], 1e-12)
 
 
 class HandPlanner(ob.Planner):

@@ -28,32 +28,11 @@ from __future__ import annotations
 import numpy as np
 
 import time
-from dataclasses import dataclass
 
-from ..ds import modulate, nominal_velocity
-from .base import HandPlanner
+from ..ds import evasive_velocity, modulate, nominal_velocity
+from .base import HandPlanner, StepResult
 
 __all__ = ["DSRRTstar", "VariableStepRRTstar", "PRRTstar", "StepResult"]
-
-
-@dataclass
-class StepResult:
-    """One control step of :meth:`DSRRTstar.step`.
-
-    feasible : a collision-free path to the goal is known
-    waypoint : (dim,) the next commanded state (rad): ``q_actual + velocity * dt``
-    velocity : (dim,) rad/s (zero when no path is known: the robot stays, Algorithm 3)
-    path : (K, dim) from ``q_actual`` to the goal, or None
-    latency : s spent in this call (scene update and replanning included)
-    replanned : the previous path was invalid (or there was none) and a new one was searched
-    """
-
-    feasible: bool
-    waypoint: np.ndarray
-    velocity: np.ndarray
-    path: np.ndarray | None
-    latency: float
-    replanned: bool
 
 
 class DSRRTstar(HandPlanner):
@@ -63,7 +42,8 @@ class DSRRTstar(HandPlanner):
     ----------
     alpha2 : 0.5, the step coefficient of Eq. (rrt::step)
     dq_u, dq_l : 0.5, 0.1 rad, step bounds
-    i_max : 1000 tree nodes at most
+    i_max : 1000 tree nodes, the paper's budget; a solve that reaches it without a solution goes on
+        with the budget doubled (each time), so only the termination condition ends a solve
     batch : 64 samples per iteration (one batched model query extends them all; duplicates dropped)
     goal_bias : 0.1
     rewire_radius : 1.0 rad (near-node radius for choose-parent and rewiring)
@@ -291,7 +271,11 @@ class DSRRTstar(HandPlanner):
         self._init_tree(q_start)
         if not self.checker.valid(q_start[None])[0]:
             return None, False
-        while not ptc() and len(self.nodes) < self.i_max:
+        budget = self.i_max
+        while not ptc():
+            if len(self.nodes) >= budget:  # the node budget never ends a solve: it grows (x2) until the ptc
+                budget *= 2
+                self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
             hit = self._iterate(self._rng, q_goal, tol)
             if hit is not None:
                 self._plan = hit
@@ -449,7 +433,7 @@ class DSRRTstar(HandPlanner):
         while True:
             if hit is not None and self._confirm_path(hit[0]):
                 return hit
-            if time.perf_counter() >= t_end or len(self.nodes) >= self.i_max:
+            if time.perf_counter() >= t_end:  # the replanning time, not a node budget, bounds the search
                 return None
             hit = self._iterate(self._rng, self.q_goal, self.tol)
 
@@ -499,8 +483,10 @@ class DSRRTstar(HandPlanner):
         replanned = self._plan is None
         if replanned:
             self._plan = self._find_plan(self.replan_time)
-        if self._plan is None:  # no feasible path: stay (Algorithm 3, last line)
-            return StepResult(False, s.copy(), np.zeros_like(s), None, time.perf_counter() - t0, replanned)
+        if self._plan is None:  # no feasible path: evade (Algorithm 3 stays; an obstacle may be arriving)
+            v = evasive_velocity(s[None], self.checker, max_speed=self.ds_speed)[0]
+            w = np.clip(s + v * dt, self.space.lower, self.space.upper)
+            return StepResult(False, w, v, None, time.perf_counter() - t0, replanned)
         node, curve = self._plan
         idx = self._path_indices(node)
         if len(idx) == 1:  # the DS node is the root: follow the modulated DS from where the robot is

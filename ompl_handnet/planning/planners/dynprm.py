@@ -30,8 +30,9 @@ import torch
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from ..ds import evasive_velocity
 from ..sliding import node_update
-from .base import HandPlanner
+from .base import HandPlanner, StepResult, follow_path
 
 __all__ = ["DynamicPRMstar"]
 
@@ -44,8 +45,9 @@ class DynamicPRMstar(HandPlanner):
     Parameters (keyword arguments)
     ----------
     n_samples : 200 samples per round (the paper's roadmap size); rounds repeat until a path is
-        found, the time is up or ``max_samples`` nodes exist
-    max_samples : 4000
+        found or the termination condition holds
+    max_samples : 4000, the roadmap's budget: reached without a path, it doubles (each time), so only
+        the termination condition ends a solve
     beta1 : 0.5, node-update step (0 < beta1 < 1)
     beta2 : 2.0, nodes settle at ``beta2 * d_safe`` (> 1)
     update_iterations : 5 batched node updates per round or scene change
@@ -65,11 +67,12 @@ class DynamicPRMstar(HandPlanner):
         Measured on the 16-D problem (median of 20 seeds static / of 2 runs x 100 online steps):
         1 point 0.11 s / 28 ms, 3 points 0.10 s / 42 ms, 0 (off) 0.21 s / 58 ms
     seed : RNG seed (None: random)
+    online_speed : 1.0 rad/s, how fast :meth:`step` moves the robot along the roadmap path
     """
 
     defaults = dict(n_samples=200, max_samples=4000, beta1=0.5, beta2=2.0, update_iterations=5, update_band=0.015, max_step=0.1,
                     node_tol=0.001, k_scale=1.0, lookahead=0.02, lipschitz=1.5, eager_rows=50_000, coarse_points=1,
-                    seed=None)
+                    seed=None, online_speed=1.0)
 
     def clear(self):
         super().clear()
@@ -274,12 +277,40 @@ class DynamicPRMstar(HandPlanner):
         self.counters["updates"] = self.counters.get("updates", 0) + 1
         return info
 
+    def step(self, q_actual, scene=None, dt: float = 0.005) -> StepResult:
+        """One control step from the robot's state ``q_actual`` ``(dim,)`` (rad): :meth:`update` when
+        ``scene`` changed, :meth:`query` to the goal, and a waypoint ``online_speed * dt`` along the
+        path; without a path, the evasive command of :func:`~ompl_handnet.planning.ds.evasive_velocity`."""
+        t0 = time.perf_counter()
+        if self.nodes is None:
+            raise RuntimeError(f"{self.getName()}: call solve() first (it builds the roadmap)")
+        s, single = self.space.check(q_actual, "q_actual")
+        if not single:
+            raise ValueError(f"q_actual must be one state of shape ({self.space.dim},)")
+        s = s[0]
+        if scene is not None and (scene is not self.checker.scene or scene.version != self._stepped_version):
+            self.update(scene)
+        self._stepped_version = self.checker.scene.version
+        path = self.query(s, self.q_goal)
+        if path is None:
+            v = evasive_velocity(s[None], self.checker)[0]
+            w = np.clip(s + v * dt, self.space.lower, self.space.upper)
+            return StepResult(False, w, v, None, time.perf_counter() - t0, True)
+        w = follow_path(s, path, self.online_speed * dt)
+        return StepResult(True, w, (w - s) / dt, path, time.perf_counter() - t0, True)
+
+    _stepped_version = -1
+
     # -------------------------------------------------------------- static solve
     def _solve(self, q_start, q_goal, tol, ptc):
         self._reset()
         self.q_start, self.q_goal = q_start.copy(), q_goal.copy()
-        while not ptc() and len(self.nodes) < self.max_samples:
-            self._add_samples(min(self.n_samples, self.max_samples - len(self.nodes)))
+        budget = self.max_samples
+        while not ptc():
+            if len(self.nodes) >= budget:  # the sample budget never ends a solve: it grows (x2) until the ptc
+                budget *= 2
+                self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
+            self._add_samples(min(self.n_samples, budget - len(self.nodes)))
             self._connect()
             self.counters["nodes"] = len(self.nodes)
             self.counters["rounds"] = self.counters.get("rounds", 0) + 1
