@@ -386,10 +386,20 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)  # errors name the line before anything runs
     r = run_benchmark(cfg, runs=args.runs, time_limit=args.time_limit, out=args.out, steps=args.steps, quiet=args.quiet,
                       problems=args.problems)
+    per_label: dict = {}  # a suite has one experiment per problem: one line per planner
     for k, v in r["summary"].items():
-        crashed = f", {v['crashed']} crashed" if v.get("crashed") else ""
-        print(f"{k}: verified success {v['success']:.2f} over {v['runs']} runs{crashed}")
-    print(f"database {r['db']} (logs: {', '.join(str(p) for p in r['logs'])}); {r['wall_s']:.0f} s")
+        key = k.split("/", 1)[1] if cfg.suite is not None else k
+        agg = per_label.setdefault(key, {"ok": 0.0, "runs": 0, "crashed": 0, "experiments": 0})
+        agg["ok"] += v["success"] * v["runs"]
+        agg["runs"] += v["runs"]
+        agg["crashed"] += v.get("crashed", 0)
+        agg["experiments"] += 1
+    for k, a in per_label.items():
+        crashed = f", {a['crashed']} crashed" if a["crashed"] else ""
+        over = f" in {a['experiments']} problems" if cfg.suite is not None else ""
+        print(f"{k}: verified success {a['ok'] / max(a['runs'], 1):.2f} over {a['runs']} runs{over}{crashed}")
+    folders = sorted({str(p.parent) for p in r["logs"]})
+    print(f"database {r['db']} (OMPL logs: {len(r['logs'])} in {', '.join(folders)}); {r['wall_s']:.0f} s")
     for k in r.get("crashed", []):
         v = r["summary"][k]
         print(f"ompl-handnet: error: planner {k} crashed in {v['crashed']} of {v['runs']} runs and never succeeded "

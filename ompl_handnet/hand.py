@@ -13,14 +13,13 @@ from __future__ import annotations
 import hashlib
 import itertools
 import os
-import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
-from .resources import find_hand_file, find_package_share, read_text
+from .resources import find_hand_file, find_package_share, read_toml
 from .validation import as_configurations, as_count, as_seed, check_within_limits
 
 __all__ = ["Hand", "HandSpec", "Cut"]
@@ -53,10 +52,7 @@ class HandSpec:
     @classmethod
     def from_file(cls, path: str | os.PathLike) -> "HandSpec":
         path = Path(path)
-        try:
-            raw = tomllib.loads(read_text(path, "hand description"))
-        except tomllib.TOMLDecodeError as e:
-            raise ValueError(f"{path}: not valid TOML: {e}") from e
+        raw = read_toml(path, "hand description")
 
         def need(table: dict, key: str, kind, where: str):
             if key not in table:

@@ -6,7 +6,7 @@ import os
 import sys
 from pathlib import Path
 
-__all__ = ["robots_dirs", "available_hands", "find_hand_file", "find_package_share", "cache_dir", "read_text"]
+__all__ = ["robots_dirs", "available_hands", "find_hand_file", "find_package_share", "cache_dir", "read_text", "read_toml"]
 
 _HAND_FILE = "hand.toml"
 
@@ -106,3 +106,13 @@ def read_text(path: str | os.PathLike, what: str = "file") -> str:
     if "\0" in text:
         raise ValueError(f"cannot read {what} {p}: not a text file (it contains NUL bytes)")
     return text
+
+
+def read_toml(path: str | os.PathLike, what: str = "file") -> dict:
+    """A TOML file's tables, read through :func:`read_text`; a syntax error names the file."""
+    import tomllib
+
+    try:
+        return tomllib.loads(read_text(path, what))
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"{path}: not valid TOML: {e}") from None

@@ -63,7 +63,7 @@ def test_generate_is_resumable_and_checked(tmp_path, gt):
 
 
 def test_suite_paths():
-    assert set(shipped_suites()) >= {f"{f}/{s}" for f in FAMILIES for s in ("train", "test")}
+    assert set(shipped_suites()) >= {f"{f}/test" for f in FAMILIES}  # the reporting split of every family
     for s in shipped_suites():
         idx = load_index(suite_path(s))
         assert idx["n"] >= 50 and len(idx["problems"]) == idx["n"], s

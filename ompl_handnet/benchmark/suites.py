@@ -9,10 +9,14 @@ inside the joint limits). Definitions, per planner and family:
 - time: median over successful runs of the solve time (the time to the first solution for the
   planners that stop there: ours, RRTConnect);
 - speed-up: per problem, exact baseline / median time of its successful runs (a problem without a
-  successful run has speed-up 0); the table gives the median over problems;
+  successful run has speed-up 0); the table gives the median over problems. Two baselines: the one
+  stored with the problem (measured when it was generated, up to that limit), and — when the config
+  has an entry with ``checker=exact`` — that entry in the same run (same machine and load; over the
+  problems it solved within the time limit);
 - length: median path length of successful runs (after OMPL's simplification when the benchmark
   simplified, ``simplified_solution_length``);
-- clearance: median of the smallest exact clearance along the path (``min_exact_clearance``, m).
+- clearance: median of the smallest exact distance along the path (``min_exact_clearance`` + d_safe, m;
+  the path is checked every 0.01 rad).
 """
 from __future__ import annotations
 
@@ -43,33 +47,50 @@ def load_suite_runs(db) -> dict:
         cols = _cols(con, "runs")
         simp = "r.simplified_solution_length" if "simplified_solution_length" in cols else "NULL"
         clr = "r.min_exact_clearance" if "min_exact_clearance" in cols else "NULL"
-        rows = con.execute(f"""SELECT e.family, e.scene, e.checker, e.exact_baseline_s, p.name, r.time, r.verified_success,
+        rows = con.execute(f"""SELECT e.family, e.scene, e.d_safe, e.exact_baseline_s, p.name, r.time, r.verified_success,
                                       r.solution_length, {simp}, {clr}
                                FROM runs r JOIN experiments e ON r.experimentid = e.id
                                JOIN plannerConfigs p ON r.plannerid = p.id ORDER BY e.id, p.id, r.id""").fetchall()
     finally:
         con.close()
     out: dict = {}
-    for fam, problem, checker, base, planner, t, ok, length, slen, clear in rows:
+    for fam, problem, d_safe, base, planner, t, ok, length, slen, clear in rows:
         name = planner.removeprefix("geometric_")
         d = out.setdefault((fam, name), {k: [] for k in ("problem", "time", "success", "length", "clearance", "baseline")})
         d["problem"].append(problem)
         d["time"].append(t)
         d["success"].append(bool(ok))
         d["length"].append(np.nan if (slen if slen is not None else length) is None else (slen if slen is not None else length))
-        d["clearance"].append(np.nan if clear is None else clear)
+        d["clearance"].append(np.nan if clear is None else clear + d_safe)  # the path's smallest exact distance
         d["baseline"].append(base)
     return {k: {f: np.asarray(v, dtype=object if f == "problem" else float) for f, v in d.items()} for k, d in out.items()}
 
 
-def _per_problem_speedup(d: dict) -> np.ndarray:
-    """Per problem: exact baseline / median successful time (0 without a successful run)."""
+def _per_problem_speedup(d: dict, reference: dict | None = None) -> np.ndarray:
+    """Per problem: exact baseline / median successful time (0 without a successful run). The
+    baseline is the stored one, or with ``reference`` (the in-run exact entry's runs) its median
+    successful time (problems it did not solve are left out)."""
+    ref = {}
+    if reference is not None:
+        for prob in dict.fromkeys(reference["problem"]):
+            ok = (reference["problem"] == prob) & (reference["success"] == 1)
+            if ok.any():
+                ref[prob] = float(np.median(reference["time"][ok]))
     out = []
     for prob in dict.fromkeys(d["problem"]):
+        if reference is not None and prob not in ref:
+            continue
         m = d["problem"] == prob
         ok = m & (d["success"] == 1)
-        out.append(d["baseline"][m][0] / np.median(d["time"][ok]) if ok.any() else 0.0)
+        base = ref[prob] if reference is not None else d["baseline"][m][0]
+        out.append(base / np.median(d["time"][ok]) if ok.any() else 0.0)
     return np.asarray(out)
+
+
+def _exact_reference(runs: dict, family: str) -> dict | None:
+    """The runs of the family's entry with the exact checker (label ending in ``.exact``), if any."""
+    keys = [k for k in runs if k[0] == family and k[1].endswith(".exact")]
+    return runs[keys[0]] if keys else None
 
 
 def _fmt(v, f="{:.2f}"):
@@ -83,10 +104,13 @@ def suite_table_markdown(db) -> str:
     lines = ["Success = verified on the exact geometry (collision-free, inside the joint limits). Time: median of "
              "successful runs. Speed-up: per problem, exact RRTConnect baseline / median successful time (0 when "
              "unsolved), median over problems. Length: after simplification where the benchmark simplified.", "",
-             "| family | planner | problems | runs | success | median time (s) | median speed-up | "
-             "problems solved in every run | median length (rad) | median min clearance (mm) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| family | planner | problems | runs | success | median time (s) | median speed-up (stored baseline) | "
+             "median speed-up (exact entry, same run) | problems solved in every run | median length (rad) | "
+             "median min exact distance (mm) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for (fam, name), d in runs.items():
+        ref = _exact_reference(runs, fam)
+        vs_run = _per_problem_speedup(d, ref) if ref is not None and ref is not d else np.zeros(0)
         ok = d["success"] == 1
         probs = list(dict.fromkeys(d["problem"]))
         every = sum(bool(ok[d["problem"] == p].all()) for p in probs)
@@ -94,7 +118,9 @@ def suite_table_markdown(db) -> str:
         L = np.nanmedian(d["length"][ok]) if ok.any() else None
         c = 1e3 * np.nanmedian(d["clearance"][ok]) if ok.any() and np.isfinite(d["clearance"][ok]).any() else None
         lines.append(f"| {fam} | {name} | {len(probs)} | {len(ok)} | {ok.mean():.2f} | {_fmt(t, '{:.3f}')} | "
-                     f"{_fmt(float(np.median(_per_problem_speedup(d))), '{:.1f}')}× | {every}/{len(probs)} | {_fmt(L)} | {_fmt(c, '{:.1f}')} |")
+                     f"{_fmt(float(np.median(_per_problem_speedup(d))), '{:.1f}')}× | "
+                     f"{f'{np.median(vs_run):.1f}× ({len(vs_run)} problems)' if len(vs_run) else '–'} | "
+                     f"{every}/{len(probs)} | {_fmt(L)} | {_fmt(c, '{:.1f}')} |")
     lines.append("")
     from .plot import replanning_markdown
 
@@ -143,7 +169,7 @@ def plot_suite(db, out) -> list:
     ax[2].axvline(1.0, color="grey", ls=":")
     ax[2].set_xlabel("speed-up vs exact RRTConnect, per problem (unsolved at 0.01)")
     ax[2].set_ylabel("fraction of problems")
-    for k, key, lab, scale in ((3, "length", "path length (rad)", 1.0), (4, "clearance", "min exact clearance (mm)", 1e3)):
+    for k, key, lab, scale in ((3, "length", "path length (rad)", 1.0), (4, "clearance", "min exact distance along the path (mm)", 1e3)):
         data = [np.concatenate([scale * runs[(f, p)][key][runs[(f, p)]["success"] == 1] for f in families if (f, p) in runs])
                 for p in planners]
         ax[k].boxplot([d[np.isfinite(d)] if np.isfinite(d).any() else [np.nan] for d in data], tick_labels=planners)

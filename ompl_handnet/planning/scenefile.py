@@ -47,14 +47,13 @@ Every file is read through :func:`~ompl_handnet.resources.read_text`: a missing,
 from __future__ import annotations
 
 import json
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-from ..resources import read_text
+from ..resources import read_text, read_toml
 from .problems import Problem
 from .scene import Scene
 
@@ -329,10 +328,7 @@ def load_scene(name_or_path: str | Path, validate: bool = True, groundtruth=None
     """Load a scene file (or a shipped scene by name) into a :class:`Problem` (``problem.motion`` is a
     :class:`Motion` for dynamic scenes, and ``problem.scene_at(step)`` gives the obstacles at a step)."""
     path = scene_path(name_or_path)
-    try:
-        raw = tomllib.loads(read_text(path, "scene file"))
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"{path}: not valid TOML: {e}") from None
+    raw = read_toml(path, "scene file")
     unknown = set(raw) - _TOP
     if unknown:
         raise ValueError(f"{path}: unknown keys {sorted(unknown)}; known: {sorted(_TOP)}")
