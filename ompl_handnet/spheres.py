@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
@@ -357,13 +356,10 @@ _KEYS = {"hand", "flavour", "hulls_hash", "seed", "covering", "certificate", "sp
 
 def load_spheres(path: str | Path) -> dict:
     """Read and check a sphere file (unknown keys, malformed rows, bad numbers are errors naming it)."""
-    from .resources import read_text
+    from .resources import read_toml
 
     path = Path(path)
-    try:
-        d = tomllib.loads(read_text(path, "sphere file"))
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"{path}: not valid TOML: {e}") from None
+    d = read_toml(path, "sphere file")
     bad = set(d) - _KEYS
     if bad:
         raise ValueError(f"{path}: unknown keys {sorted(bad)}; known: {', '.join(sorted(_KEYS))}")
@@ -387,12 +383,9 @@ def load_spheres(path: str | Path) -> dict:
 # ---------------------------------------------------------------------------------------------- model
 @dataclass
 class _Pairs:
-    i: np.ndarray  # (P,) sphere indices
+    i: np.ndarray  # (P,) sphere indices, grouped by unit pair (see SphereModel._u)
     j: np.ndarray
     rsum: np.ndarray  # (P,) r_i + r_j
-    column: np.ndarray  # (P,) group-pair column, sorted
-    starts: np.ndarray  # first pair of each present column
-    columns: np.ndarray  # the columns present
 
 
 class SphereModel:
@@ -517,7 +510,7 @@ class SphereModel:
         width = int((cend - self._u[3]).max())
         self._column_pad = np.array([np.r_[np.arange(a, e), np.full(width - (e - a), len(ucol))]
                                      for a, e in zip(self._u[3], cend)])
-        self._pairs = _Pairs(si, sj, self.radius[si] + self.radius[sj], None, None, np.unique(ucol))
+        self._pairs = _Pairs(si, sj, self.radius[si] + self.radius[sj])
         self.pairs = len(si)
         self.n_groups = len(hand.groups)
         self._group_start = np.flatnonzero(np.r_[True, np.diff(self.group) != 0])

@@ -211,3 +211,15 @@ def test_fit_command_reproduces_the_shipped_coarse_model(tmp_path):
     assert main(["spheres", "fit", "allegro_left", "--flavour", "coarse", "--out", str(tmp_path), "--quiet"]) == 0
     shipped = Path(__file__).resolve().parents[1] / "robots" / "allegro_left" / "spheres_coarse.toml"
     assert (tmp_path / "spheres_coarse.toml").read_text() == shipped.read_text()
+
+
+def test_right_hand_covering_contains_every_hull(right_hand, rng):
+    from ompl_handnet.geometry import HandGeometry
+
+    geo = HandGeometry(right_hand)
+    m = SphereModel(right_hand, "covering", geometry=geo)
+    for b in geo.bodies:
+        own = [i for i, x in enumerate(m.body) if x in (b.name, b.link)]
+        X = np.concatenate([_inside_hull(b, 1000, rng), _surface(b, 1000, rng)])
+        d = np.linalg.norm(X[:, None] - m.local_center[own][None], axis=2) - m.radius[own]
+        assert (d.min(1) <= 0).all(), b.name

@@ -167,13 +167,14 @@ def plot_suite(db, out) -> list:
     ax[1].set_ylabel("fraction of runs")
     ax[2].set_xscale("log")
     ax[2].axvline(1.0, color="grey", ls=":")
-    ax[2].set_xlabel("speed-up vs exact RRTConnect, per problem (unsolved at 0.01)")
+    ax[2].set_xlabel("speed-up vs the stored exact baseline, per problem (unsolved at 0.01)")
     ax[2].set_ylabel("fraction of problems")
-    for k, key, lab, scale in ((3, "length", "path length (rad)", 1.0), (4, "clearance", "min exact distance along the path (mm)", 1e3)):
+    for k, key, lab, scale in ((3, "length", "path length (rad)", 1.0), (4, "clearance", "min exact distance (mm)", 1e3)):
         data = [np.concatenate([scale * runs[(f, p)][key][runs[(f, p)]["success"] == 1] for f in families if (f, p) in runs])
                 for p in planners]
         ax[k].boxplot([d[np.isfinite(d)] if np.isfinite(d).any() else [np.nan] for d in data], tick_labels=planners)
-        ax[k].set_ylabel(lab + ", successful runs")
+        ax[k].set_ylabel(lab)
+        ax[k].set_title("successful runs", fontsize=9)
         ax[k].tick_params(axis="x", labelrotation=35, labelsize=7)
     fig.suptitle(f"{db.stem}: {', '.join(families)} ({len(planners)} planners)")
     fig.tight_layout()

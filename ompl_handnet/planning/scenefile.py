@@ -57,7 +57,7 @@ from ..resources import read_text, read_toml
 from .problems import Problem
 from .scene import Scene
 
-__all__ = ["Motion", "load_problem_file", "load_scene", "save_scene", "scene_names", "scene_path"]
+__all__ = ["Motion", "load_problem_file", "load_scene", "problem_issue", "save_scene", "scene_names", "scene_path"]
 
 _PROBLEM_KEYS = {"name", "description", "start", "goal", "obstacles", "joints", "d_safe"}
 _TOP = {"name", "description", "hand", "d_safe", "joints", "start", "goal", "obstacle", "motion", "suite"}
@@ -462,21 +462,35 @@ def load_problem_file(path: str | Path, hand="allegro_left") -> Problem:
 def _validate(p: Problem, hand, groundtruth, path: Path) -> None:
     from ..groundtruth import GroundTruth
 
-    gt = groundtruth or GroundTruth(hand, progress=False)
+    issue = problem_issue(p, groundtruth or GroundTruth(hand, progress=False))
+    if issue is not None:
+        raise ValueError(f"{path}: {issue}")
+
+
+def problem_issue(p: Problem, gt) -> str | None:
+    """Why ``p`` is not a planning problem on the exact geometry ``gt`` (a GroundTruth), or None: the
+    start and the goal must be collision-free with the margin (a moving scene: at every step of its
+    horizon), the straight segment between them must not be (checked every 0.01 rad; a moving scene:
+    at one of five instants of its horizon)."""
+    from .verify import densify
+
     steps = range(p.motion.horizon_steps) if p.motion is not None else [0]
+    ends = np.stack([p.start, p.goal])
     for k in steps:
         sc = p.scene_at(k)
-        X, r = (None, None) if sc.empty else (sc.points, sc.radii)
-        d = np.atleast_1d(gt.min_distance(np.stack([p.start, p.goal]), X, r))
+        d = np.atleast_1d(gt.min_distance(ends, None if sc.empty else sc.points, None if sc.empty else sc.radii))
         for name, v in zip(("start", "goal"), d):
             if v <= p.d_safe:
                 at = f" at step {k} of the motion" if p.motion is not None else ""
-                raise ValueError(f"{path}: the {name} is not collision-free with the margin{at} "
-                                 f"(exact distance {1e3 * v:.2f} mm, d_safe {1e3 * p.d_safe:.1f} mm)")
-    sc = p.scene
-    n = max(2, int(np.ceil(np.abs(p.goal - p.start).max() / 0.01)) + 1)
-    line = np.linspace(p.start, p.goal, n)
-    d = np.atleast_1d(gt.min_distance(line, None if sc.empty else sc.points, None if sc.empty else sc.radii))
-    if d.min() > p.d_safe:
-        raise ValueError(f"{path}: the straight line from start to goal is collision-free (min exact distance "
-                         f"{1e3 * d.min():.2f} mm): not a planning problem")
+                return (f"the {name} is not collision-free with the margin{at} "
+                        f"(exact distance {1e3 * v:.2f} mm, d_safe {1e3 * p.d_safe:.1f} mm)")
+    line = densify(ends, 0.01)
+    best = np.inf
+    for k in (np.linspace(0, steps[-1], 5).astype(int) if p.motion is not None else [0]):
+        sc = p.scene_at(int(k))
+        best = min(best, float(np.min(gt.min_distance(line, None if sc.empty else sc.points,
+                                                      None if sc.empty else sc.radii))))
+        if best <= p.d_safe:
+            return None
+    return (f"the straight line from start to goal is collision-free (min exact distance {1e3 * best:.2f} mm): "
+            "not a planning problem")

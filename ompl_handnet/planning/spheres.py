@@ -44,7 +44,7 @@ class SphereValidityChecker(_Checker):
         ``coarse``: the peers' density (about 40 spheres, the palm as one); ``covering``: every hull
         inside its spheres, so sphere-valid implies exactly valid (docs/hand.md).
     fd_step : float
-        Step (rad) of the central differences for gradients.
+        Step (rad) of the central differences for gradients (over the space's joints, one batched call).
     """
 
     def __init__(self, si, hand: Hand | str, scene: Scene | None = None, d_safe: float = 0.005,
@@ -70,10 +70,14 @@ class SphereValidityChecker(_Checker):
 
     def _distance_gradient(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         B, n = Q.shape
-        E = np.eye(n) * self.fd_step
+        active = np.asarray(self.space.joints)  # only the space's joints move: 2 x dim neighbours, not 2 x dof
+        E = np.zeros((len(active), n))
+        E[np.arange(len(active)), active] = self.fd_step
+        a = len(active)
         Qs = np.concatenate([Q, (Q[:, None, :] + E[None]).reshape(-1, n), (Q[:, None, :] - E[None]).reshape(-1, n)])
-        d = self._min_distance(Qs)  # one batched call: the states and their 2 x dof neighbours
-        g = ((d[B : B + B * n] - d[B + B * n :]) / (2 * self.fd_step)).reshape(B, n)
+        d = self._min_distance(Qs)  # one batched call: the states and their neighbours
+        g = np.zeros((B, n))
+        g[:, active] = ((d[B : B + B * a] - d[B + B * a :]) / (2 * self.fd_step)).reshape(B, a)
         return d[:B], g
 
     def _gradient(self, Q: np.ndarray) -> np.ndarray:

@@ -46,23 +46,11 @@ def _groundtruth(hand: str):
 
 
 def check_candidate(p: Problem, gt) -> str | None:
-    """Why ``p`` is not a planning problem (rules 1 and 2 of the module docstring), or None."""
-    from ..planning.verify import densify
+    """Why ``p`` is not a planning problem (rules 1 and 2 of the module docstring), or None: the scene
+    loader's own check (:func:`~ompl_handnet.planning.scenefile.problem_issue`)."""
+    from ..planning.scenefile import problem_issue
 
-    steps = range(p.motion.horizon_steps) if p.motion is not None else [0]
-    ends = np.stack([p.start, p.goal])
-    for k in steps:
-        sc = p.scene_at(k)
-        d = np.atleast_1d(gt.min_distance(ends, None if sc.empty else sc.points, None if sc.empty else sc.radii))
-        if d.min() <= p.d_safe:
-            return f"{'start' if d[0] <= p.d_safe else 'goal'} not free with the margin" + (f" at step {k}" if p.motion else "")
-    line = densify(ends, 0.01)
-    instants = np.linspace(0, steps[-1], 5).astype(int) if p.motion is not None else [0]
-    for k in instants:
-        sc = p.scene_at(int(k))
-        if np.atleast_1d(gt.min_distance(line, None if sc.empty else sc.points, None if sc.empty else sc.radii)).min() <= p.d_safe:
-            return None
-    return "the straight segment is free"
+    return problem_issue(p, gt)
 
 
 def exact_baseline(p: Problem, gt, time_limit: float = 60.0) -> float | None:
@@ -106,7 +94,7 @@ def _make_problem(family: str, seed: int, k: int, hand: str, baseline_limit: flo
                                     "exact_baseline_planner": "RRTConnect"}
                 return {"problem": p, "attempts": attempt + 1, "rejected": reasons}
             why = f"exact RRTConnect failed in {baseline_limit:g} s"
-        key = why.split(" at step")[0]
+        key = why.split(" (")[0].split(" at step")[0]
         reasons[key] = reasons.get(key, 0) + 1
     raise RuntimeError(f"{family} problem {k} (seed {seed}): no candidate in {max_attempts} attempts ({reasons})")
 
