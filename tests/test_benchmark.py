@@ -24,14 +24,19 @@ def test_config_short_form(tmp_path, config):
     assert r.returncode == 0, r.stdout + r.stderr
     db = tmp_path / f"{config.stem}.db"
     logs = tmp_path / f"{config.stem}_logs" if suite else tmp_path  # a suite: one OMPL log per problem, in a folder
-    assert db.exists() and (len(list(logs.glob("*.log"))) == 2 if suite else (logs / f"{config.stem}.log").exists())
+    n_logs = len(list(logs.glob("*.log")))
+    assert db.exists() and (n_logs >= 2 if suite else (logs / f"{config.stem}.log").exists())
     assert not list(tmp_path.glob(".partial-*"))
     con = sqlite3.connect(db)
+    if suite:  # one log per experiment (problem and checker)
+        assert n_logs == con.execute("SELECT COUNT(*) FROM experiments").fetchone()[0]
     cols = {c[1] for c in con.execute("PRAGMA table_info(runs)")}
     assert {"exact_collision_free", "verified_success", "model_queries", "time", "status"} <= cols
-    n_planners = con.execute("SELECT COUNT(*) FROM plannerConfigs").fetchone()[0]
-    n_problems = 2 if suite else 1  # one experiment per problem (and checker), each with its plannerConfigs
-    assert con.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == 2 * n_planners
+    n_problems = 2 if suite else 1  # one experiment per problem (and checker)
+    pairs = con.execute("SELECT COUNT(*) FROM (SELECT DISTINCT experimentid, plannerid FROM runs)").fetchone()[0]
+    n_entries = sum(1 for line in config.read_text().split("[planner]")[1].splitlines() if "=" in line.split(";")[0])
+    assert pairs == n_entries * n_problems  # every planner entry ran on every problem
+    assert con.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == 2 * pairs  # two runs each
     # a verified success is an exact solution whose path is collision-free on the exact geometry
     bad = con.execute("SELECT COUNT(*) FROM runs WHERE verified_success = 1 AND (exact_collision_free IS NOT 1)").fetchone()[0]
     assert bad == 0

@@ -82,6 +82,7 @@ class DSRRTstar(HandPlanner):
 
     # -------------------------------------------------------------- tree
     _scene_version = -1
+    _node_budget = 0  # the tree's size limit: i_max, doubled by a solve that needed more (online replanning keeps it)
 
     def _init_tree(self, q0: np.ndarray) -> None:
         d, g = self.checker.distances_and_gradients(q0[None])
@@ -271,10 +272,10 @@ class DSRRTstar(HandPlanner):
         self._init_tree(q_start)
         if not self.checker.valid(q_start[None])[0]:
             return None, False
-        budget = self.i_max
+        self._node_budget = self.i_max
         while not ptc():
-            if len(self.nodes) >= budget:  # the node budget never ends a solve: it grows (x2) until the ptc
-                budget *= 2
+            if len(self.nodes) >= self._node_budget:  # the node budget never ends a solve: it grows (x2) until the ptc
+                self._node_budget *= 2
                 self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
             hit = self._iterate(self._rng, q_goal, tol)
             if hit is not None:
@@ -433,7 +434,7 @@ class DSRRTstar(HandPlanner):
         while True:
             if hit is not None and self._confirm_path(hit[0]):
                 return hit
-            if time.perf_counter() >= t_end:  # the replanning time, not a node budget, bounds the search
+            if time.perf_counter() >= t_end or len(self.nodes) >= self._node_budget:  # online: time and tree size
                 return None
             hit = self._iterate(self._rng, self.q_goal, self.tol)
 
