@@ -10,6 +10,18 @@ from pathlib import Path
 import pytest
 
 CONFIGS = sorted((Path(__file__).parents[1] / "benchmarks" / "configs").glob("*.cfg"))
+# the suite and checker configs share one code path each: one suite per kind (static, moving) and the
+# 2-D checker comparison run in the short form; every config is loaded (test_every_config_loads)
+RUN = [c for c in CONFIGS if not c.stem.startswith(("suite_", "checkers_"))
+       or c.stem in ("suite_fist16", "suite_dynamic16", "checkers_2d")]
+
+
+def test_every_config_loads():
+    from ompl_handnet.benchmark import load_config
+
+    for c in CONFIGS:
+        cfg = load_config(c)
+        assert cfg.planners and (cfg.scene or cfg.suite), c
 
 
 def cli(*args, timeout=900):
@@ -17,7 +29,7 @@ def cli(*args, timeout=900):
                           timeout=timeout)
 
 
-@pytest.mark.parametrize("config", CONFIGS, ids=[c.stem for c in CONFIGS])
+@pytest.mark.parametrize("config", RUN, ids=[c.stem for c in RUN])
 def test_config_short_form(tmp_path, config):
     suite = ["--problems", 2] if config.stem.startswith("suite_") else []  # a suite's short form: 2 problems
     r = cli("benchmark", config, "--runs", 2, "--time-limit", 0.5, "--steps", 4, "--out", tmp_path, "--quiet", *suite)

@@ -19,6 +19,20 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="us
 ROOT = Path(__file__).parents[1]
 
 
+
+def _sigint(p) -> tuple[int, float]:
+    """Send SIGINT to process ``p``; its exit code and the seconds it took to exit."""
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    rc = p.wait(30)
+    return rc, time.monotonic() - t0
+
+
+def _reap(p) -> None:
+    if p.poll() is None:
+        p.kill()
+        p.wait()
+
 def _default_sigint():
     signal.signal(signal.SIGINT, signal.SIG_DFL)  # a background shell may have left SIGINT ignored
 
@@ -118,14 +132,9 @@ def test_sigint_during_benchmark_exits_130_and_leaves_nothing(tmp_path, first, s
         time.sleep(1.0)
         assert p.poll() is None, o.text
         kids = _children(p.pid)
-        t0 = time.monotonic()
-        p.send_signal(signal.SIGINT)
-        rc = p.wait(30)
-        dt = time.monotonic() - t0
+        rc, dt = _sigint(p)
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+        _reap(p)
     print(f"{first}: SIGINT -> exit {rc} in {dt:.2f} s; children {kids}")
     assert rc == 130, o.text
     assert dt < 6.0, f"exit took {dt:.2f} s (the run's limit is 5 s)"
@@ -276,14 +285,9 @@ def test_sigint_during_dataset_generation_kills_the_pool(tmp_path):
             time.sleep(0.1)
         assert len(kids) >= 2, o.text
         time.sleep(0.5)  # the workers are computing 100,000-sample shards
-        t0 = time.monotonic()
-        p.send_signal(signal.SIGINT)
-        rc = p.wait(30)
-        dt = time.monotonic() - t0
+        rc, dt = _sigint(p)
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+        _reap(p)
     assert rc == 130 and dt < 5.0, (rc, dt, o.text)
     assert _wait_gone(kids, 3.0) == []
     assert not list(root.rglob(".shard_*")), list(root.rglob("*"))  # no half-written shard
