@@ -35,10 +35,9 @@ def test_every_planner_refuses_a_start_or_goal_outside_the_limits(hand, model, p
     p = problem_fn()
     bad = _outside(p, hand, which)
     start, goal = (p.start, bad) if which == "goal" else (bad, p.goal)
-    for name in ALL:
-        ss, space, _ = planning.make_setup(hand, p.start, p.goal, p.scene, p.d_safe, p.joints, model, 0.03)
+    for name in ALL:  # make_setup takes any finite start and goal: the planner must refuse them
+        ss, space, _ = planning.make_setup(hand, start, goal, p.scene, p.d_safe, p.joints, model, 0.03)
         si = ss.getSpaceInformation()
-        ss.setStartAndGoalStates(space.new_state(si, space.from_full(start)), space.new_state(si, space.from_full(goal)), 1e-3)
         ss.setPlanner(planning.make_planner(name, si, **({"seed": 1} if name in planning.planners.PYTHON_PLANNERS else {})))
         status = ss.solve(0.3)
         assert not ss.haveExactSolutionPath(), name
