@@ -20,29 +20,53 @@ def model():
     return DistanceModel.load("allegro_left")
 
 
-def _outside(problem, hand, which: str) -> np.ndarray:
-    """``problem``'s start or goal with one active joint 0.3 rad beyond its upper limit."""
-    q = (problem.goal if which == "goal" else problem.start).copy()
-    j = problem.joints[0] if problem.joints is not None else 5
-    j = hand.joint_names.index(j) if isinstance(j, str) else int(j)
-    q[j] = hand.upper[j] + 0.3
-    return q
+_REFUSE = """
+import json, sys
+import numpy as np
+from ompl import util as ou
+import ompl_handnet.planning as planning
+from ompl_handnet import Hand
+from ompl_handnet.learn.model import DistanceModel
+from ompl_handnet.planning.problems import middle_finger_2d, open_hand_to_fist
+ou.setLogLevel(ou.LogLevel.LOG_NONE)
+hand, model = Hand.load(), DistanceModel.load()
+p = {"2d": middle_finger_2d, "16d": open_hand_to_fist}[sys.argv[1]]()
+which = sys.argv[2]
+q = (p.goal if which == "goal" else p.start).copy()
+j = int(p.joints[0]) if p.joints is not None else 5
+q[j] = hand.upper[j] + 0.3
+start, goal = (p.start, q) if which == "goal" else (q, p.goal)
+out = {}
+for name in planning.planner_names():  # make_setup takes any finite start and goal: the planner must refuse them
+    ss, space, _ = planning.make_setup(hand, start, goal, p.scene, p.d_safe, p.joints, model, 0.03)
+    si = ss.getSpaceInformation()
+    ss.setPlanner(planning.make_planner(name, si, **({"seed": 1} if name in planning.planners.PYTHON_PLANNERS else {})))
+    status = ss.solve(0.3)
+    out[name] = [status.asString(), bool(ss.haveExactSolutionPath())]
+print(json.dumps(out))
+"""
 
 
 @pytest.mark.parametrize("which", ["goal", "start"])
-@pytest.mark.parametrize("problem_fn", [middle_finger_2d, open_hand_to_fist])
-def test_every_planner_refuses_a_start_or_goal_outside_the_limits(hand, model, problem_fn, which):
-    p = problem_fn()
-    bad = _outside(p, hand, which)
-    start, goal = (p.start, bad) if which == "goal" else (bad, p.goal)
-    for name in ALL:  # make_setup takes any finite start and goal: the planner must refuse them
-        ss, space, _ = planning.make_setup(hand, start, goal, p.scene, p.d_safe, p.joints, model, 0.03)
-        si = ss.getSpaceInformation()
-        ss.setPlanner(planning.make_planner(name, si, **({"seed": 1} if name in planning.planners.PYTHON_PLANNERS else {})))
-        status = ss.solve(0.3)
-        assert not ss.haveExactSolutionPath(), name
-        if name not in ("RRTstar",):  # OMPL's RRTstar reports an approximate solution instead
-            assert status.asString() == f"Invalid {which}", (name, status.asString())
+@pytest.mark.parametrize("problem", ["2d", "16d"])
+def test_every_planner_refuses_a_start_or_goal_outside_the_limits(problem, which):
+    """In a fresh process (OMPL objects of other tests cannot interfere): every planner refuses."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", _REFUSE, problem, which], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert set(out) == set(ALL)
+    for name, (status, exact) in out.items():
+        assert not exact, name
+        if name != "RRTstar":  # OMPL's RRTstar reports an approximate solution instead
+            assert status == f"Invalid {which}", (name, status)
+    p = middle_finger_2d() if problem == "2d" else open_hand_to_fist()
+    q = (p.goal if which == "goal" else p.start).copy()
+    j = int(p.joints[0]) if p.joints is not None else 5
+    q[j] = p.start[j] * 0 + 10.0
+    start, goal = (p.start, q) if which == "goal" else (q, p.goal)
     with pytest.raises(ValueError, match=f"{which} is outside the joint limits"):
         plan(start, goal, p.scene, planner="DSRRTstar", time_limit=0.3, joints=p.joints, d_safe=p.d_safe)
 
