@@ -8,8 +8,8 @@ from ompl import util as ou
 
 from ompl_handnet.groundtruth import GroundTruth
 from ompl_handnet.learn.model import DistanceModel
-from ompl_handnet.planning import (BatchMotionValidator, ExactValidityChecker, HandValidityChecker, Scene,
-                                   make_space, verify_path)
+from ompl_handnet.planning import (BatchMotionValidator, ExactValidityChecker, HandValidityChecker,
+                                   RefinedValidityChecker, Scene, make_space, verify_path)
 from ompl_handnet.planning.problems import open_hand_to_fist
 
 from conftest import points_near_hand
@@ -137,6 +137,53 @@ def test_exact_checker_interface(hand, gt, rng):
     S = hand.sample(5, rng)
     assert chk.distances(S).shape == (5,) and chk.gradients(S).shape == (5, 16)
     np.testing.assert_array_equal(chk.screen(S), chk.distances(S))  # exact: screening is the answer
+
+
+def test_refined_checker_is_exact_near_the_margin(hand, model, gt, rng):
+    """Within the band the refined checker answers with the exact distance; outside it, the model's.
+    On states near the obstacles (many within a few mm of d_safe) its validity equals the exact one
+    wherever the model's error is below the band, and it never differs from exact inside the band."""
+    problem = open_hand_to_fist()
+    space = make_space(hand)
+    si = ob.SpaceInformation(space.space)
+    learned = HandValidityChecker(si, model, problem.scene, problem.d_safe, space=space)
+    ref = RefinedValidityChecker(si, model, gt, problem.scene, problem.d_safe, space=space, band=0.003)
+    # states along the blocked straight segment: many near the boundary
+    S = space.motion_states(problem.start, problem.goal)
+    S = np.concatenate([S, S + rng.normal(0, 0.02, S.shape)])
+    S = np.clip(S, space.lower, space.upper)
+    dl, dr = learned.distances(S), ref.distances(S)
+    de = gt.min_distance(space.to_full(S), problem.scene.points, problem.scene.radii)
+    near = np.abs(dl - problem.d_safe) < 0.003
+    assert near.any() and (~near).any()
+    np.testing.assert_allclose(dr[near], de[near], atol=1e-9)  # the exact answer in the band
+    np.testing.assert_array_equal(dr[~near], dl[~near])  # the model's elsewhere
+    assert ref.refined == near.sum()
+    assert (ref.valid(S) == (de > problem.d_safe))[np.abs(dl - de) < 0.003].all()
+    d, g = ref.distances_and_gradients(S[:5])
+    np.testing.assert_array_equal(g, learned.gradients(S[:5]))  # gradients stay the model's
+    with pytest.raises(ValueError, match="band"):
+        RefinedValidityChecker(si, model, gt, problem.scene, problem.d_safe, space=space, band=float("nan"))
+
+
+def test_small_batches_run_torch_on_one_thread(model):
+    """Planner-sized queries run on one torch intra-op thread (robust on a busy machine), restored after."""
+    import torch
+
+    from ompl_handnet.learn.threads import SMALL_BATCH, small_batch_threads
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        with small_batch_threads(10):
+            assert torch.get_num_threads() == 1
+        assert torch.get_num_threads() == 2
+        with small_batch_threads(SMALL_BATCH):
+            assert torch.get_num_threads() == 2
+        model.min_distance(np.repeat(((model.hand.lower + model.hand.upper) / 2)[None], 3, axis=0))
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(n)
 
 
 def test_screening_is_close_to_the_checkers_answer(hand, model, rng):

@@ -59,6 +59,29 @@ def test_planners_through_simple_setup(hand, model, gt, name, problem_fn):
         assert ss.haveExactSolutionPath()
 
 
+def test_dsrrtstar_polls_the_termination_condition_inside_an_iteration(hand, model):
+    """One iteration's batched work (choose-parent rounds, rewiring, the DS check) stops as soon as the
+    solve's termination condition holds; the condition is not kept after the solve (OMPL's ptc dies
+    with it)."""
+    problem = middle_finger_2d()
+    ss, si, space, chk = simple_setup(hand, model, problem)
+    p = planning.make_planner("DSRRTstar", si, seed=0, max_parents=24)
+    ss.setPlanner(p)
+    ss.solve(0.3)
+    assert "_stop" not in vars(p)
+    calls = []
+    edge_clearance = p._edge_clearance
+    p._edge_clearance = lambda A, B: calls.append(len(A)) or edge_clearance(A, B)
+    p._stop = lambda: True  # as if the time ran out during the iteration
+    Qn = p.nodes[:1] + 0.05
+    dn, gn = chk.distances_and_gradients(Qn)
+    p._insert(Qn, np.atleast_1d(dn), np.atleast_2d(gn), np.array([0]))
+    assert len(calls) == 1 and calls[0] <= 2  # the first round only (the two cheapest parents), no rewiring
+    steps = p.counters.get("ds_steps", 0)
+    assert p._ds_check(np.arange(min(5, len(p.nodes))), p.q_goal) is None
+    assert p.counters.get("ds_steps", 0) == steps  # no DS step once the time is up
+
+
 def test_bad_parameters_and_crash(hand, model):
     problem = middle_finger_2d()
     ss, si, space, chk = simple_setup(hand, model, problem)

@@ -25,6 +25,7 @@
     RRTConnect.exact = range=0.5 checker=exact   ; NAME.LABEL: another entry; checker=exact uses the
                                                  ; exact ground truth (its own experiment)
     RRTConnect.sph = range=0.5 checker=spheres:covering  ; the hand as spheres (spheres:coarse | spheres:covering)
+    RRTConnect.ref = checker=refined   ; the learned model, exact within 3 mm of d_safe
 
 Errors name the file and line and nothing is run: unknown sections, keys, planners and planner
 parameters; values of the wrong type (our planners' parameters must have their default's type, OMPL's
@@ -45,14 +46,13 @@ __all__ = ["BenchmarkConfig", "PlannerEntry", "load_config", "slug"]
 _SECTIONS = {"problem": {"name", "scene", "suite", "problems", "resolution"},
              "benchmark": {"time_limit", "mem_limit", "run_count", "seed", "dynamic_steps", "verify_every", "simplify"},
              "planner": None}
-_CHECKERS = ("learned", "exact", "spheres:coarse", "spheres:covering")  # spheres: SphereValidityChecker
 
 
 @dataclass
 class PlannerEntry:
     """One ``[planner]`` line: ``label`` (unique, as in the database), ``planner`` (registry name),
-    ``params`` (keyword arguments or OMPL setter names), ``checker`` (learned | exact | spheres:coarse |
-    spheres:covering)."""
+    ``params`` (keyword arguments or OMPL setter names), ``checker`` (one of :data:`~ompl_handnet.planning.api.CHECKERS`:
+    learned | exact | refined | spheres:coarse | spheres:covering)."""
 
     label: str
     planner: str
@@ -276,6 +276,8 @@ def load_config(path: str | Path) -> BenchmarkConfig:
         verify_every=num("benchmark", "verify_every", 10, int, 1))
     planners: list[PlannerEntry] = []
     known = planner_names()
+    from ..planning.api import CHECKERS
+
     for label, raw in cp["planner"].items():
         name = label.split(".", 1)[0]
         if name not in known:
@@ -289,8 +291,8 @@ def load_config(path: str | Path) -> BenchmarkConfig:
                 raise err("planner", label, f"parameter {k!r} is given twice")
             written[k] = v
             if k == "checker":
-                if v not in _CHECKERS:
-                    raise err("planner", label, f"checker must be one of {', '.join(_CHECKERS)}, got {v!r}")
+                if v not in CHECKERS:
+                    raise err("planner", label, f"checker must be one of {', '.join(CHECKERS)}, got {v!r}")
                 checker = v
             else:
                 params[k] = _value(v)

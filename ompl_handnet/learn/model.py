@@ -389,6 +389,12 @@ class DistanceModel:
         distance is below the state's self distance (the others cannot be the minimum). numpy inputs
         of up to :attr:`numpy_max_rows` states (pruned) run in plain numpy, gradients included.
         """
+        from .threads import small_batch_threads
+
+        with small_batch_threads(len(Q) if np.ndim(Q) == 2 else 1):  # one torch thread for planner-sized batches
+            return self._min_distance(Q, X, grad, radii, precision)
+
+    def _min_distance(self, Q, X, grad: bool, radii, precision: str | None):
         precision = self.precision if precision is None else check_precision(precision)  # never stored: threads share the model
         if not isinstance(Q, torch.Tensor) and not isinstance(X, torch.Tensor):
             qn, single = self.hand.check_q(Q)

@@ -10,10 +10,13 @@ import numpy as np
 from ..hand import Hand
 from .scene import Scene
 from .space import make_space
-from .validity import BatchMotionValidator, ExactValidityChecker, HandValidityChecker
+from .validity import BatchMotionValidator, ExactValidityChecker, HandValidityChecker, RefinedValidityChecker
 from .verify import verify_path
 
-__all__ = ["PlanResult", "plan", "make_setup"]
+__all__ = ["PlanResult", "plan", "make_setup", "CHECKERS"]
+
+#: the validity checkers :func:`make_setup` builds by name
+CHECKERS = ("learned", "exact", "refined", "spheres:coarse", "spheres:covering")
 
 
 @dataclass
@@ -75,7 +78,8 @@ def _ground_truth(hand: str):
 def make_setup(hand: Hand, start, goal, scene: Scene, d_safe: float, joints=None, model=None, resolution: float = 0.03,
                checker: str = "learned", groundtruth=None):
     """``(ss, space, chk)``: an ``og.SimpleSetup`` over ``joints`` (the others fixed at ``start``) with our
-    checker (``"learned"``: the model; ``"exact"``: the ground truth; ``"spheres:coarse"`` /
+    checker (``"learned"``: the model; ``"exact"``: the ground truth; ``"refined"``: the model, exact within
+    3 mm of ``d_safe`` (:class:`~.validity.RefinedValidityChecker`); ``"spheres:coarse"`` /
     ``"spheres:covering"``: a sphere model, :class:`~.spheres.SphereValidityChecker`) and the batched motion validator,
     start and goal (full configurations, rad) set with a 1e-3 goal threshold."""
     from ompl import geometric as og
@@ -87,12 +91,15 @@ def make_setup(hand: Hand, start, goal, scene: Scene, d_safe: float, joints=None
         chk = ExactValidityChecker(si, groundtruth or _ground_truth(hand.name), scene, d_safe, space=space)
     elif checker == "learned":
         chk = HandValidityChecker(si, model or _default_model(hand.name), scene, d_safe, space=space)
+    elif checker == "refined":
+        chk = RefinedValidityChecker(si, model or _default_model(hand.name), groundtruth or _ground_truth(hand.name),
+                                     scene, d_safe, space=space)
     elif checker in ("spheres:coarse", "spheres:covering"):
         from .spheres import SphereValidityChecker
 
         chk = SphereValidityChecker(si, hand, scene, d_safe, space=space, spheres=checker.split(":", 1)[1])
     else:
-        raise ValueError(f"checker must be 'learned', 'exact', 'spheres:coarse' or 'spheres:covering', got {checker!r}")
+        raise ValueError(f"checker must be one of {', '.join(CHECKERS)}, got {checker!r}")
     ss.setStateValidityChecker(chk)
     si.setMotionValidator(BatchMotionValidator(si, chk))
     ss.setStartAndGoalStates(space.new_state(si, space.from_full(start)), space.new_state(si, space.from_full(goal)), 1e-3)

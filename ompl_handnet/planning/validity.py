@@ -4,6 +4,9 @@ motion validator.
 - :class:`HandValidityChecker`: the learned :class:`~ompl_handnet.learn.DistanceModel`.
 - :class:`ExactValidityChecker`: the same interface on :class:`~ompl_handnet.groundtruth.GroundTruth`
   (verification, and the baseline a user would otherwise write).
+- :class:`RefinedValidityChecker`: the learned model where it is sure, the exact ground truth for the
+  states whose learned distance lies within ``band`` of ``d_safe`` (where the model's error could flip
+  the answer).
 
 A state is valid iff ``d_min(q, X) > d_safe``; ``clearance = d_min - d_safe`` (m). Batched
 ``distances(S)`` / ``gradients(S)`` / ``valid(S)`` take reduced states ``(B, dim)`` of the
@@ -27,7 +30,7 @@ from .. import interrupts
 from .scene import Scene
 from .space import HandSpace, StateBuffer
 
-__all__ = ["HandValidityChecker", "ExactValidityChecker", "BatchMotionValidator"]
+__all__ = ["HandValidityChecker", "ExactValidityChecker", "RefinedValidityChecker", "BatchMotionValidator"]
 
 log = logging.getLogger("ompl_handnet")
 
@@ -195,6 +198,61 @@ class HandValidityChecker(_Checker):
         d, g, gx = self.model.min_distance(self.space.to_full(s), X, grad=True, radii=r, precision=self.precision)
         gx = np.zeros((len(s), 0, 3)) if gx is None else np.asarray(gx).reshape(len(s), -1, 3)
         return np.atleast_1d(d), np.atleast_2d(g)[:, self.space.joints], gx
+
+
+class RefinedValidityChecker(HandValidityChecker):
+    """The learned checker, exact where the model is unsure.
+
+    A state whose learned ``d_min`` lies within ``band`` of ``d_safe`` gets its exact distance from
+    the ground truth instead (distances, validity, screening and the distance returned with
+    gradients; the gradients stay the model's: they only steer). With ``band`` above the model's
+    error near the boundary, validity is the exact geometry's: no start or goal that is free with the
+    margin on the exact geometry is refused because the model is off by a millimetre, and no state
+    the model wrongly believes free by less than ``band`` is accepted. Far from the boundary (most
+    states) a query costs what the learned one costs.
+
+    Parameters
+    ----------
+    si, model, scene, d_safe, space, precision : as :class:`HandValidityChecker`
+    groundtruth : GroundTruth of the same hand
+    band : float
+        m (default 3 mm: above the learned model's error at 99 % of near-boundary states, see
+        docs/suite.md); 0 makes this the learned checker.
+    """
+
+    def __init__(self, si, model, groundtruth, scene: Scene | None = None, d_safe: float = 0.005,
+                 space: HandSpace | None = None, band: float = 0.003, precision: str = "float32"):
+        super().__init__(si, model, scene, d_safe, space, precision)
+        if groundtruth.hand.name != model.hand.name:
+            raise ValueError(f"the ground truth is for hand {groundtruth.hand.name!r}, the model for {model.hand.name!r}")
+        self.groundtruth = groundtruth
+        self.band = as_margin(band, "band")
+        self.refined = 0  # states answered by the ground truth
+
+    def _refine(self, Q: np.ndarray, d: np.ndarray) -> np.ndarray:
+        near = np.abs(d - self.d_safe) < self.band
+        if not near.any():
+            return d
+        sc, d = self.scene, np.array(d, dtype=float)
+        d[near] = np.atleast_1d(self.groundtruth.min_distance(Q[near], None if sc.empty else sc.points,
+                                                             None if sc.empty else sc.radii))
+        self.refined += int(near.sum())
+        return d
+
+    def _min_distance(self, Q: np.ndarray) -> np.ndarray:
+        return self._refine(Q, super()._min_distance(Q))
+
+    def _screen_distance(self, Q: np.ndarray) -> np.ndarray:
+        return self._refine(Q, super()._screen_distance(Q))
+
+    def _distance_gradient(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        d, g = super()._distance_gradient(Q)
+        return self._refine(Q, d), g
+
+    def distances_and_point_gradients(self, S) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        d, g, gx = super().distances_and_point_gradients(S)
+        s, _ = self.space.check(S)
+        return self._refine(self.space.to_full(s), d), g, gx
 
 
 class ExactValidityChecker(_Checker):

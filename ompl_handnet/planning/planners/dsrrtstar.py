@@ -82,6 +82,9 @@ class DSRRTstar(HandPlanner):
 
     # -------------------------------------------------------------- tree
     _scene_version = -1
+    #: the running solve's termination condition (OMPL's ptc, or the online replanning deadline),
+    #: polled inside an iteration too: one iteration's batched work can take longer than the time left
+    _stop = staticmethod(lambda: False)
     _node_budget = 0  # the tree's size limit: i_max, doubled by a solve that needed more (online replanning keeps it)
 
     def _init_tree(self, q0: np.ndarray) -> None:
@@ -129,7 +132,7 @@ class DSRRTstar(HandPlanner):
         reached = np.zeros(len(Q), dtype=bool)
         for _ in range(self.K):
             live = np.flatnonzero(alive & ~reached)
-            if len(live) == 0:
+            if len(live) == 0 or self._stop():
                 break
             d, g = self.checker.distances_and_gradients(Q[live])
             d, g = np.atleast_1d(d), np.atleast_2d(g)
@@ -191,7 +194,7 @@ class DSRRTstar(HandPlanner):
             bounds.append(min(self.max_parents, 4 * bounds[-1] - 2 if bounds[-1] > 2 else 8))
         for s0, s1 in zip(bounds[:-1], bounds[1:]):
             open_ = [k for k in range(len(Qn)) if parent[k] < 0 and len(plans[k][0]) > s0]
-            if not open_:
+            if not open_ or (s0 and self._stop()):  # out of time: the states without a parent yet are dropped
                 break
             chunks = [plans[k][0][s0:s1] for k in open_]
             A = np.concatenate([self.nodes[c] for c in chunks])
@@ -214,7 +217,7 @@ class DSRRTstar(HandPlanner):
             new_idx.append(i)
             others = order[order != par]
             rewire += [(i, j, nd[j]) for j in others[self.cost[i] + nd[others] < self.cost[others]]]
-        if rewire:  # one batched check of every rewiring edge of this round
+        if rewire and not self._stop():  # one batched check of every rewiring edge of this round
             ci = self._edge_clearance(self.nodes[[i for i, _, _ in rewire]], self.nodes[[j for _, j, _ in rewire]])
             for (i, j, dij), e in zip(rewire, ci):
                 if e <= self.checker.d_safe or self.cost[i] + dij >= self.cost[j]:
@@ -273,14 +276,18 @@ class DSRRTstar(HandPlanner):
         if not self.checker.valid(q_start[None])[0]:
             return None, False
         self._node_budget = self.i_max
-        while not ptc():
-            if len(self.nodes) >= self._node_budget:  # the node budget never ends a solve: it grows (x2) until the ptc
-                self._node_budget *= 2
-                self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
-            hit = self._iterate(self._rng, q_goal, tol)
-            if hit is not None:
-                self._plan = hit
-                return self._plan_path(), True
+        self._stop = ptc  # only while this solve runs: OMPL's ptc does not outlive it
+        try:
+            while not ptc():
+                if len(self.nodes) >= self._node_budget:  # the node budget never ends a solve: it grows (x2) until the ptc
+                    self._node_budget *= 2
+                    self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
+                hit = self._iterate(self._rng, q_goal, tol)
+                if hit is not None:
+                    self._plan = hit
+                    return self._plan_path(), True
+        finally:
+            del self._stop
         # no solution: the node closest to the goal, as an approximate path
         best = int(np.argmin(np.linalg.norm(self.nodes - q_goal, axis=1)))
         return self._path_to(best), False
@@ -411,6 +418,7 @@ class DSRRTstar(HandPlanner):
         batched check), then the DS from the connected nodes nearest the goal, then tree expansion for
         ``budget`` seconds."""
         t_end = time.perf_counter() + budget
+        self._stop = lambda: time.perf_counter() >= t_end  # stays until the next replanning sets its own
         ds = self.checker.d_safe
         if not (self.d[self.root] > ds):
             return None

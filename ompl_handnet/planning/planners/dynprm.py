@@ -67,12 +67,14 @@ class DynamicPRMstar(HandPlanner):
         Measured on the 16-D problem (median of 20 seeds static / of 2 runs x 100 online steps):
         1 point 0.11 s / 28 ms, 3 points 0.10 s / 42 ms, 0 (off) 0.21 s / 58 ms
     seed : RNG seed (None: random)
-    online_speed : 1.0 rad/s, how fast :meth:`step` moves the robot along the roadmap path
+    online_speed : 4.0 rad/s, how fast :meth:`step` moves the robot along the roadmap path (DSRRTstar's
+        ``ds_speed``; at 1 rad/s the robot reached the goal within the 2 s horizon of 0 of 10 dynamic16
+        problems)
     """
 
     defaults = dict(n_samples=200, max_samples=4000, beta1=0.5, beta2=2.0, update_iterations=5, update_band=0.015, max_step=0.1,
                     node_tol=0.001, k_scale=1.0, lookahead=0.02, lipschitz=1.5, eager_rows=50_000, coarse_points=1,
-                    seed=None, online_speed=1.0)
+                    seed=None, online_speed=4.0)
 
     def clear(self):
         super().clear()
