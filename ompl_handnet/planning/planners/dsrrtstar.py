@@ -417,8 +417,7 @@ class DSRRTstar(HandPlanner):
         """A (node, DS curve) pair whose tree path and curve are valid: the stored curves first (one
         batched check), then the DS from the connected nodes nearest the goal, then tree expansion for
         ``budget`` seconds."""
-        t_end = time.perf_counter() + budget
-        self._stop = lambda: time.perf_counter() >= t_end  # stays until the next replanning sets its own
+        t_end = time.perf_counter() + budget  # a soft budget: the iteration running at t_end completes
         ds = self.checker.d_safe
         if not (self.d[self.root] > ds):
             return None

@@ -30,6 +30,7 @@ import torch
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from ...learn.threads import small_batch_threads
 from ..ds import evasive_velocity
 from ..sliding import node_update
 from .base import HandPlanner, StepResult, follow_path
@@ -101,11 +102,12 @@ class DynamicPRMstar(HandPlanner):
             return np.zeros((len(P), 0), dtype=np.int64)
         Qt = torch.from_numpy(Q).float()
         out = []
-        for c in range(0, len(P), 1024):
-            D = torch.cdist(torch.from_numpy(P[c : c + 1024]).float(), Qt)
-            if exclude_self:
-                D[torch.arange(len(D)), torch.arange(c, c + len(D))] = float("inf")
-            out.append(torch.topk(D, k, dim=1, largest=False).indices.numpy())
+        with small_batch_threads(len(P)):  # a roadmap-sized cdist on 2 busy threads took 8 ms instead of 0.3
+            for c in range(0, len(P), 1024):
+                D = torch.cdist(torch.from_numpy(P[c : c + 1024]).float(), Qt)
+                if exclude_self:
+                    D[torch.arange(len(D)), torch.arange(c, c + len(D))] = float("inf")
+                out.append(torch.topk(D, k, dim=1, largest=False).indices.numpy())
         return np.concatenate(out).astype(np.int64)
 
     def _settle(self, idx: np.ndarray) -> np.ndarray:
