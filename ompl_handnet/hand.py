@@ -159,6 +159,8 @@ class Hand:
         self._pin_order = np.argsort(self.pin_q_index)  # q_pin = q[_pin_order]
         self.lower = np.asarray(self.model.lowerPositionLimit)[self.pin_q_index].copy()
         self.upper = np.asarray(self.model.upperPositionLimit)[self.pin_q_index].copy()
+        #: (dof,) rad/s, the URDF's joint velocity limits in canonical order (by joint name: Pinocchio's v index)
+        self.velocity_limit = np.asarray(self.model.velocityLimit)[[self.model.idx_vs[pin_joints[n]] for n in self.joint_names]].copy()
 
         frames = {f.name: i for i, f in enumerate(self.model.frames) if f.type == pin.FrameType.BODY}
         self.groups: list[str] = list(spec.groups)

@@ -47,7 +47,8 @@ def test_evasive_command_pushes_away_from_an_arriving_obstacle(hand, model):
     chk.set_scene(sc)
     d0 = chk.distances(s[None])[0]
     v = evasive_velocity(s[None], chk)[0]
-    assert np.linalg.norm(v) > 0 and np.linalg.norm(v) <= 2.0 + 1e-9
+    assert np.linalg.norm(v) > 0 and np.abs(v).max() <= 7.0 + 1e-9  # the Allegro's joint velocity limits
+    assert np.linalg.norm(evasive_velocity(s[None], chk, max_speed=2.0)[0]) <= 2.0 + 1e-9
     _, g = chk.distances_and_gradients(s[None])
     assert float(g[0] @ v) > 0  # the hand moves so that the distance grows
     assert d0 < p.d_safe + 0.01  # near: inside the band, the command pushes out

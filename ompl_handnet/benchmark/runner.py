@@ -4,7 +4,8 @@ Per config: one OMPL experiment per checker (the learned model; the exact ground
 with ``checker=exact``), every planner named in ``[planner]``, ``run_count`` runs each. After every run
 the solution path is verified on the exact ground truth (at 0.01 rad) and extra columns are added to
 the run: ``exact_collision_free``, ``min_exact_clearance`` (m), ``verified_success`` (an exact solution
-that verifies), ``model_queries`` (states the checker evaluated) and the planner's own counters
+that verifies, returned within the time limit: ``overran_limit`` marks our planners' solves that
+returned more than 5 % late), ``model_queries`` (states the checker evaluated) and the planner's own counters
 (``planner_nodes``, ``planner_iterations``, ...). Our planners' settings go into ``plannerConfigs``.
 OMPL's ``ompl_benchmark_statistics`` turns the logs into the database. Dynamic scenes add the
 replanning harness (:mod:`~ompl_handnet.benchmark.dynamic`), stored in the same database.
@@ -230,7 +231,7 @@ def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerE
         interrupts.check()
         name = planner.getName()
         counter[name] += 1
-        extra[name].append(_verified_row(planner, problem, gt, space, chk.state_checks - state.get("checks", 0)))
+        extra[name].append(_verified_row(planner, problem, gt, space, chk.state_checks - state.get("checks", 0), limit))
         bar.update(1)
 
     b.setPreRunEvent(pre)
@@ -272,9 +273,10 @@ def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerE
     return summary
 
 
-def _verified_row(planner, problem, gt, space, queries: int) -> dict:
+def _verified_row(planner, problem, gt, space, queries: int, limit: float = np.inf) -> dict:
     """Extra run columns: the solution verified on the exact geometry, the model queries, the
-    planner's counters."""
+    planner's counters. A solve of our planners that returned more than 5 % (at least 0.1 s) after
+    ``limit`` (s) is ``overran_limit`` and not a verified success: its answer came too late."""
     from ompl import geometric as og
 
     from ..planning.verify import verify_path
@@ -287,6 +289,10 @@ def _verified_row(planner, problem, gt, space, queries: int) -> dict:
         row["exact_collision_free"] = bool(check.collision_free)
         row["min_exact_clearance"] = float(check.min_distance - problem.d_safe)
         row["verified_success"] = bool(pdef.hasExactSolution() and check.valid)  # collision-free and inside the limits
+    took = (getattr(planner, "counters", None) or {}).get("time_s")
+    if took is not None:
+        row["overran_limit"] = bool(took > limit + max(0.1, 0.05 * limit))
+        row["verified_success"] = row["verified_success"] and not row["overran_limit"]
     for k, v in (getattr(planner, "counters", None) or {}).items():
         row[f"planner_{k}"] = v
     return row

@@ -97,15 +97,20 @@ def reactive_velocity(S, s_home, checker, d_react: float = 0.015, push: float = 
     return v + w[:, None] * g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-9)
 
 
-def evasive_velocity(S, checker, band: float = 0.01, gain: float = 20.0, max_speed: float = 2.0) -> np.ndarray:
+def evasive_velocity(S, checker, band: float = 0.01, gain: float = 20.0, max_speed: float | None = None) -> np.ndarray:
     """A safe command where no path is known: the velocity ``(B, dim)`` (rad/s) along ∂d/∂q that keeps
     d_min from falling, at reduced states ``S`` ``(B, dim)``.
 
     The obstacles' motion changes d_min at the rate ``ḋ_x = Σ ∂d/∂x · ẋ`` (the scene's velocity
     estimate, :meth:`Scene.set_points` with time stamps); the command ``v = g r / ‖g‖²`` (g = ∂d/∂q)
     makes ``ḋ = g·v + ḋ_x`` at least ``gain (d_safe + band − d)`` inside the band (pushing out, m/s
-    per m) and at least 0 wherever an obstacle approaches. Elsewhere it is 0: the hand stays. Capped
-    at ``max_speed``. One batched model query.
+    per m) and at least 0 wherever an obstacle approaches. Elsewhere it is 0: the hand stays. Scaled
+    down (direction kept) to the joints' velocity limits (the URDF's: 7 rad/s on the Allegro) or, with
+    ``max_speed`` (rad/s), to that norm. One batched model query.
+
+    The limits, not a comfortable speed, because escaping is the point: on dynamic16 a sphere at 0.19
+    m/s closed on the index finger where ‖∂d/∂q‖ = 0.043 m/rad, so no command under 4.4 rad/s keeps
+    the distance; capped at 2 rad/s the finger was hit (3 mm deep) with the command pointing away.
     """
     S = np.atleast_2d(np.asarray(S, dtype=float))
     scene = checker.scene
@@ -120,5 +125,10 @@ def evasive_velocity(S, checker, band: float = 0.01, gain: float = 20.0, max_spe
     need = np.maximum(need, gain * (checker.d_safe + band - d))  # and push out inside the band
     gg = np.einsum("bi,bi->b", g, g)
     v = g * (need / np.maximum(gg, 1e-12))[:, None]
+    if max_speed is None:
+        space = checker.space
+        vmax = space.hand.velocity_limit[space.joints]
+        over = np.max(np.abs(v) / np.maximum(vmax, 1e-12), axis=1, keepdims=True)
+        return v / np.maximum(over, 1.0)
     speed = np.linalg.norm(v, axis=1, keepdims=True)
     return v * np.minimum(1.0, max_speed / np.maximum(speed, 1e-12))

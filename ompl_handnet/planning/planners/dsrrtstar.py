@@ -44,13 +44,16 @@ class DSRRTstar(HandPlanner):
     dq_u, dq_l : 0.5, 0.1 rad, step bounds
     i_max : 1000 tree nodes, the paper's budget; a solve that reaches it without a solution goes on
         with the budget doubled (each time), so only the termination condition ends a solve
-    batch : 64 samples per iteration (one batched model query extends them all; duplicates dropped)
+    batch : 16 samples per iteration (one batched model query extends them all; duplicates dropped)
     goal_bias : 0.1
-    rewire_radius : 1.0 rad (near-node radius for choose-parent and rewiring)
+    rewire_radius : 0.5 rad (near-node radius for choose-parent and rewiring)
     ds_probability : 0.3, probability of running the DS solution check in an iteration (the paper:
-        10 %), on every node added since the last check. Measured on the 16-D problem, 5 s, 12 seeds:
-        batch 64 / 0.3: 12 solved, median 1.96 s; 64 / 0.1: 12, 2.05 s; 128 / 0.1: 9, 2.20 s;
-        8 / 0.1: 4 of 6, 3.4 s. 2-D (64 / 0.3): 12 of 12, median 0.54 s.
+        10 %), on every node added since the last check.
+        ``batch`` and ``rewire_radius`` were chosen on the suites' train splits
+        (``benchmarks/suite_sweep.py``, table in benchmarks/results/sweep_dsrrtstar.md: first 8
+        problems of finger2, regrasp8 and random16, 5 s): 16 / 0.5 rad solved 0.96 at a median 0.46 s,
+        the former 64 / 1.0 (chosen on the one 16-D scene) 0.58 at 0.67 s on finger2 and regrasp8
+        (regrasp8 1 of 6); batch 8 and 32 were slower at the same success.
     K, dt : 50 steps of 0.01 s for the DS check (the paper's values); ``ds_gain`` 10
         (f = -ds_gain (q - q_g)) and ``ds_speed`` 4 rad/s (cap): the DS then moves at constant speed
         until 0.4 rad from the goal, so one check reaches up to 2 rad. (With the authors' gain 2 and
@@ -70,7 +73,7 @@ class DSRRTstar(HandPlanner):
         re-checked at once when that costs at most this, else marked unknown and checked lazily
     """
 
-    defaults = dict(alpha2=0.5, dq_u=0.5, dq_l=0.1, i_max=1000, batch=64, goal_bias=0.1, rewire_radius=1.0,
+    defaults = dict(alpha2=0.5, dq_u=0.5, dq_l=0.1, i_max=1000, batch=16, goal_bias=0.1, rewire_radius=0.5,
                     ds_probability=0.3, K=50, dt=0.01, ds_gain=10.0, ds_speed=4.0, alpha1=100.0, rho=1.0,
                     ds_connect=0.1, max_parents=24, seed=None,
                     replan_time=0.02, replan_nodes=32, reroot_tol=0.02, lipschitz=1.5, eager_rows=50_000)
@@ -492,7 +495,7 @@ class DSRRTstar(HandPlanner):
         if replanned:
             self._plan = self._find_plan(self.replan_time)
         if self._plan is None:  # no feasible path: evade (Algorithm 3 stays; an obstacle may be arriving)
-            v = evasive_velocity(s[None], self.checker, max_speed=self.ds_speed)[0]
+            v = evasive_velocity(s[None], self.checker)[0]  # up to the joints' velocity limits
             w = np.clip(s + v * dt, self.space.lower, self.space.upper)
             return StepResult(False, w, v, None, time.perf_counter() - t0, replanned)
         node, curve = self._plan
@@ -526,7 +529,7 @@ class VariableStepRRTstar(DSRRTstar):
 
     defaults = {**{k: v for k, v in DSRRTstar.defaults.items()
                    if k not in ("ds_probability", "K", "dt", "ds_gain", "ds_speed", "alpha1", "rho", "ds_connect")},
-                "batch": 8}  # see the class docstring
+                "batch": 8, "rewire_radius": 1.0}  # see the class docstring; the radius DSRRTstar had (not re-tuned)
     ds_probability, K, dt, ds_gain, ds_speed, alpha1, rho, ds_connect = 0.0, 0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0
 
     def _solution_check(self, new_idx, q_goal, tol, rng):

@@ -77,6 +77,9 @@ class DynamicPRMstar(HandPlanner):
                     node_tol=0.001, k_scale=1.0, lookahead=0.02, lipschitz=1.5, eager_rows=50_000, coarse_points=1,
                     seed=None, online_speed=4.0)
 
+    #: the running solve's termination condition, polled between the lazy search's rounds too
+    _stop = staticmethod(lambda: False)
+
     def clear(self):
         super().clear()
         self.nodes = None
@@ -221,6 +224,8 @@ class DynamicPRMstar(HandPlanner):
         key = np.minimum(a, b) * _KEY + np.maximum(a, b)
         path = None
         for _ in range(max_rounds):
+            if self._stop():
+                break
             use = free[a] & free[b] & ((ed > ds) | np.isnan(ed))
             G = csr_matrix((w[use], (a[use], b[use])), shape=(n + 2, n + 2))
             dist, pred = dijkstra(G, directed=False, indices=n, return_predecessors=True)
@@ -310,15 +315,19 @@ class DynamicPRMstar(HandPlanner):
         self._reset()
         self.q_start, self.q_goal = q_start.copy(), q_goal.copy()
         budget = self.max_samples
-        while not ptc():
-            if len(self.nodes) >= budget:  # the sample budget never ends a solve: it grows (x2) until the ptc
-                budget *= 2
-                self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
-            self._add_samples(min(self.n_samples, budget - len(self.nodes)))
-            self._connect()
-            self.counters["nodes"] = len(self.nodes)
-            self.counters["rounds"] = self.counters.get("rounds", 0) + 1
-            path = self.query(q_start, q_goal)
-            if path is not None:
-                return path, True
+        self._stop = ptc  # only while this solve runs: OMPL's ptc does not outlive it
+        try:
+            while not ptc():
+                if len(self.nodes) >= budget:  # the sample budget never ends a solve: it grows (x2) until the ptc
+                    budget *= 2
+                    self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
+                self._add_samples(min(self.n_samples, budget - len(self.nodes)))
+                self._connect()
+                self.counters["nodes"] = len(self.nodes)
+                self.counters["rounds"] = self.counters.get("rounds", 0) + 1
+                path = self.query(q_start, q_goal)
+                if path is not None:
+                    return path, True
+        finally:
+            del self._stop
         return None, False
