@@ -352,7 +352,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         raise ValueError(f"unknown planner {args.planner!r}; known: {', '.join(planner_names())}")
     start, goal, scene, joints, d_safe = _load_problem(args)
     r = plan(start, goal, scene, planner=args.planner, time_limit=args.time_limit, d_safe=d_safe,
-             joints=joints, seed=args.seed, hand=args.hand)
+             joints=joints, seed=args.seed, hand=args.hand, checker=args.checker)
     print(f"{r.planner}: {r.status}; solved {r.solved}, verified collision-free on the exact geometry "
           f"{r.exact_valid} (min exact distance {r.min_exact_distance * 1e3:.2f} mm); {len(r.path)} waypoints, "
           f"length {r.length:.2f} rad, {r.time:.2f} s")
@@ -532,6 +532,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--time-limit", type=_TIME, default=5.0)
     pl.add_argument("--seed", type=_SEED)
     pl.add_argument("--hand", default="allegro_left")
+    pl.add_argument("--checker", default="learned",
+                    help="validity checker: learned (default), refined (the model, exact within 3 mm of d_safe), "
+                         "exact, spheres:coarse or spheres:covering")
     pl.add_argument("--out", type=_out_file, help="write the path as CSV")
     pl.set_defaults(func=_cmd_plan)
 

@@ -114,6 +114,18 @@ def test_project_to_boundary(hand, model, gt):
     np.testing.assert_array_equal(proj[[0, -1]], line[[0, -1]])
 
 
+def test_plan_with_the_refined_checker(model):
+    """plan(checker="refined"): the model, exact near the margin; the path verifies; a bad name is refused."""
+    from ompl_handnet import plan
+
+    problem = middle_finger_2d()
+    r = plan(problem.start, problem.goal, problem.scene, planner="RRTConnect", time_limit=10.0, seed=1, model=model,
+             joints=problem.joints, checker="refined")
+    assert r.solved and r.exact_valid, r.status
+    with pytest.raises(ValueError, match="checker must be one of"):
+        plan(problem.start, problem.goal, problem.scene, planner="RRTConnect", checker="nope")
+
+
 @pytest.mark.parametrize("planner", ["DSRRTstar", "DynamicPRMstar", "RRTConnect"])
 def test_plan_one_call(model, planner):
     from ompl_handnet import plan

@@ -116,7 +116,7 @@ def _one_configuration(hand: Hand, q, name: str) -> np.ndarray:
 
 def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: float = 1.0, d_safe: float = 0.005,
          joints=None, seed: int | None = None, model=None, hand: str | Hand = "allegro_left",
-         resolution: float = 0.03, **planner_params) -> PlanResult:
+         resolution: float = 0.03, checker: str = "learned", **planner_params) -> PlanResult:
     """Plan a collision-free motion of the hand from ``start`` to ``goal``.
 
     Parameters
@@ -131,6 +131,9 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
     model : a DistanceModel (default: the shipped one for ``hand``)
     resolution : rad between states checked on an edge while planning (the result is re-verified
         on the exact geometry at 0.01 rad)
+    checker : one of :data:`CHECKERS` (default ``"learned"``; ``"refined"``: the model, with the exact
+        distance wherever the model's lies within 3 mm of ``d_safe``: slower near obstacles, but it
+        never refuses a start or goal that is free on the exact geometry because of the model's error)
     planner_params : passed to the planner (ours: keyword arguments; OMPL's: setter names)
 
     Raises
@@ -158,7 +161,10 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
         raise ValueError(f"the model is for hand {model.hand.name!r}, not {hand.name!r}")
     model = model or _default_model(hand.name)
     scene = obstacles if isinstance(obstacles, Scene) else (Scene() if obstacles is None else Scene(obstacles))
-    ss, space, chk = make_setup(hand, q0, q1, scene, d_safe, joints, model, resolution)
+    if checker not in CHECKERS:
+        raise ValueError(f"checker must be one of {', '.join(CHECKERS)}, got {checker!r}")
+    ss, space, chk = make_setup(hand, q0, q1, scene, d_safe, joints, model, resolution, checker=checker,
+                                groundtruth=_ground_truth(hand.name) if checker in ("exact", "refined") else None)
     si = ss.getSpaceInformation()
     if planner in PYTHON_PLANNERS and seed is not None:
         planner_params.setdefault("seed", seed)
