@@ -44,16 +44,21 @@ class DSRRTstar(HandPlanner):
     dq_u, dq_l : 0.5, 0.1 rad, step bounds
     i_max : 1000 tree nodes, the paper's budget; a solve that reaches it without a solution goes on
         with the budget doubled (each time), so only the termination condition ends a solve
-    batch : 16 samples per iteration (one batched model query extends them all; duplicates dropped)
+    batch : samples per iteration (one batched model query extends them all; duplicates dropped);
+        0 (default): by the problem's dimension, 16 up to 8-D, 64 above
     goal_bias : 0.1
-    rewire_radius : 0.5 rad (near-node radius for choose-parent and rewiring)
+    rewire_radius : 1.0 rad, near-node radius for choose-parent, rewiring and (online) reattaching
+        detached subtrees
     ds_probability : 0.3, probability of running the DS solution check in an iteration (the paper:
         10 %), on every node added since the last check.
-        ``batch`` and ``rewire_radius`` were chosen on the suites' train splits
-        (``benchmarks/suite_sweep.py``, table in benchmarks/results/sweep_dsrrtstar.md: first 8
-        problems of finger2, regrasp8 and random16, 5 s): 16 / 0.5 rad solved 0.96 at a median 0.46 s,
-        the former 64 / 1.0 (chosen on the one 16-D scene) 0.58 at 0.67 s on finger2 and regrasp8
-        (regrasp8 1 of 6); batch 8 and 32 were slower at the same success.
+        The dimension rule for ``batch`` was chosen on the suites' train splits
+        (``benchmarks/suite_sweep.py``, tables in benchmarks/results/sweep_dsrrtstar.md; 8 problems per
+        family, 5 s): on finger2 and regrasp8 batch 16 solved 12 of 12 (64: 7 of 12, regrasp8 1 of 6)
+        and was the fastest of 8-32; on fist16 (16-D) 64 solved 8 of 8 (16: 6 of 8); on dynamic16's
+        16-D problems at step 0 both solved 7 of 8, 64 3x slower. A radius of 0.5 rad was 25 % faster
+        than 1.0 in the static sweeps at the same success, but online the reattachment of detached
+        subtrees needs the larger one (2-D, an oscillating obstacle on the path: the goal was not
+        reached in 600 steps with 0.5, reached in 254 with 1.0), so the radius stays 1.0.
     K, dt : 50 steps of 0.01 s for the DS check (the paper's values); ``ds_gain`` 10
         (f = -ds_gain (q - q_g)) and ``ds_speed`` 4 rad/s (cap): the DS then moves at constant speed
         until 0.4 rad from the goal, so one check reaches up to 2 rad. (With the authors' gain 2 and
@@ -73,7 +78,7 @@ class DSRRTstar(HandPlanner):
         re-checked at once when that costs at most this, else marked unknown and checked lazily
     """
 
-    defaults = dict(alpha2=0.5, dq_u=0.5, dq_l=0.1, i_max=1000, batch=16, goal_bias=0.1, rewire_radius=0.5,
+    defaults = dict(alpha2=0.5, dq_u=0.5, dq_l=0.1, i_max=1000, batch=0, goal_bias=0.1, rewire_radius=1.0,
                     ds_probability=0.3, K=50, dt=0.01, ds_gain=10.0, ds_speed=4.0, alpha1=100.0, rho=1.0,
                     ds_connect=0.1, max_parents=24, seed=None,
                     replan_time=0.02, replan_nodes=32, reroot_tol=0.02, lipschitz=1.5, eager_rows=50_000)
@@ -272,7 +277,15 @@ class DSRRTstar(HandPlanner):
             return None
         return self._solution_check(np.asarray(new_idx), q_goal, tol, rng)
 
+    #: (largest dimension, batch) for ``batch=0``: see the class docstring
+    AUTO_BATCH = ((8, 16), (np.inf, 64))
+
+    def _resolve_auto(self) -> None:
+        """The dimension rule for ``batch=0`` (the user's value stays in params_dict)."""
+        self.batch = self.params_dict["batch"] or next(b for dim, b in self.AUTO_BATCH if self.space.dim <= dim)
+
     def _solve(self, q_start, q_goal, tol, ptc):
+        self._resolve_auto()
         self._rng = np.random.default_rng(self.seed)
         self.q_goal, self.tol = q_goal.copy(), tol
         self._init_tree(q_start)
@@ -529,7 +542,7 @@ class VariableStepRRTstar(DSRRTstar):
 
     defaults = {**{k: v for k, v in DSRRTstar.defaults.items()
                    if k not in ("ds_probability", "K", "dt", "ds_gain", "ds_speed", "alpha1", "rho", "ds_connect")},
-                "batch": 8, "rewire_radius": 1.0}  # see the class docstring; the radius DSRRTstar had (not re-tuned)
+                "batch": 8}  # see the class docstring
     ds_probability, K, dt, ds_gain, ds_speed, alpha1, rho, ds_connect = 0.0, 0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0
 
     def _solution_check(self, new_idx, q_goal, tol, rng):
