@@ -131,8 +131,9 @@ def test_plan_one_call(model, planner):
     from ompl_handnet import plan
 
     problem = open_hand_to_fist()
-    params = {"range": 0.5} if planner == "RRTConnect" else {}
-    r = plan(problem.start, problem.goal, problem.scene, planner=planner, time_limit=30.0, seed=1, model=model, **params)
+    # RRTConnect at its default range: with range 0.5 some of OMPL's random streams (they depend on the
+    # tests run before: OMPL is seeded once per process) leave its start tree stuck for over 30 s
+    r = plan(problem.start, problem.goal, problem.scene, planner=planner, time_limit=30.0, seed=1, model=model)
     assert r.solved and r.exact_valid, r.status
     assert r.path.shape[1] == 16 and r.path.shape[0] >= 2
     np.testing.assert_allclose(r.path[0], problem.start)
