@@ -161,8 +161,6 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
         raise ValueError(f"the model is for hand {model.hand.name!r}, not {hand.name!r}")
     model = model or _default_model(hand.name)
     scene = obstacles if isinstance(obstacles, Scene) else (Scene() if obstacles is None else Scene(obstacles))
-    if checker not in CHECKERS:
-        raise ValueError(f"checker must be one of {', '.join(CHECKERS)}, got {checker!r}")
     ss, space, chk = make_setup(hand, q0, q1, scene, d_safe, joints, model, resolution, checker=checker,
                                 groundtruth=_ground_truth(hand.name) if checker in ("exact", "refined") else None)
     si = ss.getSpaceInformation()

@@ -68,6 +68,10 @@ class HandPlanner(ob.Planner):
 
     #: default parameters, overridden per subclass
     defaults: dict = {}
+    #: the running solve's termination condition (OMPL's ptc) while :meth:`_solve` runs, for subclasses
+    #: to poll inside an iteration too (one iteration's batched work can outlast the time left);
+    #: never true outside a solve (OMPL's ptc does not outlive it)
+    _stop = staticmethod(lambda: False)
 
     def __init__(self, si, name: str | None = None, **params):
         super().__init__(si, name or type(self).__name__)
@@ -144,7 +148,11 @@ class HandPlanner(ob.Planner):
                 return status("INVALID_GOAL")
             tol = float(goal.getThreshold()) if hasattr(goal, "getThreshold") else 1e-3
             t0 = time.perf_counter()
-            path, exact = self._solve(np.asarray(starts[0]), q_goal, tol, ptc)
+            self._stop = ptc
+            try:
+                path, exact = self._solve(np.asarray(starts[0]), q_goal, tol, ptc)
+            finally:
+                del self._stop
             self.counters["time_s"] = time.perf_counter() - t0
             if path is None:
                 return status("TIMEOUT")

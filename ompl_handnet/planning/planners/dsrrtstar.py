@@ -90,9 +90,6 @@ class DSRRTstar(HandPlanner):
 
     # -------------------------------------------------------------- tree
     _scene_version = -1
-    #: the running solve's termination condition (OMPL's ptc, or the online replanning deadline),
-    #: polled inside an iteration too: one iteration's batched work can take longer than the time left
-    _stop = staticmethod(lambda: False)
     _node_budget = 0  # the tree's size limit: i_max, doubled by a solve that needed more (online replanning keeps it)
 
     def _init_tree(self, q0: np.ndarray) -> None:
@@ -292,18 +289,14 @@ class DSRRTstar(HandPlanner):
         if not self.checker.valid(q_start[None])[0]:
             return None, False
         self._node_budget = self.i_max
-        self._stop = ptc  # only while this solve runs: OMPL's ptc does not outlive it
-        try:
-            while not ptc():
-                if len(self.nodes) >= self._node_budget:  # the node budget never ends a solve: it grows (x2) until the ptc
-                    self._node_budget *= 2
-                    self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
-                hit = self._iterate(self._rng, q_goal, tol)
-                if hit is not None:
-                    self._plan = hit
-                    return self._plan_path(), True
-        finally:
-            del self._stop
+        while not ptc():
+            if len(self.nodes) >= self._node_budget:  # the node budget never ends a solve: it grows (x2) until the ptc
+                self._node_budget *= 2
+                self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
+            hit = self._iterate(self._rng, q_goal, tol)
+            if hit is not None:
+                self._plan = hit
+                return self._plan_path(), True
         # no solution: the node closest to the goal, as an approximate path
         best = int(np.argmin(np.linalg.norm(self.nodes - q_goal, axis=1)))
         return self._path_to(best), False

@@ -77,9 +77,6 @@ class DynamicPRMstar(HandPlanner):
                     node_tol=0.001, k_scale=1.0, lookahead=0.02, lipschitz=1.5, eager_rows=50_000, coarse_points=1,
                     seed=None, online_speed=4.0)
 
-    #: the running solve's termination condition, polled between the lazy search's rounds too
-    _stop = staticmethod(lambda: False)
-
     def clear(self):
         super().clear()
         self.nodes = None
@@ -315,19 +312,15 @@ class DynamicPRMstar(HandPlanner):
         self._reset()
         self.q_start, self.q_goal = q_start.copy(), q_goal.copy()
         budget = self.max_samples
-        self._stop = ptc  # only while this solve runs: OMPL's ptc does not outlive it
-        try:
-            while not ptc():
-                if len(self.nodes) >= budget:  # the sample budget never ends a solve: it grows (x2) until the ptc
-                    budget *= 2
-                    self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
-                self._add_samples(min(self.n_samples, budget - len(self.nodes)))
-                self._connect()
-                self.counters["nodes"] = len(self.nodes)
-                self.counters["rounds"] = self.counters.get("rounds", 0) + 1
-                path = self.query(q_start, q_goal)
-                if path is not None:
-                    return path, True
-        finally:
-            del self._stop
+        while not ptc():
+            if len(self.nodes) >= budget:  # the sample budget never ends a solve: it grows (x2) until the ptc
+                budget *= 2
+                self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
+            self._add_samples(min(self.n_samples, budget - len(self.nodes)))
+            self._connect()
+            self.counters["nodes"] = len(self.nodes)
+            self.counters["rounds"] = self.counters.get("rounds", 0) + 1
+            path = self.query(q_start, q_goal)  # polls self._stop between its lazy rounds
+            if path is not None:
+                return path, True
         return None, False
