@@ -1,7 +1,7 @@
 """Choose a planner's defaults on the suites' **train** splits (issue 13): a grid of parameter values,
 every combination on the first ``--problems`` problems of each family's train split, ``--runs`` seeded
 runs each, ``--time-limit`` s per run. Success = an exact solution that verifies on the exact geometry
-(collision-free at 0.01 rad, inside the joint limits), as in the suite benchmarks.
+(the continuous path certified collision-free, inside the joint limits), as in the suite benchmarks.
 
     python benchmarks/suite_sweep.py DSRRTstar --families finger2,regrasp8 --problems 8 \\
         --grid batch=16,64 rewire_radius=0.5,1.0 --out benchmarks/results/sweep_dsrrtstar.md

@@ -446,6 +446,38 @@ class GroundTruth:
             self._min_points(d, q, P, r, *np.nonzero(lb < d[:, None]))
         return self._single(d, single)
 
+    def distance_columns(self, Q, X=None, radii=None) -> np.ndarray:
+        """Each group pair's self distance, then each group's distance to the obstacles.
+
+        Parameters
+        ----------
+        Q : (B, dof) configurations (rad); X : (N, 3) or (B, N, 3) points (m) or None; radii : (N,) (m)
+
+        Returns
+        -------
+        np.ndarray, shape (B, P + G)
+            Metres: columns :attr:`group_pairs` then :attr:`groups` (the smallest distance of the group
+            to any point minus its radius; +inf without points). ``min`` over a row is :meth:`min_distance`.
+        """
+        q, _ = self.hand.check_q(Q)
+        P = None if X is None else as_points(X, len(q))
+        r = None if P is None or radii is None else as_radii(radii, P.shape[1])
+        d_self = self.self_distances(q)
+        d_obst = np.full((len(q), len(self.groups)), np.inf)
+        if P is not None and P.shape[1] and len(q):
+            pd = self.point_distances(q, P)
+            d_obst = (pd - (0.0 if r is None else r[None, :, None])).min(axis=1)
+        return np.concatenate([d_self, d_obst], axis=1)
+
+    @property
+    def motion_bounds(self):
+        """:class:`~ompl_handnet.motion_bounds.MotionBounds` of this hand's bodies (built on first use)."""
+        if not hasattr(self, "_motion_bounds"):
+            from .motion_bounds import MotionBounds
+
+            self._motion_bounds = MotionBounds(self.geometry)
+        return self._motion_bounds
+
     def _min_points(self, d, q, P, r, b, n) -> None:
         """``d[b] = min(d[b], exact distance of point P[b, n] (minus its radius))``, in place."""
         if len(b):

@@ -22,6 +22,8 @@ import numpy as np
 from .resources import find_hand_file, find_package_share, read_toml
 from .validation import as_configurations, as_count, as_seed, check_within_limits
 
+_BATCHED_FK_MIN = 4  # configurations from which the batched FK beats Pinocchio's per-configuration loop
+
 __all__ = ["Hand", "HandSpec", "Cut"]
 
 
@@ -279,14 +281,35 @@ class Hand:
 
     # ------------------------------------------------------------------ forward kinematics
     def joint_placements(self, Q) -> np.ndarray:
-        """Pinocchio FK: the world pose of every Pinocchio joint frame, ``(B, njoints, 4, 4)``.
+        """Forward kinematics: the world pose of every Pinocchio joint frame, ``(B, njoints, 4, 4)``.
 
-        Index 0 is the universe (identity). A Python loop over B drives Pinocchio's C++ FK
-        (about 3 µs per configuration); use :meth:`torch_fk` for large differentiable batches.
+        Index 0 is the universe (identity). For trees of 1-DoF revolute joints (the hands here) it is
+        batched numpy over the configurations and over all joints of one depth of the tree (Pinocchio's
+        placements and axes, Rodrigues' formula; equal to ``pinocchio.forwardKinematics`` to 1e-15 m):
+        about 0.1 ms for a call instead of 3 ms of a per-configuration loop. Other joint types use
+        Pinocchio's FK per configuration. :meth:`torch_fk` is the differentiable version.
         """
+        qp = self.to_pinocchio(Q)
+        B = len(qp)
+        tree = self._fk_tree
+        if tree is None or B < _BATCHED_FK_MIN:
+            return self._pinocchio_placements(qp)
+        R = np.empty((B, self.model.njoints, 3, 3))
+        t = np.empty((B, self.model.njoints, 3))
+        R[:, 0], t[:, 0] = np.eye(3), 0.0
+        for joints, parents, PR, Pt, K, K2, col in tree:  # one step per depth of the tree (4 on a hand)
+            th = qp[:, col][..., None, None]  # (B, L, 1, 1)
+            Rl = _matmul3(PR, np.eye(3) + np.sin(th) * K + (1.0 - np.cos(th)) * K2)  # placement, then the joint rotation
+            Rp = R[:, parents]
+            R[:, joints] = _matmul3(Rp, Rl)
+            t[:, joints] = np.einsum("blij,lj->bli", Rp, Pt) + t[:, parents]
+        out = np.zeros((B, self.model.njoints, 4, 4))
+        out[..., :3, :3], out[..., :3, 3], out[..., 3, 3] = R, t, 1.0
+        return out
+
+    def _pinocchio_placements(self, qp: np.ndarray) -> np.ndarray:
         import pinocchio as pin
 
-        qp = self.to_pinocchio(Q)
         out = np.empty((len(qp), self.model.njoints, 4, 4))
         model, data = self.model, self._data
         for b, q in enumerate(qp):
@@ -294,6 +317,33 @@ class Hand:
             for j, M in enumerate(data.oMi):
                 out[b, j] = M.homogeneous
         return out
+
+    @cached_property
+    def _fk_tree(self):
+        """Per depth of the kinematic tree: (joint ids, parent ids, placements ``(L, 4, 4)``, unit axes
+        ``(L, 3)`` in the joint frame, q columns), or None if a joint is not a 1-DoF revolute joint."""
+        import pinocchio as pin
+
+        model = self.model
+        data = model.createData()
+        pin.forwardKinematics(model, data, pin.neutral(model))
+        depth = np.zeros(model.njoints, dtype=int)
+        info = []
+        for j in range(1, model.njoints):
+            jm = model.joints[j]
+            S = np.asarray(data.joints[j].S).reshape(6, -1)
+            if jm.nq != 1 or jm.nv != 1 or np.linalg.norm(S[:3]) > 0 or abs(np.linalg.norm(S[3:]) - 1.0) > 1e-12:
+                return None  # prismatic, multi-DoF, continuous (nq 2) ...: Pinocchio's own FK
+            depth[j] = depth[model.parents[j]] + 1
+            info.append((j, model.parents[j], model.jointPlacements[j].homogeneous, S[3:, 0], jm.idx_q))
+        tree = []
+        for level in range(1, depth.max() + 1):
+            rows = [r for r in info if depth[r[0]] == level]
+            P = np.stack([r[2] for r in rows])
+            K = _skew(np.stack([r[3] for r in rows]))
+            tree.append((np.array([r[0] for r in rows]), np.array([r[1] for r in rows]), P[:, :3, :3], P[:, :3, 3],
+                         K, K @ K, np.array([r[4] for r in rows])))
+        return tree
 
     @cached_property
     def _link_frames(self) -> tuple[np.ndarray, np.ndarray]:
@@ -382,6 +432,20 @@ class Hand:
         return pin.buildGeomFromUrdf(
             self.model, str(self.urdf_path), pin.GeometryType.VISUAL, package_dirs=[str(self.package_share)]
         )
+
+
+def _matmul3(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A @ B`` for stacks of 3x3 matrices, written out (faster than stacked BLAS calls for small matrices,
+    and the same bits whatever the batch size)."""
+    return (A[..., :, :, None] * B[..., None, :, :]).sum(-2)
+
+
+def _skew(a: np.ndarray) -> np.ndarray:
+    """Cross-product matrices of vectors ``(..., 3)`` -> ``(..., 3, 3)``."""
+    K = np.zeros((*a.shape[:-1], 3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -a[..., 2], a[..., 1], -a[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = a[..., 2], -a[..., 1], a[..., 0]
+    return K
 
 
 def _load_spec_file(path: str) -> Hand:

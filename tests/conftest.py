@@ -29,6 +29,22 @@ def gt(hand) -> GroundTruth:
 
 
 @pytest.fixture
+def run_cli(capsys):
+    """``run_cli(*argv)``: ``ompl-handnet ARGV`` in this process (no interpreter start-up) ->
+    (exit status, stderr)."""
+    from ompl_handnet import cli
+
+    def run(*argv) -> tuple[int, str]:
+        try:
+            rc = cli.main([str(a) for a in argv])
+        except SystemExit as e:  # argparse
+            rc = e.code
+        return rc, capsys.readouterr().err
+
+    return run
+
+
+@pytest.fixture
 def rng():
     return np.random.default_rng(12345)
 

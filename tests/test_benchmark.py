@@ -11,8 +11,10 @@ import pytest
 
 CONFIGS = sorted((Path(__file__).parents[1] / "benchmarks" / "configs").glob("*.cfg"))
 # the suite and checker configs share one code path each: one suite per kind (static, moving) and the
-# 2-D checker comparison run in the short form; every config is loaded (test_every_config_loads)
-RUN = [c for c in CONFIGS if not c.stem.startswith(("suite_", "checkers_"))
+# 2-D checker comparison run in the short form; every config is loaded (test_every_config_loads). The refined
+# checker's config is not run: its exact checks overrun short limits by minutes (tests/test_ompl_integration.py
+# runs that checker through OMPL)
+RUN = [c for c in CONFIGS if not c.stem.startswith(("suite_", "checkers_", "refined_"))
        or c.stem in ("suite_fist16", "suite_dynamic16", "checkers_2d")]
 
 
@@ -31,7 +33,9 @@ def cli(*args, timeout=900):
 
 @pytest.mark.parametrize("config", RUN, ids=[c.stem for c in RUN])
 def test_config_short_form(tmp_path, config):
-    suite = ["--problems", 2] if config.stem.startswith("suite_") else []  # a suite's short form: 2 problems
+    from ompl_handnet.benchmark import load_config
+
+    suite = ["--problems", 2] if load_config(config).suite else []  # a suite's short form: 2 problems
     r = cli("benchmark", config, "--runs", 2, "--time-limit", 0.5, "--steps", 4, "--out", tmp_path, "--quiet", *suite)
     assert r.returncode == 0, r.stdout + r.stderr
     db = tmp_path / f"{config.stem}.db"
@@ -65,7 +69,7 @@ def test_config_short_form(tmp_path, config):
     assert list(tmp_path.glob(f"{config.stem}_*.png"))
 
 
-def test_bad_configs_name_the_line(tmp_path):
+def test_bad_configs_name_the_line(tmp_path, run_cli):
     good = (CONFIGS[0]).read_text()
     cases = {
         "unknown planner": (good + "\nNoSuchPlanner =\n", "unknown planner 'NoSuchPlanner'"),
@@ -74,14 +78,14 @@ def test_bad_configs_name_the_line(tmp_path):
         "bad parameter": (good + "\nRRTConnect.x = rnage=0.5\n", "has no parameters ['rnage']"),
         "no scene": (good.replace("scene = ", "scenery = "), "unknown key 'scenery'"),
     }
-    for name, (text, msg) in cases.items():
+    for name, (text, msg) in cases.items():  # in this process (each interpreter start-up costs ~5 s)
         f = tmp_path / f"{name.replace(' ', '_')}.cfg"
         f.write_text(text)
-        r = cli("benchmark", f, "--out", tmp_path / "out")
-        assert r.returncode == 2, (name, r.stdout, r.stderr)
-        assert msg in r.stderr and f"{f}:" in r.stderr, (name, r.stderr)
+        rc, err = run_cli("benchmark", f, "--out", tmp_path / "out")
+        assert rc == 2, (name, err)
+        assert msg in err and f"{f}:" in err, (name, err)
         assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
-    r = cli("benchmark", tmp_path / "missing.cfg")
+    r = cli("benchmark", tmp_path / "missing.cfg")  # and once as a user runs it
     assert r.returncode == 2 and "cannot read" in r.stderr
 
 

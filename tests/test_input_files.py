@@ -27,15 +27,6 @@ def one_error_line(err: str) -> str:
     return lines[0]
 
 
-def run_cli(capsys, *argv) -> tuple[int, str]:
-    """``ompl-handnet ARGV`` in this process: (exit status, stderr)."""
-    try:
-        rc = cli.main([str(a) for a in argv])
-    except SystemExit as e:  # argparse
-        rc = e.code
-    return rc, capsys.readouterr().err
-
-
 # ---------------------------------------------------------------- problem files (ompl-handnet plan FILE)
 def test_problem_file_loads(tmp_path):
     f = tmp_path / "p.json"
@@ -78,18 +69,18 @@ def test_problem_file_errors_name_the_file_and_key(tmp_path, case):
     assert msg in str(e.value) and str(f) in str(e.value)
 
 
-def test_plan_cli_rejects_bad_problem_files(tmp_path, capsys):
+def test_plan_cli_rejects_bad_problem_files(tmp_path, run_cli):
     cases = {"typo.json": json.dumps({**GOOD, "obstacles": {"pts": [[0, 0, 0]]}}),
              "list.json": "[1, 2, 3]", "broken.json": '{"start": [1,\n 2,,]}'}
     for name, text in cases.items():
         (tmp_path / name).write_text(text)
-        rc, err = run_cli(capsys, "plan", tmp_path / name)
+        rc, err = run_cli("plan", tmp_path / name)
         assert rc == 2 and str(tmp_path / name) in one_error_line(err), (name, err)
     assert f"{tmp_path / 'broken.json'}:2: not valid JSON" in err
     (tmp_path / "twice.json").write_text('{"start": %s, "goal": %s, "d_safe": 0.005, "d_safe": 0.0}' % (START, GOAL))
     with pytest.raises(ValueError, match="keys given twice: \\['d_safe'\\]"):
         load_problem_file(tmp_path / "twice.json")
-    rc, err = run_cli(capsys, "plan", tmp_path / "missing.json")
+    rc, err = run_cli("plan", tmp_path / "missing.json")
     assert rc == 2 and "cannot read problem file" in one_error_line(err) and "missing.json" in err
 
 
@@ -143,7 +134,7 @@ def test_scene_obstacle_and_motion_values(tmp_path):
 # ---------------------------------------------------------------- undecodable files
 @pytest.mark.parametrize("data", [b"\x89PNG\r\n\x1a\n\x00\x00\xff\xfe", b"name = caf\xe9\n", b"\x00\x00\x00"],
                          ids=["binary", "latin-1", "nul"])
-def test_undecodable_files_are_named(tmp_path, data, capsys):
+def test_undecodable_files_are_named(tmp_path, data, run_cli):
     for suffix, load, what in ((".cfg", load_config, "benchmark config"), (".toml", lambda f: load_scene(f, validate=False), "scene file"),
                                (".json", load_problem_file, "problem file")):
         f = tmp_path / f"bad{suffix}"
@@ -151,7 +142,7 @@ def test_undecodable_files_are_named(tmp_path, data, capsys):
         with pytest.raises(ValueError) as e:
             load(f)
         assert f"cannot read {what} {f}" in str(e.value), str(e.value)
-    rc, err = run_cli(capsys, "benchmark", tmp_path / "bad.cfg")
+    rc, err = run_cli("benchmark", tmp_path / "bad.cfg")
     assert rc == 2 and str(tmp_path / "bad.cfg") in one_error_line(err)
 
 
@@ -209,13 +200,13 @@ def test_config_value_errors_name_the_line(tmp_path):
 
 
 # ---------------------------------------------------------------- benchmark overrides
-def test_benchmark_overrides_are_checked(tmp_path, capsys):
+def test_benchmark_overrides_are_checked(tmp_path, run_cli):
     for args, msg in [(("--runs", "0"), "--runs: must be an integer >= 1"),
                       (("--time-limit", "nan"), "--time-limit: must be a finite number > 0"),
                       (("--time-limit", "0"), "--time-limit: must be a finite number > 0"),
                       (("--time-limit=-inf",), "--time-limit: must be a finite number > 0"),
                       (("--steps", "0"), "--steps: must be an integer >= 1")]:
-        rc, err = run_cli(capsys, "benchmark", CFG, "--out", tmp_path / "out", *args)
+        rc, err = run_cli("benchmark", CFG, "--out", tmp_path / "out", *args)
         assert rc == 2 and msg in one_error_line(err), err
     cfg = load_config(CFG)
     for kw, msg in [({"runs": 0}, "runs must be an integer >= 1"), ({"runs": 1.5}, "runs must be an integer"),
@@ -226,7 +217,7 @@ def test_benchmark_overrides_are_checked(tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
-def test_benchmark_fails_when_a_planner_crashes_in_every_run(tmp_path, capsys, monkeypatch):
+def test_benchmark_fails_when_a_planner_crashes_in_every_run(tmp_path, run_cli, monkeypatch):
     from ompl_handnet.planning.planners import DSRRTstar
 
     def broken(self, *a, **k):
@@ -236,7 +227,7 @@ def test_benchmark_fails_when_a_planner_crashes_in_every_run(tmp_path, capsys, m
     f = tmp_path / "crash.cfg"
     f.write_text("[problem]\nname = crash\nscene = 2d_static\n[benchmark]\ntime_limit = 0.2\nrun_count = 2\n"
                  "[planner]\nDSRRTstar =\nRRTConnect =\n")
-    rc, err = run_cli(capsys, "benchmark", f, "--out", tmp_path / "out", "--quiet")
+    rc, err = run_cli("benchmark", f, "--out", tmp_path / "out", "--quiet")
     assert rc == 1, err
     assert "ompl-handnet: error: planner crash/DSRRTstar crashed in 2 of 2 runs" in err and "crash.log" in err
     assert "RRTConnect crashed" not in err
@@ -244,7 +235,7 @@ def test_benchmark_fails_when_a_planner_crashes_in_every_run(tmp_path, capsys, m
 
 
 # ---------------------------------------------------------------- plot inputs
-def test_plot_rejects_files_that_are_not_benchmark_databases(tmp_path, capsys):
+def test_plot_rejects_files_that_are_not_benchmark_databases(tmp_path, run_cli):
     (tmp_path / "empty.db").write_bytes(b"")
     (tmp_path / "run.log").write_text("ompl version 2.0\nExperiment x\n")
     (tmp_path / "garbage.db").write_bytes(b"\x00\x01not sqlite at all" * 10)
@@ -258,7 +249,7 @@ def test_plot_rejects_files_that_are_not_benchmark_databases(tmp_path, capsys):
              "folder.db": "it is a folder"}
     for name, msg in cases.items():
         out = tmp_path / f"out_{name}"
-        rc, err = run_cli(capsys, "plot", tmp_path / name, "--out", out)
+        rc, err = run_cli("plot", tmp_path / name, "--out", out)
         line = one_error_line(err)
         assert rc == 2 and str(tmp_path / name) in line and msg in line, (name, err)
         assert not out.exists(), name
@@ -296,24 +287,24 @@ BAD_ARGS = [
 
 
 @pytest.mark.parametrize("argv,msg", BAD_ARGS, ids=[" ".join(a[:3]) or "none" for a, _ in BAD_ARGS])
-def test_bad_arguments_exit_2_with_one_line(argv, msg, capsys):
-    rc, err = run_cli(capsys, *argv)
+def test_bad_arguments_exit_2_with_one_line(argv, msg, run_cli):
+    rc, err = run_cli(*argv)
     assert rc == 2 and msg in one_error_line(err), err
 
 
-def test_output_paths_that_are_files(tmp_path, capsys):
+def test_output_paths_that_are_files(tmp_path, run_cli):
     f = tmp_path / "file"
     f.write_text("x")
     for argv in (["demo", "--out", f], ["sim", "rope", "--out", f], ["benchmark", CFG, "--out", f],
                  ["plot", "x.db", "--out", f], ["evaluate", "--self-data", "x", "--out", f / "sub"]):
-        rc, err = run_cli(capsys, *argv)
+        rc, err = run_cli(*argv)
         assert rc == 2 and "is not a folder" in one_error_line(err), err
 
 
-def test_keyboard_interrupt_exits_130(monkeypatch, capsys):
+def test_keyboard_interrupt_exits_130(monkeypatch, run_cli):
     def interrupted(args):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(cli, "_cmd_info", interrupted)
-    rc, err = run_cli(capsys, "info")
+    rc, err = run_cli("info")
     assert rc == 130 and err.strip() == "ompl-handnet: interrupted"

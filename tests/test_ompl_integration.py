@@ -38,8 +38,7 @@ def test_ompl_planners_solve_open_hand_to_fist(hand, model, gt, planner):
     problem = open_hand_to_fist()
     ss, si, space, chk = setup(hand, model, problem)
     assert not chk.valid(space.motion_states(problem.start, problem.goal)).all()  # the straight line is blocked
-    p = getattr(og, planner)(si)
-    p.setRange(0.5)
+    p = getattr(og, planner)(si)  # default range (0.5 rad made RRTConnect take 30 s on some RNG streams)
     if planner == "RRTstar":  # stop at the first solution (any cost satisfies)
         obj = ob.PathLengthOptimizationObjective(si)
         obj.setCostThreshold(ob.Cost(float("inf")))
@@ -65,8 +64,11 @@ def test_prmstar_and_simple_setup(hand, model, gt):
     si.setMotionValidator(BatchMotionValidator(si, chk))
     ss.setStartAndGoalStates(space.new_state(si, problem.start[problem.joints]),
                              space.new_state(si, problem.goal[problem.joints]), 1e-3)
+    obj = ob.PathLengthOptimizationObjective(si)
+    obj.setCostThreshold(ob.Cost(float("inf")))  # the first solution is good enough: stop there, not at a time
+    ss.setOptimizationObjective(obj)  # (a fixed 2 s was too short for a 2-D PRM* on a busy machine)
     ss.setPlanner(og.PRMstar(si))
-    ss.solve(2.0)
+    ss.solve(30.0)
     assert ss.haveExactSolutionPath()
     check = verify_path(og.PathGeometric(ss.getSolutionPath()), gt, problem.scene, space=space)
     assert check.collision_free

@@ -77,7 +77,7 @@ def replanning_benchmark(db, cfg, problem, hand, model, gt, entries, runs: int, 
                 checked = path is not None and k % cfg.verify_every == 0
                 free = None
                 if checked:
-                    free = int(verify_path(space.to_full(path), gt, scene, resolution=0.01).valid)
+                    free = int(verify_path(space.to_full(path), gt, scene).valid)
                 length = None if path is None else float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
                 valid_cmd = int(bool(chk.valid(res.waypoint[None])[0]))
                 q = res.waypoint

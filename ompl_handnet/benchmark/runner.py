@@ -2,7 +2,8 @@
 
 Per config: one OMPL experiment per checker (the learned model; the exact ground truth for entries
 with ``checker=exact``), every planner named in ``[planner]``, ``run_count`` runs each. After every run
-the solution path is verified on the exact ground truth (at 0.01 rad) and extra columns are added to
+the solution path is verified on the exact ground truth (the continuous path certified, see
+:func:`~ompl_handnet.planning.verify.verify_path`) and extra columns are added to
 the run: ``exact_collision_free``, ``min_exact_clearance`` (m), ``verified_success`` (an exact solution
 that verifies, returned within the time limit: ``overran_limit`` marks our planners' solves that
 returned more than 5 % late), ``model_queries`` (states the checker evaluated) and the planner's own counters
@@ -285,7 +286,7 @@ def _verified_row(planner, problem, gt, space, queries: int, limit: float = np.i
     row = {"model_queries": int(queries), "verified_success": False}
     if pdef.hasSolution():
         path = og.PathGeometric(pdef.getSolutionPath())
-        check = verify_path(path, gt, problem.scene, resolution=0.01, space=space)
+        check = verify_path(path, gt, problem.scene, space=space)
         row["exact_collision_free"] = bool(check.collision_free)
         row["min_exact_clearance"] = float(check.min_distance - problem.d_safe)
         row["verified_success"] = bool(pdef.hasExactSolution() and check.valid)  # collision-free and inside the limits

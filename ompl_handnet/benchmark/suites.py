@@ -16,7 +16,7 @@ inside the joint limits). Definitions, per planner and family:
 - length: median path length of successful runs (after OMPL's simplification when the benchmark
   simplified, ``simplified_solution_length``);
 - clearance: median of the smallest exact distance along the path (``min_exact_clearance`` + d_safe, m;
-  the path is checked every 0.01 rad).
+  the exact distances at the states certification evaluated).
 """
 from __future__ import annotations
 

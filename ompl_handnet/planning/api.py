@@ -4,6 +4,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
@@ -11,7 +12,7 @@ from ..hand import Hand
 from .scene import Scene
 from .space import make_space
 from .validity import BatchMotionValidator, ExactValidityChecker, HandValidityChecker, RefinedValidityChecker
-from .verify import verify_path
+from .verify import METHODS, verify_path
 
 __all__ = ["PlanResult", "plan", "make_setup", "CHECKERS"]
 
@@ -24,18 +25,21 @@ class PlanResult:
     """What :func:`plan` found.
 
     solved : an exact solution under the learned checker
-    exact_valid : the path verified on the exact ground truth: collision-free at 0.01 rad and inside
-        the joint limits
+    exact_valid : the path verified on the exact ground truth (``verify``): the continuous path certified
+        collision-free (or, with ``verify="sample"``, every state 0.01 rad apart) and inside the joint
+        limits; None when not verified (``verify=False``)
     path : (K, dof) full configurations, canonical joint order (rad)
     time : planning time (s)
     length : path length (rad, sum of segment L2 norms)
     planner : planner name
-    min_exact_distance : smallest exact distance along the path (m)
+    min_exact_distance : smallest exact distance at the states verification evaluated (m)
+    clearance_bound : certified lower bound of the exact clearance along the whole path (m; NaN unless certified)
     status : OMPL's planner status as text
+    verify_time : seconds the exact verification took (after the solve)
     """
 
     solved: bool
-    exact_valid: bool
+    exact_valid: bool | None
     path: np.ndarray
     time: float
     length: float
@@ -43,6 +47,8 @@ class PlanResult:
     min_exact_distance: float = float("nan")
     status: str = ""
     counters: dict = field(default_factory=dict)
+    clearance_bound: float = float("nan")
+    verify_time: float = 0.0
 
 
 _OMPL_SEEDED: list[int] = []
@@ -59,6 +65,19 @@ def _seed_ompl(seed: int, ou) -> None:
         _OMPL_SEEDED.append(seed)
         logging.getLogger("ompl_handnet").warning(
             "OMPL's sampler was seeded with %d already; OMPL planners cannot be reseeded in this process", _OMPL_SEEDED[0])
+
+
+@lru_cache(maxsize=8)
+def _load_hand(path: str, mtime_ns: int) -> Hand:
+    return Hand.load(path)
+
+
+def _hand(name_or_path) -> Hand:
+    """The hand by name or file, loaded once per process (again if its description file changed)."""
+    from ..resources import find_hand_file
+
+    f = Path(find_hand_file(name_or_path)).resolve()
+    return _load_hand(str(f), f.stat().st_mtime_ns)
 
 
 @lru_cache(maxsize=4)
@@ -116,7 +135,8 @@ def _one_configuration(hand: Hand, q, name: str) -> np.ndarray:
 
 def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: float = 1.0, d_safe: float = 0.005,
          joints=None, seed: int | None = None, model=None, hand: str | Hand = "allegro_left",
-         resolution: float = 0.03, checker: str = "learned", **planner_params) -> PlanResult:
+         resolution: float = 0.03, checker: str = "learned", verify: str | bool = "certify",
+         **planner_params) -> PlanResult:
     """Plan a collision-free motion of the hand from ``start`` to ``goal``.
 
     Parameters
@@ -129,11 +149,13 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
     joints : active joints (names or indices); the others stay at ``start``'s values
     seed : seeds our planners; OMPL's sampler can only be seeded once per process (the first call)
     model : a DistanceModel (default: the shipped one for ``hand``)
-    resolution : rad between states checked on an edge while planning (the result is re-verified
-        on the exact geometry at 0.01 rad)
+    resolution : rad between states checked on an edge while planning
     checker : one of :data:`CHECKERS` (default ``"learned"``; ``"refined"``: the model, with the exact
         distance wherever the model's lies within 3 mm of ``d_safe``: slower near obstacles, but it
         never refuses a start or goal that is free on the exact geometry because of the model's error)
+    verify : how the result is checked on the exact geometry (:func:`~.verify.verify_path`):
+        ``"certify"`` (default; the continuous path, nothing can hide between checked states),
+        ``"sample"`` (states every 0.01 rad) or False (not checked: ``exact_valid`` is None)
     planner_params : passed to the planner (ours: keyword arguments; OMPL's: setter names)
 
     Raises
@@ -152,7 +174,9 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
 
     from ..validation import as_margin, as_number, as_seed
 
-    hand = hand if isinstance(hand, Hand) else Hand.load(hand)
+    hand = hand if isinstance(hand, Hand) else _hand(hand)
+    if verify is not False and verify not in METHODS:
+        raise ValueError(f"verify must be one of {', '.join(map(repr, METHODS))} or False, got {verify!r}")
     q0, q1 = (_one_configuration(hand, q, name) for q, name in ((start, "start"), (goal, "goal")))
     time_limit = as_number(time_limit, "time_limit", positive=True)
     d_safe = as_margin(d_safe, "d_safe")
@@ -181,7 +205,14 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
         path = space.to_full(np.array([space.read(sol.getState(i)) for i in range(sol.getStateCount())]))
     else:
         path = q0[None].copy()
-    check = verify_path(path, _ground_truth(hand.name), scene)
+    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    counters = dict(getattr(p, "counters", {}) or {})
+    if verify is False:
+        return PlanResult(solved=solved, exact_valid=None, path=path, time=elapsed, length=length, planner=planner,
+                          status=status.asString(), counters=counters)
+    t = time.perf_counter()
+    check = verify_path(path, _ground_truth(hand.name), scene, method=verify)
     return PlanResult(solved=solved, exact_valid=solved and check.valid, path=path, time=elapsed,
-                      length=check.length, planner=planner, min_exact_distance=check.min_distance,
-                      status=status.asString(), counters=dict(getattr(p, "counters", {}) or {}))
+                      length=length, planner=planner, min_exact_distance=check.min_distance,
+                      status=status.asString(), counters=counters, clearance_bound=check.clearance_bound,
+                      verify_time=time.perf_counter() - t)

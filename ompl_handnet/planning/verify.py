@@ -11,19 +11,21 @@ from ..validation import as_margin, as_number
 from .scene import Scene
 from .space import HandSpace
 
-__all__ = ["PathCheck", "densify", "verify_path"]
+__all__ = ["PathCheck", "METHODS", "densify", "verify_path"]
 
 
 @dataclass
 class PathCheck:
     """Result of :func:`verify_path`."""
 
-    collision_free: bool  # min_distance > margin at every checked state
-    min_distance: float  # m, exact, over the densely interpolated path
+    collision_free: bool  # certified: clearance_bound > margin; sampled: min_distance > margin at every state
+    min_distance: float  # m, the smallest exact distance at the states evaluated (an upper bound of the clearance)
     worst_state: np.ndarray  # full configuration (dof,) where it is attained
-    n_states: int  # states checked
+    n_states: int  # states evaluated on the exact geometry
     length: float  # rad, sum of the segments' L2 lengths
     within_limits: bool = True  # every waypoint (so every straight segment) inside the joint limits
+    certified: bool = False  # the continuous path was certified (method "certify"), not sampled
+    clearance_bound: float = float("nan")  # m, certified lower bound of the clearance along the continuous path
 
     @property
     def valid(self) -> bool:
@@ -32,6 +34,12 @@ class PathCheck:
 
     def __bool__(self) -> bool:
         return self.valid
+
+
+#: how :func:`verify_path` checks a path
+METHODS = ("certify", "sample")
+#: the shortest segment (rad, L2) bisection makes while certifying; one still uncertified is not certified
+_MIN_SEGMENT = 1e-5
 
 
 def _as_array(path, space: HandSpace | None) -> np.ndarray:
@@ -65,18 +73,30 @@ def densify(P: np.ndarray, resolution: float) -> np.ndarray:
 
 
 def verify_path(path, hand: Hand | GroundTruth, scene: Scene | None = None, resolution: float = 0.01,
-                space: HandSpace | None = None, margin: float = 0.0) -> PathCheck:
-    """Minimum exact distance along a densely interpolated path, and whether it stays above ``margin``.
+                space: HandSpace | None = None, margin: float = 0.0, method: str = "certify") -> PathCheck:
+    """Check a path of straight joint-space segments on the exact geometry.
+
+    ``method="certify"`` (default) proves the *continuous* path free (adaptive dynamic collision
+    checking, Schwarzer, Saha and Latombe 2005): each segment's exact distances at its two ends, per
+    group pair and per group to the obstacles, are compared with a bound on how far the bodies can move
+    along it (:class:`~ompl_handnet.motion_bounds.MotionBounds`); a distance can fall by at most that
+    travel, so the clearance along the segment is at least ``(d_a + d_b - travel) / 2``. Segments where
+    that bound is not above ``margin`` are bisected (every segment of one level in one batched query)
+    until they are certified, an evaluated state is at or below ``margin`` (not free), or they are shorter
+    than 1e-5 rad (not certified). Nothing can hide between two checked states.
+    ``method="sample"`` checks states every ``resolution`` rad only (faster on long paths far from
+    everything, but a thin obstacle can sit between two samples).
 
     Parameters
     ----------
     path : og.PathGeometric or array (K, dim)
         Waypoints; reduced states of ``space`` or full ``(K, dof)`` configurations.
     hand : Hand, or a GroundTruth to reuse
-    scene : obstacles (None: self-collision only)
-    resolution : max L2 step between checked states (rad)
+    scene : obstacles (None: self-collision only); static
+    resolution : max L2 step between sampled states (rad), for ``method="sample"``
     space : HandSpace for reduced states (required for an og.PathGeometric)
     margin : required clearance (m); 0 means "not in collision"
+    method : ``"certify"`` or ``"sample"``
     """
     gt = hand if isinstance(hand, GroundTruth) else GroundTruth(hand)
     P = _as_array(path, space)
@@ -88,12 +108,64 @@ def verify_path(path, hand: Hand | GroundTruth, scene: Scene | None = None, reso
         raise ValueError(f"path states have dimension {P.shape[1]}; give the HandSpace of a {P.shape[1]}-D space")
     resolution = as_number(resolution, "resolution", positive=True)
     margin = as_margin(margin, "margin")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     if scene is not None and not isinstance(scene, Scene):
         raise ValueError(f"scene must be a Scene (or None), got {type(scene).__name__}")
-    D = densify(P, resolution)
     sc = scene if scene is not None else Scene()
-    d = np.atleast_1d(gt.min_distance(D, None if sc.empty else sc.points, None if sc.empty else sc.radii))
+    X, r = (None, None) if sc.empty else (sc.points, sc.radii)
+    length = float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
+    within = bool(gt.hand.within_limits(P, tol=1e-9).all())
+    if method == "sample":
+        D = densify(P, resolution)
+        d = np.atleast_1d(gt.min_distance(D, X, r))
+        k = int(np.argmin(d))
+        return PathCheck(bool(d.min() > margin), float(d.min()), D[k].copy(), len(D), length, within_limits=within)
+    free, bound, S, d = _certify(P, gt, X, r, margin)
     k = int(np.argmin(d))
-    return PathCheck(bool(d.min() > margin), float(d.min()), D[k].copy(), len(D),
-                     float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum()),
-                     within_limits=bool(gt.hand.within_limits(P, tol=1e-9).all()))
+    return PathCheck(free, float(d[k]), S[k].copy(), len(S), length, within_limits=within, certified=free,
+                     clearance_bound=bound)
+
+
+def _certify(P: np.ndarray, gt: GroundTruth, X, r, margin: float):
+    """Bisection of the path's segments until each is certified above ``margin`` or shown not to be.
+
+    Returns (certified, clearance lower bound (m), evaluated states ``(S, dof)``, their exact minimum
+    distances ``(S,)``).
+    """
+    mb = gt.motion_bounds
+    pairs = np.array([[gt.groups.index(a), gt.groups.index(b)] for a, b in gt.group_pairs]).reshape(-1, 2)
+
+    def travel(A, B):  # (S, P + G): how much each column's distance can change along each segment
+        t = mb.travel(A, B)
+        return np.concatenate([t[:, pairs[:, 0]] + t[:, pairs[:, 1]], t], axis=1)
+
+    D = gt.distance_columns(P, X, r)
+    states, dists = [P], [D.min(axis=1)]
+    if dists[0].min() <= margin or len(P) == 1:
+        return bool(dists[0].min() > margin), float(dists[0].min()), P, dists[0]
+    A, B, dA, dB = P[:-1], P[1:], D[:-1], D[1:]
+    bound = np.inf
+    certified = True
+    while len(A):
+        lb = np.minimum(((dA + dB - travel(A, B)) / 2).min(axis=1), np.minimum(dA, dB).min(axis=1))
+        done = lb > margin
+        if done.any():
+            bound = min(bound, float(lb[done].min()))
+        todo = np.flatnonzero(~done)
+        short = np.linalg.norm(B[todo] - A[todo], axis=1) < _MIN_SEGMENT
+        if short.any():  # too close to the margin to decide: not certified
+            certified, bound = False, min(bound, float(lb[todo].min()))
+            break
+        if len(todo) == 0:
+            break
+        A, B, dA, dB = A[todo], B[todo], dA[todo], dB[todo]
+        M = 0.5 * (A + B)
+        dM = gt.distance_columns(M, X, r)
+        states.append(M)
+        dists.append(dM.min(axis=1))
+        if dists[-1].min() <= margin:  # an evaluated state is not free: the path is not
+            certified, bound = False, min(bound, float(dists[-1].min()))
+            break
+        A, B, dA, dB = np.r_[A, M], np.r_[M, B], np.r_[dA, dM], np.r_[dM, dB]
+    return certified, bound, np.concatenate(states), np.concatenate(dists)

@@ -38,6 +38,8 @@ from .base import HandPlanner, StepResult, follow_path
 __all__ = ["DynamicPRMstar"]
 
 _KEY = np.int64(1 << 31)  # edge (i, j), i < j  ->  i * _KEY + j
+_CHUNK_S = 0.05  # seconds of sample checking between two polls of the termination condition
+_FIRST_CHUNK = 32  # samples checked before the checker's speed is known
 
 
 class DynamicPRMstar(HandPlanner):
@@ -90,6 +92,7 @@ class DynamicPRMstar(HandPlanner):
         self.edge_d = np.zeros(0)  # clearance bound per edge (m): lower if valid, upper if not; NaN unchecked
         self.edge_coarse = np.zeros(0, dtype=bool)  # unchecked edge whose coarse points were valid
         self._rng = np.random.default_rng(self.seed)
+        self._per_state = None  # measured seconds per added sample (checking and node update)
         self._snapshot_scene(self.checker.scene)
 
     def _k(self, n: int) -> int:
@@ -117,8 +120,8 @@ class DynamicPRMstar(HandPlanner):
         moving = not sc.empty and np.abs(sc.velocity).max(initial=0.0) > 0
         has_px = moving and hasattr(self.checker, "distances_and_point_gradients")
         moved = np.zeros(len(self.nodes), dtype=bool)
-        for _ in range(self.update_iterations):
-            if len(idx) == 0:
+        for it in range(self.update_iterations):
+            if len(idx) == 0 or (it and self._stop()):
                 break
             if has_px:
                 d, g, gx = self.checker.distances_and_point_gradients(self.nodes[idx])
@@ -142,13 +145,23 @@ class DynamicPRMstar(HandPlanner):
         return m
 
     def _add_samples(self, n: int) -> None:
+        """Draw ``n`` samples and add them in chunks of about :data:`_CHUNK_S` seconds of checking each,
+        polling the termination condition between chunks: with a slow checker (exact: ms per state, its
+        gradient by finite differences) one round of 200 took seconds past a 0.5 s limit. Samples are drawn
+        at once, so the roadmap does not depend on the chunking; those not reached are dropped."""
         S = self._rng.uniform(self.space.lower, self.space.upper, size=(n, self.space.dim))
-        first = len(self.nodes)
-        self.nodes = np.vstack([self.nodes, S])
-        self.d = np.r_[self.d, np.full(n, np.inf)]
-        d = np.atleast_1d(self.checker.distances(S))
-        self.d[first:] = d
-        self._settle(first + np.flatnonzero(d < self.update_band))
+        done = 0
+        while done < n and not (done and self._stop()):
+            c = n - done if self._per_state is None else int(np.clip(_CHUNK_S / self._per_state, 1, n - done))
+            c = min(c, _FIRST_CHUNK) if self._per_state is None else c
+            t0 = time.perf_counter()
+            first = len(self.nodes)
+            self.nodes = np.vstack([self.nodes, S[done : done + c]])
+            d = np.atleast_1d(self.checker.distances(S[done : done + c]))
+            self.d = np.r_[self.d, d]
+            self._settle(first + np.flatnonzero(d < self.update_band))
+            self._per_state = (time.perf_counter() - t0) / c
+            done += c
 
     def _drop_edges_of(self, nodes: np.ndarray) -> None:
         if len(nodes) == 0 or len(self.edge_keys) == 0:

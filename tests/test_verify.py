@@ -1,0 +1,98 @@
+"""Exact path verification: the certified continuous check and the travel bounds it rests on."""
+import numpy as np
+import pytest
+
+from ompl_handnet.planning import Scene
+from ompl_handnet.planning.verify import verify_path
+
+
+def test_travel_bound_holds_for_every_hull_vertex(hand, gt, rng):
+    """No vertex of any body travels farther along a straight joint segment than MotionBounds says."""
+    geo, mb = gt.geometry, gt.motion_bounds
+    A = hand.sample(20, rng)
+    B = np.clip(A + rng.normal(0, 0.3, A.shape), hand.lower, hand.upper)
+    t = np.linspace(0, 1, 101)
+    Q = (A[:, None] + t[None, :, None] * (B - A)[:, None]).reshape(-1, hand.dof)
+    T = geo.body_poses(Q).reshape(len(A), len(t), len(geo.bodies), 4, 4)
+    bound = mb.travel(A, B)  # (S, G)
+    assert bound.shape == (len(A), len(hand.groups)) and np.all(bound[:, hand.groups.index("palm")] == 0)
+    for m, body in enumerate(geo.bodies):
+        x = np.einsum("stij,vj->stvi", T[:, :, m, :3, :3], body.vertices) + T[:, :, m, None, :3, 3]
+        travelled = np.linalg.norm(np.diff(x, axis=1), axis=-1).sum(axis=1).max(axis=1)  # chords: <= the arc
+        assert np.all(travelled <= bound[:, geo.body_group[m]] + 1e-12), body.name
+    assert np.all(bound.max(axis=1) > 0)
+
+
+def _hidden_collision(hand, gt, delta=2e-6):
+    """A 0.01 rad segment of joint_0.0 and a point the index tip passes through only between its ends
+    (penetration ``delta`` at the midpoint, free by ~12 µm at both ends)."""
+    q = np.zeros(hand.dof)
+    q[[1, 2]] = 0.3
+    j = hand.joint_names.index("joint_0.0")
+    qa, qb = q.copy(), q.copy()
+    qa[j] -= 0.005
+    qb[j] += 0.005
+    geo, g = gt.geometry, hand.groups.index("index")
+    tip = [m for m, b in enumerate(geo.bodies) if b.group == "index"][-1]
+    T = geo.body_poses(np.stack([qa, q, qb]))[:, tip]
+    c = T[:, :3, :3] @ geo.bodies[tip].center + T[:, :3, 3]
+    v = (c[2] - c[0]) / np.linalg.norm(c[2] - c[0])
+    a = np.cross(v, [0.0, 0.0, 1.0])
+    a /= np.linalg.norm(a)
+    ang = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+    U = np.cos(ang)[:, None] * a + np.sin(ang)[:, None] * np.cross(v, a)  # directions across the motion
+    lo, hi = np.zeros(len(U)), np.full(len(U), 0.05)
+    for _ in range(40):  # along each direction, the point at depth delta below the tip's surface
+        s = 0.5 * (lo + hi)
+        inside = gt.point_distances(q, c[1] + s[:, None] * U)[:, g] < -delta
+        lo, hi = np.where(inside, s, lo), np.where(inside, hi, s)
+    X = c[1] + lo[:, None] * U
+    D = gt.point_distances(np.stack([qa, q, qb]), X).min(axis=2)
+    hidden = np.flatnonzero((D[0] > 0) & (D[2] > 0) & (D[1] < 0))
+    assert len(hidden), "no hidden collision found"
+    return qa, qb, X[hidden[0]]
+
+
+def test_certificate_finds_a_collision_between_samples(hand, gt):
+    qa, qb, x = _hidden_collision(hand, gt)
+    scene = Scene(x[None])
+    path = np.stack([qa, qb])
+    sampled = verify_path(path, gt, scene, resolution=0.01, method="sample")
+    assert sampled.collision_free and sampled.n_states == 2  # the samples are the ends, both free
+    assert not verify_path(path, gt, scene, resolution=0.005, method="sample").collision_free  # it is there
+    check = verify_path(path, gt, scene)
+    assert not check.collision_free and not check.certified and not check.valid
+    assert check.min_distance < 0 and check.clearance_bound < 0
+
+
+def test_certified_path_agrees_with_dense_sampling(hand, gt, rng):
+    from ompl_handnet.planning.problems import open_hand_to_fist
+
+    p = open_hand_to_fist()
+    mid = 0.5 * (p.start + p.goal)
+    mid[hand.joint_names.index("joint_0.0")] += 0.1
+    path = np.stack([p.start, np.clip(mid, hand.lower, hand.upper), p.start])
+    dense = verify_path(path, gt, Scene(), resolution=0.002, method="sample")
+    check = verify_path(path, gt, Scene())
+    assert check.certified == check.collision_free == dense.collision_free
+    assert check.clearance_bound <= dense.min_distance + 1e-12  # a lower bound of the sampled minimum
+    assert dense.min_distance <= check.min_distance + 1e-12  # the certificate evaluated fewer states
+    assert check.n_states < dense.n_states
+    with pytest.raises(ValueError, match="method must be one of certify, sample"):
+        verify_path(path, gt, method="dense")
+
+
+def test_certificate_with_a_margin(hand, gt):
+    """Certified above a margin means clearance above it; the same free path is refused at a margin above
+    its sampled clearance."""
+    from ompl_handnet.planning.problems import open_hand_to_fist
+
+    p = open_hand_to_fist()
+    q1 = p.start.copy()
+    q1[hand.joint_names.index("joint_13.0")] = hand.upper[hand.joint_names.index("joint_13.0")]  # thumb swings over
+    path = np.stack([p.start, q1])
+    dense = verify_path(path, gt, p.scene, resolution=0.001, method="sample")
+    assert dense.valid and dense.min_distance > 0.002
+    ok = verify_path(path, gt, p.scene, margin=0.5 * dense.min_distance)
+    assert ok.certified and 0.5 * dense.min_distance < ok.clearance_bound <= dense.min_distance + 1e-12
+    assert not verify_path(path, gt, p.scene, margin=dense.min_distance + 1e-4).collision_free
