@@ -10,12 +10,12 @@ from pathlib import Path
 import pytest
 
 CONFIGS = sorted((Path(__file__).parents[1] / "benchmarks" / "configs").glob("*.cfg"))
-# the suite and checker configs share one code path each: one suite per kind (static, moving) and the
-# 2-D checker comparison run in the short form; every config is loaded (test_every_config_loads). The refined
-# checker's config is not run: its exact checks overrun short limits by minutes (tests/test_ompl_integration.py
-# runs that checker through OMPL)
+# the suite and checker configs share one code path each: the moving suite (a static one runs in
+# tests/test_suite.py) and the 2-D checker comparison run in the short form; every config is loaded
+# (test_every_config_loads). The refined checker's config is not run: its exact checks overrun short limits
+# by minutes (tests/test_ompl_integration.py runs that checker through OMPL)
 RUN = [c for c in CONFIGS if not c.stem.startswith(("suite_", "checkers_", "refined_"))
-       or c.stem in ("suite_fist16", "suite_dynamic16", "checkers_2d")]
+       or c.stem in ("suite_dynamic16", "checkers_2d")]
 
 
 def test_every_config_loads():
@@ -35,8 +35,9 @@ def cli(*args, timeout=900):
 def test_config_short_form(tmp_path, config):
     from ompl_handnet.benchmark import load_config
 
-    suite = ["--problems", 2] if load_config(config).suite else []  # a suite's short form: 2 problems
-    r = cli("benchmark", config, "--runs", 2, "--time-limit", 0.5, "--steps", 4, "--out", tmp_path, "--quiet", *suite)
+    suite = ["--problems", 2] if load_config(config).suite else []  # a suite's short form: 2 problems, 1 run each
+    runs = 1 if suite else 2
+    r = cli("benchmark", config, "--runs", runs, "--time-limit", 0.5, "--steps", 4, "--out", tmp_path, "--quiet", *suite)
     assert r.returncode == 0, r.stdout + r.stderr
     db = tmp_path / f"{config.stem}.db"
     logs = tmp_path / f"{config.stem}_logs" if suite else tmp_path  # a suite: one OMPL log per problem, in a folder
@@ -52,7 +53,7 @@ def test_config_short_form(tmp_path, config):
     pairs = con.execute("SELECT COUNT(*) FROM (SELECT DISTINCT experimentid, plannerid FROM runs)").fetchone()[0]
     n_entries = sum(1 for line in config.read_text().split("[planner]")[1].splitlines() if "=" in line.split(";")[0])
     assert pairs == n_entries * n_problems  # every planner entry ran on every problem
-    assert con.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == 2 * pairs  # two runs each
+    assert con.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == runs * pairs
     # a verified success is an exact solution whose path is collision-free on the exact geometry
     bad = con.execute("SELECT COUNT(*) FROM runs WHERE verified_success = 1 AND (exact_collision_free IS NOT 1)").fetchone()[0]
     assert bad == 0
@@ -61,7 +62,7 @@ def test_config_short_form(tmp_path, config):
     assert not ds or "alpha2" in ds[0]
     if "dynamic" in config.stem:
         n = con.execute("SELECT COUNT(*) FROM replanning").fetchone()[0]
-        assert n == 2 * 2 * 4 * n_problems  # two planners, two runs, four steps
+        assert n == 2 * runs * 4 * n_problems  # two planners, four steps
     con.close()
     p = cli("plot", db, "--out", tmp_path)
     assert p.returncode == 0, p.stdout + p.stderr

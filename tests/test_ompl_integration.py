@@ -38,7 +38,9 @@ def test_ompl_planners_solve_open_hand_to_fist(hand, model, gt, planner):
     problem = open_hand_to_fist()
     ss, si, space, chk = setup(hand, model, problem)
     assert not chk.valid(space.motion_states(problem.start, problem.goal)).all()  # the straight line is blocked
-    p = getattr(og, planner)(si)  # default range (0.5 rad made RRTConnect take 30 s on some RNG streams)
+    p = getattr(og, planner)(si)
+    if planner == "RRTstar":  # RRTConnect at its default range (0.5 rad took it 30 s on some RNG streams);
+        p.setRange(0.5)  # RRT* at 0.5 rad (at its default, 1.3 rad, it found no path in 60 s on one)
     if planner == "RRTstar":  # stop at the first solution (any cost satisfies)
         obj = ob.PathLengthOptimizationObjective(si)
         obj.setCostThreshold(ob.Cost(float("inf")))

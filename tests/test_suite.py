@@ -45,15 +45,15 @@ def test_scene_round_trip_with_tracks(tmp_path):
 
 def test_generate_is_resumable_and_checked(tmp_path, gt):
     out = tmp_path / "f2"
-    index = generate_suite("finger2", 2, 4, out, workers=1, baseline_limit=10.0, progress=False)
+    index = generate_suite("finger2", 2, 4, out, workers=1, baseline_limit=2.0, progress=False)
     idx = load_index(index.parent)
     assert idx["family"] == "finger2" and idx["n"] == 2 and len(idx["problems"]) == 2
     first = (out / "problem_0000.toml").read_text()
     for rec in idx["problems"]:
         p = load_scene(rec["path"], validate=True, groundtruth=gt)  # start/goal free, straight line not
-        assert check_candidate(p, gt) is None and 0 < p.extra["suite"]["exact_baseline_s"] <= 10.0
+        assert check_candidate(p, gt) is None and 0 < p.extra["suite"]["exact_baseline_s"] <= 2.0
     (out / "problem_0001.toml").unlink()
-    generate_suite("finger2", 2, 4, out, workers=1, baseline_limit=10.0, progress=False)  # resumes: only problem 1
+    generate_suite("finger2", 2, 4, out, workers=1, baseline_limit=2.0, progress=False)  # resumes: only problem 1
     assert (out / "problem_0000.toml").read_text() == first
     assert load_scene(out / "problem_0001.toml", validate=False).extra["suite"]["index"] == 1
     with pytest.raises(ValueError, match="another suite"):
