@@ -179,7 +179,8 @@ class _Kernel:
 
     # ---------------------------------------------------------------- point distances
     def _local_points(self, q: np.ndarray, X: np.ndarray):
-        T = self.g.body_poses(q)
+        qu, inv = np.unique(q, axis=0, return_inverse=True)  # pruned queries repeat a state once per point
+        T = self.g.body_poses(qu)[inv.ravel()]
         R, p = T[..., :3, :3], T[..., :3, 3]
         # x in each body frame: R^T (x - p), (B, N, M, 3)
         return np.einsum("bmji,bnmj->bnmi", R, X[:, :, None, :] - p[:, None, :, :])
@@ -465,8 +466,22 @@ class GroundTruth:
         d_self = self.self_distances(q)
         d_obst = np.full((len(q), len(self.groups)), np.inf)
         if P is not None and P.shape[1] and len(q):
-            pd = self.point_distances(q, P)
-            d_obst = (pd - (0.0 if r is None else r[None, :, None])).min(axis=1)
+            spheres = self._spheres
+            if spheres is None:
+                pd = self.point_distances(q, P)
+                d_obst = (pd - (0.0 if r is None else r[None, :, None])).min(axis=1)
+            else:  # as min_distance, per group: a point whose sphere bound for a group is not below the
+                lb = spheres.point_lower_bounds(q, P, r)  # group's minimum so far cannot be its minimum
+                seen = np.zeros(lb.shape[:2], dtype=bool)
+                first = np.zeros_like(seen)
+                first[np.arange(len(q))[:, None], lb.argmin(axis=1)] = True  # each group's most promising point
+                for todo in (first, None):
+                    todo = (lb < d_obst[:, None, :]).any(axis=2) & ~seen if todo is None else todo
+                    b, n = np.nonzero(todo)
+                    if len(b):
+                        pd = self._run("points", np.ascontiguousarray(q[b]), np.ascontiguousarray(P[b, n][:, None, :]), len(b))
+                        np.minimum.at(d_obst, b, pd[:, 0, :] - (0.0 if r is None else r[n][:, None]))
+                        seen[b, n] = True
         return np.concatenate([d_self, d_obst], axis=1)
 
     @property

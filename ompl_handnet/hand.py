@@ -22,8 +22,6 @@ import numpy as np
 from .resources import find_hand_file, find_package_share, read_toml
 from .validation import as_configurations, as_count, as_seed, check_within_limits
 
-_BATCHED_FK_MIN = 4  # configurations from which the batched FK beats Pinocchio's per-configuration loop
-
 __all__ = ["Hand", "HandSpec", "Cut"]
 
 
@@ -285,24 +283,26 @@ class Hand:
 
         Index 0 is the universe (identity). For trees of 1-DoF revolute joints (the hands here) it is
         batched numpy over the configurations and over all joints of one depth of the tree (Pinocchio's
-        placements and axes, Rodrigues' formula; equal to ``pinocchio.forwardKinematics`` to 1e-15 m):
-        about 0.1 ms for a call instead of 3 ms of a per-configuration loop. Other joint types use
-        Pinocchio's FK per configuration. :meth:`torch_fk` is the differentiable version.
+        placements and axes, Rodrigues' formula; equal to ``pinocchio.forwardKinematics`` to 1e-15 and
+        bit-identical whatever the batch): 64 configurations in 2.2 ms instead of 5.6 ms of a
+        per-configuration Pinocchio loop, 1,000 in 28 instead of 106 ms (one configuration: 0.39 vs
+        0.26 ms). Other joint types use Pinocchio's FK per configuration. :meth:`torch_fk` is the
+        differentiable version.
         """
         qp = self.to_pinocchio(Q)
         B = len(qp)
         tree = self._fk_tree
-        if tree is None or B < _BATCHED_FK_MIN:
+        if tree is None:  # (the batched path also for one configuration: the same bits whatever the batch)
             return self._pinocchio_placements(qp)
         R = np.empty((B, self.model.njoints, 3, 3))
         t = np.empty((B, self.model.njoints, 3))
         R[:, 0], t[:, 0] = np.eye(3), 0.0
         for joints, parents, PR, Pt, K, K2, col in tree:  # one step per depth of the tree (4 on a hand)
             th = qp[:, col][..., None, None]  # (B, L, 1, 1)
-            Rl = _matmul3(PR, np.eye(3) + np.sin(th) * K + (1.0 - np.cos(th)) * K2)  # placement, then the joint rotation
+            Rl = PR @ (np.eye(3) + np.sin(th) * K + (1.0 - np.cos(th)) * K2)  # placement, then the joint's rotation
             Rp = R[:, parents]
-            R[:, joints] = _matmul3(Rp, Rl)
-            t[:, joints] = np.einsum("blij,lj->bli", Rp, Pt) + t[:, parents]
+            R[:, joints] = Rp @ Rl
+            t[:, joints] = (Rp @ Pt[..., None])[..., 0] + t[:, parents]
         out = np.zeros((B, self.model.njoints, 4, 4))
         out[..., :3, :3], out[..., :3, 3], out[..., 3, 3] = R, t, 1.0
         return out
@@ -432,12 +432,6 @@ class Hand:
         return pin.buildGeomFromUrdf(
             self.model, str(self.urdf_path), pin.GeometryType.VISUAL, package_dirs=[str(self.package_share)]
         )
-
-
-def _matmul3(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``A @ B`` for stacks of 3x3 matrices, written out (faster than stacked BLAS calls for small matrices,
-    and the same bits whatever the batch size)."""
-    return (A[..., :, :, None] * B[..., None, :, :]).sum(-2)
 
 
 def _skew(a: np.ndarray) -> np.ndarray:

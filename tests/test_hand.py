@@ -85,6 +85,15 @@ def test_fk_pinocchio_vs_pytorch_kinematics(hand, rng):
     assert np.abs(P[..., :3, :3] - T[..., :3, :3]).max() < 1e-6
 
 
+@pytest.mark.parametrize("name", ["allegro_left", "allegro_right"])
+def test_batched_fk_equals_pinocchio_and_ignores_the_batch(name, rng):
+    h = Hand.load(name)
+    Q = h.sample(40, rng)
+    T = h.joint_placements(Q)
+    assert np.abs(T - h._pinocchio_placements(h.to_pinocchio(Q))).max() < 1e-14
+    assert np.array_equal(np.stack([h.joint_placements(q[None])[0] for q in Q]), T)  # one at a time: same bits
+
+
 def test_torch_fk_is_differentiable(hand):
     q = torch.zeros(2, 16, dtype=torch.float64, requires_grad=True)
     tip = hand.torch_fk(q, ["link_3.0_tip"])[:, 0, :3, 3]

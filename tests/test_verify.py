@@ -96,3 +96,17 @@ def test_certificate_with_a_margin(hand, gt):
     ok = verify_path(path, gt, p.scene, margin=0.5 * dense.min_distance)
     assert ok.certified and 0.5 * dense.min_distance < ok.clearance_bound <= dense.min_distance + 1e-12
     assert not verify_path(path, gt, p.scene, margin=dense.min_distance + 1e-4).collision_free
+
+
+def test_distance_columns_equal_the_unpruned_distances(hand, gt, rng):
+    """The per-column distances the certificate uses: sphere-pruned, bit-identical to every point measured."""
+    from conftest import points_near_hand
+
+    Q = hand.sample(30, rng)
+    X = points_near_hand(rng, 20)
+    r = rng.uniform(0, 0.01, len(X))
+    D = gt.distance_columns(Q, X, r)
+    ref = np.concatenate([gt.self_distances(Q), (gt.point_distances(Q, X) - r[None, :, None]).min(axis=1)], axis=1)
+    assert D.shape == (30, len(hand.group_pairs) + len(hand.groups)) and np.array_equal(D, ref)
+    assert np.array_equal(D.min(axis=1), gt.min_distance(Q, X, r))
+    assert np.all(np.isinf(gt.distance_columns(Q)[:, len(hand.group_pairs):]))
