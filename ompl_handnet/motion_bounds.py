@@ -7,7 +7,8 @@ axis_j) <= sum_j |dq_j/dt| |p - o_j|`` (``o_j``: joint ``j``'s origin), and ``|p
 every configuration by the triangle inequality along the chain: the fixed offsets between consecutive
 joint origins from ``j`` down to the body's joint, plus the body's largest vertex distance from its own
 joint's origin (a hull's farthest point from any point is a vertex). So the travel of every point of
-body ``m`` is at most ``sum_j r[m, j] |q_b,j - q_a,j|`` with ``r`` computed once from the model.
+body ``m`` is at most ``sum_j r[m, j] |q_b,j - q_a,j|`` with ``r`` computed once from the model (and
+tightened per segment from the distance to each joint's axis at its ends, see :class:`MotionBounds`).
 """
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ __all__ = ["MotionBounds"]
 
 
 class MotionBounds:
-    """Per-group travel bounds of the hand's collision bodies.
+    """Per-body travel bounds of the hand's collision bodies, reported per group.
 
     Parameters
     ----------
@@ -30,35 +31,89 @@ class MotionBounds:
     radius : np.ndarray, shape (G, dof)
         Metres per radian: an upper bound, over all configurations, of the distance of any point of
         group ``g``'s bodies from the origin of canonical joint ``j`` (0 where ``j`` does not move ``g``).
+
+    Notes
+    -----
+    With the configurations at a segment's ends (:meth:`axis_reach`), the bound of joint ``j``'s lever
+    arm over the segment is tightened to the body's distance from ``j``'s *axis* at an end (its bounding
+    sphere's centre's distance plus radius) plus how far the joints between ``j`` and the body can move
+    it along the segment: a finger's abduction joint turns about an axis along the straight finger, so
+    its lever arm is the finger's bend, not its length.
     """
 
     def __init__(self, geometry: HandGeometry):
         hand = geometry.hand
         model = hand.model
+        self.geometry = geometry
         canon = {int(iq): k for k, iq in enumerate(hand.pin_q_index)}  # Pinocchio q index -> canonical joint
         offset = np.array([np.linalg.norm(model.jointPlacements[j].translation) for j in range(model.njoints)])
-        self.radius = np.zeros((len(hand.groups), hand.dof))
+        M, dof = len(geometry.bodies), hand.dof
+        self.body_radius = np.zeros((M, dof))  # static lever arm of each joint on each body (m/rad)
+        pairs = []  # (body, Pinocchio joint, canonical joint, canonical joints strictly between it and the body)
         for m, body in enumerate(geometry.bodies):
             P = geometry.body_placement[m]
             reach = float(np.linalg.norm(body.vertices @ P[:3, :3].T + P[:3, 3], axis=1).max())  # from its joint's origin
-            j = int(geometry.body_joint[m])
+            j, below = int(geometry.body_joint[m]), []
             while j > 0:  # up the chain: joint j moves the body; the next joint up is one offset farther
                 if model.joints[j].nq:
                     k = canon[model.joints[j].idx_q]
-                    g = geometry.body_group[m]
-                    self.radius[g, k] = max(self.radius[g, k], reach)
+                    self.body_radius[m, k] = reach
+                    pairs.append((m, j, k, list(below)))
+                    below.append(k)
                 reach += offset[j]
                 j = model.parents[j]
+        self.radius = np.maximum.reduceat(self.body_radius, self._group_starts(geometry), axis=0)
+        self._pm = np.array([p[0] for p in pairs], dtype=np.int64)
+        self._pj = np.array([p[1] for p in pairs], dtype=np.int64)
+        self._pk = np.array([p[2] for p in pairs], dtype=np.int64)
+        self._below = np.zeros((len(pairs), dof))  # lever arms of the joints between the pair's joint and its body
+        for l, (m, _, _, ks) in enumerate(pairs):
+            self._below[l, ks] = self.body_radius[m, ks]
+        self._axis = {}
+        import pinocchio as pin
 
-    def travel(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        data = model.createData()
+        pin.forwardKinematics(model, data, pin.neutral(model))
+        for j in set(self._pj.tolist()):
+            self._axis[j] = np.asarray(data.joints[j].S).reshape(6, -1)[3:, 0].copy()  # unit axis, joint frame
+        self._axis_local = np.stack([self._axis[j] for j in self._pj]) if len(pairs) else np.zeros((0, 3))
+
+    @staticmethod
+    def _group_starts(geometry: HandGeometry) -> np.ndarray:
+        g = geometry.body_group
+        if np.any(np.diff(g) < 0):
+            raise ValueError("MotionBounds needs the bodies in group order")
+        return np.flatnonzero(np.r_[True, np.diff(g) > 0])
+
+    def axis_reach(self, Q: np.ndarray) -> np.ndarray:
+        """For each (body, upstream joint) pair, the body's largest distance from the joint's axis at
+        configurations ``Q`` ``(S, dof)``: its bounding sphere's centre's distance plus radius, ``(S, L)`` m."""
+        g = self.geometry
+        T = g.hand.joint_placements(Q)  # (S, njoints, 4, 4)
+        Tb = T[:, g.body_joint] @ g.body_placement  # (S, M, 4, 4)
+        centers = np.stack([b.center for b in g.bodies])
+        c = (Tb[:, :, :3, :3] @ centers[..., None])[..., 0] + Tb[:, :, :3, 3]  # (S, M, 3)
+        Tj = T[:, self._pj]  # (S, L, 4, 4)
+        o = Tj[..., :3, 3]
+        u = (Tj[..., :3, :3] @ self._axis_local[..., None])[..., 0]
+        v = c[:, self._pm] - o
+        along = (v * u).sum(-1, keepdims=True)
+        radii = np.array([b.radius for b in g.bodies])
+        return np.linalg.norm(v - along * u, axis=-1) + radii[self._pm]
+
+    def travel(self, A: np.ndarray, B: np.ndarray, reach_a: np.ndarray | None = None,
+               reach_b: np.ndarray | None = None) -> np.ndarray:
         """Upper bound of any point's travel per group along each segment ``A[i] -> B[i]``.
 
-        ``A``, ``B`` ``(S, dof)`` full configurations (rad) -> ``(S, G)`` metres.
+        ``A``, ``B`` ``(S, dof)`` full configurations (rad); ``reach_a``, ``reach_b`` their
+        :meth:`axis_reach` (optional: tighter) -> ``(S, G)`` metres.
         """
-        return np.abs(B - A) @ self.radius.T
-
-    def pair_travel(self, A: np.ndarray, B: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-        """Bound of the change of each group pair's distance, ``(S, P)``: both groups' travel (m);
-        ``pairs`` ``(P, 2)`` group indices."""
-        t = self.travel(A, B)
-        return t[:, pairs[:, 0]] + t[:, pairs[:, 1]]
+        dq = np.abs(B - A)
+        arm = np.broadcast_to(self.body_radius[self._pm, self._pk], (len(A), len(self._pm)))
+        if reach_a is not None and reach_b is not None:
+            drift = dq @ self._below.T  # how far the joints in between can move the body off its arm at an end
+            arm = np.minimum(arm, np.minimum(reach_a, reach_b) + drift)
+        per_pair = arm * dq[:, self._pk]  # (S, L)
+        body = np.zeros((len(A), len(self.geometry.bodies)))
+        np.add.at(body.T, self._pm, per_pair.T)
+        return np.maximum.reduceat(body, self._group_starts(self.geometry), axis=1)

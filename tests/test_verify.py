@@ -14,8 +14,10 @@ def test_travel_bound_holds_for_every_hull_vertex(hand, gt, rng):
     t = np.linspace(0, 1, 101)
     Q = (A[:, None] + t[None, :, None] * (B - A)[:, None]).reshape(-1, hand.dof)
     T = geo.body_poses(Q).reshape(len(A), len(t), len(geo.bodies), 4, 4)
-    bound = mb.travel(A, B)  # (S, G)
+    static = mb.travel(A, B)  # (S, G): lever arms from the joints' origins, any configuration
+    bound = mb.travel(A, B, mb.axis_reach(A), mb.axis_reach(B))  # tightened from the axes at the ends
     assert bound.shape == (len(A), len(hand.groups)) and np.all(bound[:, hand.groups.index("palm")] == 0)
+    assert np.all(bound <= static + 1e-15) and np.median(bound[:, 1:] / static[:, 1:]) < 0.97
     for m, body in enumerate(geo.bodies):
         x = np.einsum("stij,vj->stvi", T[:, :, m, :3, :3], body.vertices) + T[:, :, m, None, :3, 3]
         travelled = np.linalg.norm(np.diff(x, axis=1), axis=-1).sum(axis=1).max(axis=1)  # chords: <= the arc

@@ -136,19 +136,20 @@ def _certify(P: np.ndarray, gt: GroundTruth, X, r, margin: float):
     mb = gt.motion_bounds
     pairs = np.array([[gt.groups.index(a), gt.groups.index(b)] for a, b in gt.group_pairs]).reshape(-1, 2)
 
-    def travel(A, B):  # (S, P + G): how much each column's distance can change along each segment
-        t = mb.travel(A, B)
+    def travel(A, B, rA, rB):  # (S, P + G): how much each column's distance can change along each segment
+        t = mb.travel(A, B, rA, rB)
         return np.concatenate([t[:, pairs[:, 0]] + t[:, pairs[:, 1]], t], axis=1)
 
     D = gt.distance_columns(P, X, r)
     states, dists = [P], [D.min(axis=1)]
     if dists[0].min() <= margin or len(P) == 1:
         return bool(dists[0].min() > margin), float(dists[0].min()), P, dists[0]
-    A, B, dA, dB = P[:-1], P[1:], D[:-1], D[1:]
+    R = mb.axis_reach(P)  # each body's distance from each upstream joint's axis, per state
+    A, B, dA, dB, rA, rB = P[:-1], P[1:], D[:-1], D[1:], R[:-1], R[1:]
     bound = np.inf
     certified = True
     while len(A):
-        lb = np.minimum(((dA + dB - travel(A, B)) / 2).min(axis=1), np.minimum(dA, dB).min(axis=1))
+        lb = np.minimum(((dA + dB - travel(A, B, rA, rB)) / 2).min(axis=1), np.minimum(dA, dB).min(axis=1))
         done = lb > margin
         if done.any():
             bound = min(bound, float(lb[done].min()))
@@ -159,13 +160,14 @@ def _certify(P: np.ndarray, gt: GroundTruth, X, r, margin: float):
             break
         if len(todo) == 0:
             break
-        A, B, dA, dB = A[todo], B[todo], dA[todo], dB[todo]
+        A, B, dA, dB, rA, rB = A[todo], B[todo], dA[todo], dB[todo], rA[todo], rB[todo]
         M = 0.5 * (A + B)
         dM = gt.distance_columns(M, X, r)
+        rM = mb.axis_reach(M)
         states.append(M)
         dists.append(dM.min(axis=1))
         if dists[-1].min() <= margin:  # an evaluated state is not free: the path is not
             certified, bound = False, min(bound, float(dists[-1].min()))
             break
-        A, B, dA, dB = np.r_[A, M], np.r_[M, B], np.r_[dA, dM], np.r_[dM, dB]
+        A, B, dA, dB, rA, rB = np.r_[A, M], np.r_[M, B], np.r_[dA, dM], np.r_[dM, dB], np.r_[rA, rM], np.r_[rM, rB]
     return certified, bound, np.concatenate(states), np.concatenate(dists)
