@@ -64,8 +64,7 @@ def test_generate_is_resumable_and_checked(tmp_path, gt):
 
 def test_suite_paths():
     assert set(shipped_suites()) >= {f"{f}/test" for f in FAMILIES}  # the reporting split of every family
-    # the splits parameters are chosen on (cloud16's is still to be generated: issue 13)
-    assert set(shipped_suites()) >= {f"{f}/train" for f in ("finger2", "regrasp8", "random16", "dynamic16", "fist16")}
+    assert set(shipped_suites()) >= {f"{f}/train" for f in FAMILIES}  # the splits parameters are chosen on
     for s in shipped_suites():
         idx = load_index(suite_path(s))
         assert idx["n"] >= 50 and len(idx["problems"]) == idx["n"], s
