@@ -112,3 +112,19 @@ def test_distance_columns_equal_the_unpruned_distances(hand, gt, rng):
     assert D.shape == (30, len(hand.group_pairs) + len(hand.groups)) and np.array_equal(D, ref)
     assert np.array_equal(D.min(axis=1), gt.min_distance(Q, X, r))
     assert np.all(np.isinf(gt.distance_columns(Q)[:, len(hand.group_pairs):]))
+
+
+def test_certification_gives_up_beyond_its_state_budget(hand, gt, monkeypatch):
+    """A path that would need more states than the budget is reported not certified, not checked forever."""
+    from ompl_handnet.planning import verify
+    from ompl_handnet.planning.problems import open_hand_to_fist
+
+    p = open_hand_to_fist()
+    q1 = p.start.copy()
+    q1[hand.joint_names.index("joint_13.0")] = hand.upper[hand.joint_names.index("joint_13.0")]
+    path = np.stack([p.start, q1])  # free (test_certificate_with_a_margin); 16.7 mm from everything
+    full = verify_path(path, gt, p.scene, margin=0.015)
+    assert full.certified and full.n_states > 4
+    monkeypatch.setattr(verify, "MAX_CERTIFY_STATES", 4)
+    check = verify_path(path, gt, p.scene, margin=0.015)
+    assert not check.certified and not check.collision_free and check.n_states <= 4

@@ -40,6 +40,9 @@ class PathCheck:
 METHODS = ("certify", "sample")
 #: the shortest segment (rad, L2) bisection makes while certifying; one still uncertified is not certified
 _MIN_SEGMENT = 1e-5
+#: states certification evaluates at most (a path grazing the margin along a long stretch would need
+#: millions); beyond it the path is not certified
+MAX_CERTIFY_STATES = 200_000
 
 
 def _as_array(path, space: HandSpace | None) -> np.ndarray:
@@ -83,7 +86,7 @@ def verify_path(path, hand: Hand | GroundTruth, scene: Scene | None = None, reso
     travel, so the clearance along the segment is at least ``(d_a + d_b - travel) / 2``. Segments where
     that bound is not above ``margin`` are bisected (every segment of one level in one batched query)
     until they are certified, an evaluated state is at or below ``margin`` (not free), or they are shorter
-    than 1e-5 rad (not certified). Nothing can hide between two checked states.
+    than 1e-5 rad or need more than :data:`MAX_CERTIFY_STATES` states (not certified). Nothing can hide between two checked states.
     ``method="sample"`` checks states every ``resolution`` rad only (faster on long paths far from
     everything, but a thin obstacle can sit between two samples).
 
@@ -159,6 +162,9 @@ def _certify(P: np.ndarray, gt: GroundTruth, X, r, margin: float):
             certified, bound = False, min(bound, float(lb[todo].min()))
             break
         if len(todo) == 0:
+            break
+        if sum(map(len, states)) + len(todo) > MAX_CERTIFY_STATES:
+            certified, bound = False, min(bound, float(lb[todo].min()))
             break
         A, B, dA, dB, rA, rB = A[todo], B[todo], dA[todo], dB[todo], rA[todo], rB[todo]
         M = 0.5 * (A + B)
