@@ -141,6 +141,25 @@ def test_plan_one_call(model, planner):
     assert r.length > np.linalg.norm(problem.goal - problem.start) and r.planner == planner
 
 
+def test_plan_verify_modes(model, gt):
+    """plan() certifies its result by default; "sample" samples it; False leaves it unchecked (None)."""
+    from ompl_handnet import plan
+    from ompl_handnet.planning.verify import verify_path
+
+    problem = middle_finger_2d()
+    kw = dict(planner="DynamicPRMstar", joints=problem.joints, time_limit=5.0, seed=0, model=model)
+    r = plan(problem.start, problem.goal, problem.scene, **kw)
+    assert r.solved and r.exact_valid and r.clearance_bound > 0 and r.verify_time > 0
+    check = verify_path(r.path, gt, problem.scene)
+    assert check.certified and check.clearance_bound == r.clearance_bound
+    s = plan(problem.start, problem.goal, problem.scene, verify="sample", **kw)
+    assert s.exact_valid and np.isnan(s.clearance_bound) and s.min_exact_distance > 0
+    n = plan(problem.start, problem.goal, problem.scene, verify=False, **kw)
+    assert n.solved and n.exact_valid is None and n.verify_time == 0 and np.isnan(n.min_exact_distance)
+    with pytest.raises(ValueError, match="verify must be one of 'certify', 'sample' or False"):
+        plan(problem.start, problem.goal, problem.scene, verify=True, **kw)
+
+
 @pytest.mark.parametrize("planner", ALL)
 @pytest.mark.parametrize("problem_fn", [middle_finger_2d, open_hand_to_fist])
 def test_plan_one_call_every_planner(model, planner, problem_fn):
