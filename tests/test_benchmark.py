@@ -36,7 +36,7 @@ def test_config_short_form(tmp_path, config):
     from ompl_handnet.benchmark import load_config
 
     suite = ["--problems", 2] if load_config(config).suite else []  # a suite's short form: 2 problems, 1 run each
-    runs = 1 if suite or config.stem.startswith("checkers_") else 2  # (12 checker x planner entries: 1 run)
+    runs = 2 if config.stem == "2d_static" else 1  # the run loop once with two runs; one run elsewhere (CI time)
     r = cli("benchmark", config, "--runs", runs, "--time-limit", 0.5, "--steps", 4, "--out", tmp_path, "--quiet", *suite)
     assert r.returncode == 0, r.stdout + r.stderr
     db = tmp_path / f"{config.stem}.db"
