@@ -319,23 +319,36 @@ class Hand:
         return out
 
     @cached_property
-    def _fk_tree(self):
-        """Per depth of the kinematic tree: (joint ids, parent ids, placements ``(L, 4, 4)``, unit axes
-        ``(L, 3)`` in the joint frame, q columns), or None if a joint is not a 1-DoF revolute joint."""
+    def joint_axes(self) -> np.ndarray | None:
+        """Unit rotation axis of every Pinocchio joint in its own frame, ``(njoints, 3)`` (row 0, the
+        universe, is zero), or None if a joint is not a 1-DoF revolute joint."""
         import pinocchio as pin
 
         model = self.model
         data = model.createData()
         pin.forwardKinematics(model, data, pin.neutral(model))
-        depth = np.zeros(model.njoints, dtype=int)
-        info = []
+        axes = np.zeros((model.njoints, 3))
         for j in range(1, model.njoints):
             jm = model.joints[j]
             S = np.asarray(data.joints[j].S).reshape(6, -1)
             if jm.nq != 1 or jm.nv != 1 or np.linalg.norm(S[:3]) > 0 or abs(np.linalg.norm(S[3:]) - 1.0) > 1e-12:
-                return None  # prismatic, multi-DoF, continuous (nq 2) ...: Pinocchio's own FK
+                return None  # prismatic, multi-DoF, continuous (nq 2) ...
+            axes[j] = S[3:, 0]
+        return axes
+
+    @cached_property
+    def _fk_tree(self):
+        """Per depth of the kinematic tree: (joint ids, parent ids, placement rotations and translations,
+        the axes' cross-product matrices K and K², q columns), or None if a joint is not a 1-DoF revolute
+        joint (:attr:`joint_axes`)."""
+        model, axes = self.model, self.joint_axes
+        if axes is None:
+            return None  # Pinocchio's own FK
+        depth = np.zeros(model.njoints, dtype=int)
+        info = []
+        for j in range(1, model.njoints):
             depth[j] = depth[model.parents[j]] + 1
-            info.append((j, model.parents[j], model.jointPlacements[j].homogeneous, S[3:, 0], jm.idx_q))
+            info.append((j, model.parents[j], model.jointPlacements[j].homogeneous, axes[j], model.joints[j].idx_q))
         tree = []
         for level in range(1, depth.max() + 1):
             rows = [r for r in info if depth[r[0]] == level]

@@ -62,21 +62,18 @@ class MotionBounds:
                     below.append(k)
                 reach += offset[j]
                 j = model.parents[j]
-        self.radius = np.maximum.reduceat(self.body_radius, self._group_starts(geometry), axis=0)
+        self._starts = self._group_starts(geometry)
+        self.radius = np.maximum.reduceat(self.body_radius, self._starts, axis=0)
         self._pm = np.array([p[0] for p in pairs], dtype=np.int64)
         self._pj = np.array([p[1] for p in pairs], dtype=np.int64)
         self._pk = np.array([p[2] for p in pairs], dtype=np.int64)
         self._below = np.zeros((len(pairs), dof))  # lever arms of the joints between the pair's joint and its body
         for l, (m, _, _, ks) in enumerate(pairs):
             self._below[l, ks] = self.body_radius[m, ks]
-        self._axis = {}
-        import pinocchio as pin
-
-        data = model.createData()
-        pin.forwardKinematics(model, data, pin.neutral(model))
-        for j in set(self._pj.tolist()):
-            self._axis[j] = np.asarray(data.joints[j].S).reshape(6, -1)[3:, 0].copy()  # unit axis, joint frame
-        self._axis_local = np.stack([self._axis[j] for j in self._pj]) if len(pairs) else np.zeros((0, 3))
+        axes = hand.joint_axes
+        if axes is None:
+            raise ValueError(f"{hand.name}: MotionBounds handles 1-DoF revolute joints only")
+        self._axis_local = axes[self._pj]  # (L, 3) unit axes, joint frames
 
     @staticmethod
     def _group_starts(geometry: HandGeometry) -> np.ndarray:
@@ -116,4 +113,4 @@ class MotionBounds:
         per_pair = arm * dq[:, self._pk]  # (S, L)
         body = np.zeros((len(A), len(self.geometry.bodies)))
         np.add.at(body.T, self._pm, per_pair.T)
-        return np.maximum.reduceat(body, self._group_starts(self.geometry), axis=1)
+        return np.maximum.reduceat(body, self._starts, axis=1)

@@ -152,8 +152,8 @@ class DynamicPRMstar(HandPlanner):
         S = self._rng.uniform(self.space.lower, self.space.upper, size=(n, self.space.dim))
         done = 0
         while done < n and not (done and self._stop()):
-            c = n - done if self._per_state is None else int(np.clip(_CHUNK_S / self._per_state, 1, n - done))
-            c = min(c, _FIRST_CHUNK) if self._per_state is None else c
+            left = n - done
+            c = min(left, _FIRST_CHUNK) if self._per_state is None else int(np.clip(_CHUNK_S / self._per_state, 1, left))
             t0 = time.perf_counter()
             first = len(self.nodes)
             self.nodes = np.vstack([self.nodes, S[done : done + c]])
