@@ -13,7 +13,7 @@ STAMP  := $(VENV)/.installed
 $(STAMP): setup.cfg pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet -e '.[dev,ray]'
 	@touch $(STAMP)
 
 venv: $(STAMP)
@@ -30,14 +30,18 @@ bench: $(STAMP)
 clean:
 	rm -rf $(VENV) build *.egg-info demo_out sim_out
 
-# Reproduce the shipped weights (about 45 min on 2 cores; data goes to the cache folder, see docs/models.md)
+# Reproduce the shipped weights (about 45 min on 2 cores; data goes to the cache folder, see docs/models.md).
+# The datasets on a Ray cluster: make weights BACKEND=ray [ADDRESS=host:6379] (docs/scale.md)
 OH := $(VENV)/bin/ompl-handnet
+BACKEND ?= local
+ADDRESS ?=
+ON := --backend $(BACKEND) $(if $(ADDRESS),--address $(ADDRESS))
 weights: $(STAMP)
-	$(OH) dataset self --n 2000000 --seed 0
-	$(OH) dataset self --n 200000 --seed 1
+	$(OH) dataset self --n 2000000 --seed 0 $(ON)
+	$(OH) dataset self --n 200000 --seed 1 $(ON)
 	for m in palm thumb index; do \
-	  $(OH) dataset object --model $$m --n 1000000 --seed 0 && \
-	  $(OH) dataset object --model $$m --n 200000 --seed 1 || exit 1; \
+	  $(OH) dataset object --model $$m --n 1000000 --seed 0 $(ON) && \
+	  $(OH) dataset object --model $$m --n 200000 --seed 1 $(ON) || exit 1; \
 	done
 	$(OH) train self --data self-n2000000-s0 --epochs 150
 	$(OH) train object --model index --data object-index-n1000000-s0 --hidden 320 160 80 --epochs 200

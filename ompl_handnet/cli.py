@@ -6,6 +6,7 @@ import math
 import sys
 
 from . import __version__
+from .executor import BACKENDS
 
 
 class _Parser(argparse.ArgumentParser):
@@ -115,6 +116,27 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_backend(p: argparse.ArgumentParser, workers: str = "all cores") -> None:
+    """``--backend``, ``--address`` and ``--workers``: where a long job's tasks run (docs/scale.md)."""
+    p.add_argument("--backend", choices=BACKENDS, default="local",
+                   help="where the tasks run: local (this machine's processes, the default) or ray (a Ray cluster; "
+                        "pip install 'ompl_handnet[ray]')")
+    p.add_argument("--address", help="ray: the cluster's address (default: $RAY_ADDRESS; none: a local Ray instance)")
+    p.add_argument("--workers", type=_SEED,
+                   help=f"local: worker processes (default: {workers}; 0 or 1: in this process); ray: CPUs of a "
+                        "local instance")
+
+
+def _executor(args: argparse.Namespace, default_workers: int | None = None):
+    from .executor import make_executor
+
+    workers = args.workers if args.workers is not None else default_workers
+    try:
+        return make_executor(args.backend, workers=workers, address=args.address)
+    except ImportError as e:  # the ray extra is not installed: say which
+        raise ValueError(str(e)) from None
+
+
 def _cmd_dataset(args: argparse.Namespace) -> int:
     from .data import DatasetSpec, generate, load
 
@@ -122,7 +144,8 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
         kind=args.kind, n=args.n, seed=args.seed, hand=args.hand, model=args.model,
         balance=None if args.balance in (None, 0) else args.balance, shard_size=args.shard_size,
     )
-    folder = generate(spec, root=args.root, workers=args.workers, progress=not args.quiet)
+    with _executor(args) as ex:
+        folder = generate(spec, root=args.root, progress=not args.quiet, executor=ex)
     d = load(folder)
     free = float((d.targets.min(axis=1) > 0).mean())
     print(f"{folder}: {len(d)} samples, inputs {d.inputs.shape[1]} ({', '.join(d.metadata['inputs'])}), "
@@ -133,8 +156,9 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
 def _cmd_suite(args: argparse.Namespace) -> int:
     from .suite import generate_suite, load_index
 
-    f = generate_suite(args.family, args.n, args.seed, args.out, hand=args.hand, workers=args.workers,
-                       baseline_limit=args.baseline_limit, progress=not args.quiet)
+    with _executor(args) as ex:
+        f = generate_suite(args.family, args.n, args.seed, args.out, hand=args.hand,
+                           baseline_limit=args.baseline_limit, progress=not args.quiet, executor=ex)
     index = load_index(f.parent)
     print(f"{f}: {index['n']} {index['family']} problems (seed {index['seed']}), exact baseline median "
           f"{index['median_exact_baseline_s']:.2f} s")
@@ -228,15 +252,16 @@ def _run_search(args: argparse.Namespace, hand) -> int:
     out.mkdir(parents=True, exist_ok=True)
     n = args.max_samples or 200_000
     result = {}
-    if args.search in ("widths", "both"):
-        result["widths"] = search_widths(data, hand, out, n=n, progress=not args.quiet)
-        best = max(result["widths"], key=lambda k: result["widths"][k]["mean"])
-        print(f"widths: best mean accuracy {result['widths'][best]['mean']:.4f} with {best}; "
-              + ", ".join(f"{k}: {v['mean']:.4f}±{v['std']:.4f}" for k, v in result["widths"].items()))
-    if args.search in ("weights", "both"):
-        result["weights"] = search_weights(data, hand, out, n=n, progress=not args.quiet)
-        b = result["weights"]["best"]
-        print(f"loss weights: lowest held-out FP {100 * b['fp']:.3f} % at w2 = {b['w2']}, w3 = {b['w3']}")
+    with _executor(args) as ex:
+        if args.search in ("widths", "both"):
+            result["widths"] = search_widths(data, hand, out, n=n, progress=not args.quiet, executor=ex)
+            best = max(result["widths"], key=lambda k: result["widths"][k]["mean"])
+            print(f"widths: best mean accuracy {result['widths'][best]['mean']:.4f} with {best}; "
+                  + ", ".join(f"{k}: {v['mean']:.4f}±{v['std']:.4f}" for k, v in result["widths"].items()))
+        if args.search in ("weights", "both"):
+            result["weights"] = search_weights(data, hand, out, n=n, progress=not args.quiet, executor=ex)
+            b = result["weights"]["best"]
+            print(f"loss weights: lowest held-out FP {100 * b['fp']:.3f} % at w2 = {b['w2']}, w3 = {b['w3']}")
     (out / f"search_{args.search}.json").write_text(json.dumps(result, indent=1))
     print(f"figures and search_{args.search}.json written to {out}")
     return 0
@@ -384,8 +409,9 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     from .benchmark import load_config, run_benchmark
 
     cfg = load_config(args.config)  # errors name the line before anything runs
-    r = run_benchmark(cfg, runs=args.runs, time_limit=args.time_limit, out=args.out, steps=args.steps, quiet=args.quiet,
-                      problems=args.problems)
+    with _executor(args, default_workers=1 if args.backend == "local" else None) as ex:
+        r = run_benchmark(cfg, runs=args.runs, time_limit=args.time_limit, out=args.out, steps=args.steps,
+                          quiet=args.quiet, problems=args.problems, executor=ex, run_block=args.run_block)
     per_label: dict = {}  # a suite has one experiment per problem: one line per planner
     for k, v in r["summary"].items():
         key = k.split("/", 1)[1] if cfg.suite is not None else k
@@ -458,7 +484,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="self: fraction of collision-free samples (0: none)")
     ds.add_argument("--shard-size", type=_POS_INT, default=50_000)
     ds.add_argument("--root", type=_folder, help="dataset root folder (default: the cache folder)")
-    ds.add_argument("--workers", type=_SEED, help="worker processes (default: all cores; 0 or 1: in this process)")
+    _add_backend(ds)
     ds.add_argument("--quiet", action="store_true", help="no progress bar")
     ds.set_defaults(func=_cmd_dataset)
 
@@ -476,7 +502,7 @@ def build_parser() -> argparse.ArgumentParser:
     sg.add_argument("--hand", default="allegro_left")
     sg.add_argument("--baseline-limit", type=_finite(0.0, strict=True), default=60.0,
                     help="s: the exact RRTConnect baseline must solve a problem within this (default 60)")
-    sg.add_argument("--workers", type=_SEED, help="worker processes (default: all cores; 0 or 1: in this process)")
+    _add_backend(sg)
     sg.add_argument("--quiet", action="store_true", help="no progress bar")
     sg.set_defaults(func=_cmd_suite)
 
@@ -501,6 +527,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
     tr.add_argument("--out", type=_folder, help="model folder")
     tr.add_argument("--quiet", action="store_true")
+    _add_backend(tr, workers="all cores, one search trial each")
     tr.set_defaults(func=_cmd_train)
 
     ex = sub.add_parser("export", help="assemble trained components into one weights file")
@@ -569,6 +596,9 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--problems", type=_POS_INT, help="a suite config: only its first N problems")
     be.add_argument("--out", type=_folder, help="output folder (default: benchmarks/results)")
     be.add_argument("--quiet", action="store_true")
+    _add_backend(be, workers="1, one run at a time, so that runs do not compete for the CPU")
+    be.add_argument("--run-block", type=_POS_INT,
+                    help="runs per task (default 1; the database depends on it, not on the backend)")
     be.set_defaults(func=_cmd_benchmark)
 
     pt = sub.add_parser("plot", help="figures (PNG/PDF) and the paper-style Markdown table of a benchmark database")

@@ -113,7 +113,7 @@ seed = 1
 
 
 @pytest.mark.parametrize("first,second", [("PRMstar", "RRTstar"), ("RRTstar", "PRMstar")])
-def test_sigint_during_benchmark_exits_130_and_leaves_nothing(tmp_path, first, second):
+def test_sigint_during_benchmark_exits_130_and_keeps_finished_runs(tmp_path, first, second):
     cfg = tmp_path / "sigint.cfg"
     cfg.write_text(CONFIG.format(first=first, second=second))
     out = tmp_path / "out"
@@ -126,9 +126,9 @@ def test_sigint_during_benchmark_exits_130_and_leaves_nothing(tmp_path, first, s
                          stderr=subprocess.STDOUT, preexec_fn=_default_sigint)
     o = _Output(p)
     try:
-        # after the first run (its verification may have started the ground truth's workers),
-        # 1 s into the second run of the first planner: a C++ planner is solving (5 s limit)
-        assert o.wait_for("1/4", 90), o.text
+        # after the first task (run 0 of both planners; its verification may have started the ground
+        # truth's workers), 1 s into the second run of the first planner: a C++ planner is solving (5 s limit)
+        assert o.wait_for("2/4", 90), o.text
         time.sleep(1.0)
         assert p.poll() is None, o.text
         kids = _children(p.pid)
@@ -139,8 +139,10 @@ def test_sigint_during_benchmark_exits_130_and_leaves_nothing(tmp_path, first, s
     assert rc == 130, o.text
     assert dt < 6.0, f"exit took {dt:.2f} s (the run's limit is 5 s)"
     assert "terminate called" not in o.text and "interrupted" in o.text, o.text
-    assert not list(out.glob(".partial-*")), list(out.iterdir())
-    assert sorted(f.name for f in out.iterdir()) == ["earlier.db"]
+    # no database or log yet; the finished task (run 0) kept for a rerun to resume from
+    assert sorted(f.name for f in out.iterdir()) == [".partial-sigint", "earlier.db"]
+    kept = sorted(f.name for f in (out / ".partial-sigint").iterdir())
+    assert kept == ["manifest.json", "p0000-learned-r00000-n1.json"], kept
     assert earlier.read_bytes() == before
     assert _wait_gone(kids, 3.0) == [], "worker processes outlived the benchmark"
 

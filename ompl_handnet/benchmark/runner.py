@@ -11,11 +11,15 @@ returned more than 5 % late), ``model_queries`` (states the checker evaluated) a
 OMPL's ``ompl_benchmark_statistics`` turns the logs into the database. Dynamic scenes add the
 replanning harness (:mod:`~ompl_handnet.benchmark.dynamic`), stored in the same database.
 
-Everything is written into a temporary folder and moved into ``out`` at the end: an interrupted or
-failed benchmark leaves nothing half-written. Ctrl-C ends the current run within about 0.2 s (the
-run's termination condition is made true, :mod:`ompl_handnet.interrupts`); ``KeyboardInterrupt`` is
-then raised out of ``run_benchmark``, after the temporary folder is removed and the ground truth's
-worker processes are shut down; earlier results in ``out`` are untouched.
+The runs are tasks (one problem and checker: its planners, a block of runs) on an executor
+(:mod:`~ompl_handnet.executor`: this process by default, or a Ray cluster); each task writes an
+ordinary OMPL log of its runs, and the parts of an experiment are merged into one log
+(:mod:`~ompl_handnet.benchmark.logs`). Finished tasks are kept in ``out/.partial-<name>/`` (one file
+each, atomically) until the database is written: an interrupted or failed benchmark resumes where
+it stopped, and ``out`` never holds a half-written database or log. Ctrl-C ends the current run
+within about 0.2 s (the run's termination condition is made true, :mod:`ompl_handnet.interrupts`);
+``KeyboardInterrupt`` is then raised out of ``run_benchmark`` after the ground truth's worker
+processes are shut down; earlier results in ``out`` are untouched.
 """
 from __future__ import annotations
 
@@ -31,6 +35,7 @@ import numpy as np
 
 from .. import interrupts
 from .config import BenchmarkConfig, PlannerEntry, load_config, slug
+from .logs import merge_logs
 
 __all__ = ["run_benchmark"]
 
@@ -106,7 +111,7 @@ def _experiment_name(cfg: BenchmarkConfig, problem, checker: str) -> str:
 
 def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None, time_limit: float | None = None,
                   out: str | Path | None = None, steps: int | None = None, quiet: bool = False,
-                  problems: int | None = None) -> dict:
+                  problems: int | None = None, executor=None, run_block: int | None = None) -> dict:
     """Run ``config``; return the paths written (``db``, ``logs``) and a per-planner summary.
 
     ``runs``, ``time_limit``, ``steps`` (dynamic replanning steps) and ``problems`` (a suite's first N)
@@ -118,17 +123,26 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
     a suite gives one per problem and checker (named after the problem), all in one database, with
     the problem's family and exact baseline as experiment parameters.
 
+    The runs are tasks of ``run_block`` runs (default 1) of the planners of one problem and checker,
+    run on ``executor`` (default: this process, one run at a time, so that no two runs compete for
+    the CPU; a Ray executor spreads them over a cluster, docs/scale.md). Run k of a planner is
+    seeded with ``seed + k`` (OMPL's sampler and our planners alike) wherever it runs, so the
+    database does not depend on the executor, timings aside. It does depend on ``run_block``: OMPL's
+    planners keep random generators inside their nearest-neighbour structures from one run of a
+    Benchmark to the next, so runs after the first of a block see other random numbers (larger
+    blocks save OMPL's per-Benchmark setup: ~1,000 validity checks). Finished tasks are kept in
+    ``out/.partial-<name>/``: a rerun of the same benchmark (config and overrides) after an
+    interrupt or a failure skips them; another benchmark into the same folder starts afresh.
+
     The summary has, per ``experiment/label``: ``success`` (verified), ``runs``, ``crashed`` (runs with
     status CRASH) and ``log``. ``crashed`` in the result lists the planners that crashed in every run,
     or crashed and never succeeded: the benchmark of those planners says nothing (the CLI fails).
     """
+    from ..executor import LocalExecutor
     from ..groundtruth import GroundTruth
     from ..hand import Hand
     from ..learn.model import DistanceModel
-    from ..planning.api import _seed_ompl
     from ..planning.scenefile import load_scene
-    from ompl import util as ou
-    from tqdm import tqdm
 
     cfg = config if isinstance(config, BenchmarkConfig) else load_config(config)
     runs, limit = _check_overrides(cfg, runs, time_limit, steps)
@@ -142,63 +156,193 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
         cfg = replace(cfg, max_problems=as_count(problems, "problems", minimum=1))
     if out is not None and Path(out).exists() and not Path(out).is_dir():
         raise ValueError(f"output folder {out} exists and is not a folder")
+    executor = executor if executor is not None else LocalExecutor(workers=1)
+    from ..validation import as_count
+
+    run_block = 1 if run_block is None else as_count(run_block, "run_block", minimum=1)
     sources = _problem_sources(cfg)
-    hand = Hand.load(load_scene(sources[0], validate=False).extra.get("hand", "allegro_left"))
+    hand_ref = load_scene(sources[0], validate=False).extra.get("hand", "allegro_left")  # a name or a hand.toml
+    hand = Hand.load(hand_ref)
     gt = GroundTruth(hand, progress=False)
     problems = [load_scene(s, validate=True, groundtruth=gt) for s in sources]
     if any(p.extra.get("hand", hand.name) != hand.name for p in problems):
         raise ValueError(f"the problems of {cfg.path} are for several hands: one benchmark is for one hand")
-    model = DistanceModel.load(hand.name)
     out = Path(out) if out is not None else cfg.path.parent.parent / "results"
     out.mkdir(parents=True, exist_ok=True)
-    _seed_ompl(cfg.seed, ou)
-    groups: dict[str, list[PlannerEntry]] = {}
-    for e in cfg.planners:
-        groups.setdefault(e.checker, []).append(e)
-    bar = tqdm(total=runs * len(cfg.planners) * len(problems), desc=f"benchmark {cfg.name}", unit="run", disable=quiet)
+    checkers: dict[str, list[int]] = {}  # checker -> its planner entries (one experiment per problem and checker)
+    for j, e in enumerate(cfg.planners):
+        checkers.setdefault(e.checker, []).append(j)
+    # a task: all planners of one problem and checker, a block of runs (OMPL's Benchmark spends ~1,000
+    # validity checks on its setup text, once per task: per planner it would cost more than short runs)
+    tasks = [(i, checker, r0, min(run_block, runs - r0))
+             for i in range(len(problems)) for checker in checkers for r0 in range(0, runs, run_block)]
+    partial = _Partial(out / f".partial-{slug(cfg.name)}", _manifest(cfg, runs, limit, sources))
+    todo = [t for t in tasks if not partial.has(_task_key(*t))]
     t_start = time.perf_counter()
-    summary: dict = {}
-    ctx = dict(cfg=cfg, hand=hand, model=model, gt=gt, runs=runs, limit=limit, bar=bar)
-    # on Ctrl-C (raised in Python, see ompl_handnet.interrupts) both exit: workers killed, folder removed
-    with tempfile.TemporaryDirectory(dir=out, prefix=".partial-") as tmp, gt:
-        tmp = Path(tmp)
-        logs = []
-        for problem in problems:
-            for checker, entries in groups.items():
-                exp_name = _experiment_name(cfg, problem, checker)
-                lp = tmp / f"{slug(exp_name)}.log"
-                summary.update(_run_experiment(problem, exp_name, checker, entries, lp, out, **ctx))
-                logs.append(lp)
-        db = tmp / f"{slug(cfg.name)}.db"
-        _statistics(logs, db)
-        for problem in problems:
-            if problem.motion is not None:
+    shared = {"cfg": cfg, "problems": problems, "hand_ref": str(hand_ref), "limit": limit}  # sent once per worker
+    # on Ctrl-C (raised in Python, see ompl_handnet.interrupts) both exit: tasks cancelled, finished ones kept
+    with gt:
+        for k, res in executor.map_unordered(_benchmark_task, todo, desc=f"benchmark {cfg.name}", progress=not quiet,
+                                             shared=shared, units=[t[3] * len(checkers[t[1]]) for t in todo],
+                                             unit="run", initial=runs * len(cfg.planners) * len(problems)
+                                             - sum(t[3] * len(checkers[t[1]]) for t in todo)):
+            partial.put(_task_key(*todo[k]), res)
+        summary: dict = {}
+        with tempfile.TemporaryDirectory(dir=out, prefix=".merge-") as tmp:
+            tmp = Path(tmp)
+            logs = []
+            for i, problem in enumerate(problems):
+                for checker, entries in checkers.items():
+                    exp_name = _experiment_name(cfg, problem, checker)
+                    parts = [partial.get(_task_key(*t)) for t in tasks if t[0] == i and t[1] == checker]
+                    lp = tmp / f"{slug(exp_name)}.log"
+                    lp.write_text(merge_logs([r["log"] for r in parts], seed=cfg.seed + 1))  # blocks in order
+                    logs.append(lp)
+                    for j in entries:
+                        label = cfg.planners[j].label
+                        ok = [x for r in parts for x in r["verified"][label]]
+                        summary[f"{exp_name}/{label}"] = {"success": float(np.mean(ok)) if ok else 0.0, "runs": len(ok),
+                                                          "crashed": sum(r["crashed"][label] for r in parts), "log": lp}
+            db = tmp / f"{slug(cfg.name)}.db"
+            _statistics(logs, db)
+            dynamic = [p for p in problems if p.motion is not None]
+            if dynamic:
                 from .dynamic import replanning_benchmark
 
+                model = DistanceModel.load(hand.name)
                 online = [e for e in cfg.planners if e.checker == "learned" and e.planner in ("DSRRTstar", "DynamicPRMstar")]
-                replanning_benchmark(db, cfg, problem, hand, model, gt, online, runs, limit,
-                                     int(steps or cfg.dynamic_steps), quiet=quiet,
-                                     experiment=_experiment_name(cfg, problem, "learned"))
-        bar.close()
-        dest_db = out / db.name
-        shutil.move(str(db), dest_db)
-        log_dir = out if cfg.suite is None else out / f"{slug(cfg.name)}_logs"  # a suite: one log per experiment
-        if log_dir != out:
-            shutil.rmtree(log_dir, ignore_errors=True)
-            log_dir.mkdir()
-        dest_logs = [log_dir / f.name for f in logs]
-        for f, dest in zip(logs, dest_logs):
-            shutil.move(str(f), dest)
+                for problem in dynamic:
+                    replanning_benchmark(db, cfg, problem, hand, model, gt, online, runs, limit,
+                                         int(steps or cfg.dynamic_steps), quiet=quiet,
+                                         experiment=_experiment_name(cfg, problem, "learned"))
+            dest_db = out / db.name
+            shutil.move(str(db), dest_db)
+            log_dir = out if cfg.suite is None else out / f"{slug(cfg.name)}_logs"  # a suite: one log per experiment
+            if log_dir != out:
+                shutil.rmtree(log_dir, ignore_errors=True)
+                log_dir.mkdir()
+            dest_logs = [log_dir / f.name for f in logs]
+            for f, dest in zip(logs, dest_logs):
+                shutil.move(str(f), dest)
+    partial.remove()
     for v in summary.values():
         v["log"] = log_dir / v["log"].name
     return {"db": dest_db, "logs": dest_logs, "summary": summary, "crashed": _crashes(summary),
             "wall_s": time.perf_counter() - t_start}
 
 
-def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerEntry], log_path: Path, out: Path, *,
-                    cfg: BenchmarkConfig, hand, model, gt, runs: int, limit: float, bar) -> dict:
-    """One ``ompl.tools.Benchmark`` experiment (a problem, a checker, its planners) -> ``log_path``;
-    returns its summary entries."""
+def _task_key(problem: int, checker: str, first_run: int, n_runs: int) -> str:
+    return f"p{problem:04d}-{slug(checker)}-r{first_run:05d}-n{n_runs}"
+
+
+def _manifest(cfg: BenchmarkConfig, runs: int, limit: float, sources: list) -> dict:
+    """What a benchmark's finished tasks are valid for: the same config text, overrides and problems."""
+    import hashlib
+
+    from .. import __version__
+
+    files = [hashlib.sha256(Path(s).read_bytes()).hexdigest() if Path(str(s)).is_file() else str(s) for s in sources]
+    return {"config": hashlib.sha256(cfg.path.read_bytes()).hexdigest() if cfg.path.is_file() else str(cfg),
+            "runs": runs, "time_limit": limit, "problems": files, "version": __version__}
+
+
+class _Partial:
+    """A benchmark's finished tasks on disk (one JSON file each, written atomically), for resuming."""
+
+    def __init__(self, folder: Path, manifest: dict):
+        import json
+
+        self.folder = folder
+        mf = folder / "manifest.json"
+        if folder.exists():
+            try:
+                same = json.loads(mf.read_text()) == json.loads(json.dumps(manifest))
+            except (OSError, ValueError):
+                same = False
+            if not same:
+                log.warning("%s holds the tasks of another benchmark (config, overrides or problems changed): "
+                            "starting afresh", folder)
+                shutil.rmtree(folder)
+            else:
+                n = len(list(folder.glob("*.json"))) - 1
+                if n:
+                    log.info("resuming %s: %d finished tasks kept", folder.name, n)
+        folder.mkdir(parents=True, exist_ok=True)
+        if not mf.exists():
+            self._write(mf, manifest)
+
+    @staticmethod
+    def _write(path: Path, obj) -> None:
+        import json
+        import os
+
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        with open(tmp, "w") as f:
+            json.dump(obj, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+
+    def has(self, key: str) -> bool:
+        return (self.folder / f"{key}.json").exists()
+
+    def put(self, key: str, result: dict) -> None:
+        self._write(self.folder / f"{key}.json", result)
+
+    def get(self, key: str) -> dict:
+        import json
+
+        return json.loads((self.folder / f"{key}.json").read_text())
+
+    def remove(self) -> None:
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
+def _benchmark_task(problem_index: int, checker: str, first_run: int, n_runs: int, *,
+                    cfg: BenchmarkConfig, problems: list, hand_ref: str, limit: float) -> dict:
+    """One task of a benchmark (any process or machine): runs ``first_run`` .. ``first_run + n_runs - 1``
+    of every planner entry of ``checker`` on one problem; returns the OMPL log of those runs and, per
+    planner label, whether each run is a verified success and how many runs crashed."""
+    from ..executor import worker_cache
+    from ..groundtruth import GroundTruth
+    from ..hand import Hand
+    from ..learn.model import DistanceModel
+
+    # built once per worker process, reused by its later tasks (no worker pools inside a task)
+    hand = worker_cache(("hand", hand_ref), lambda: Hand.load(hand_ref))
+    gt = worker_cache(("groundtruth", hand_ref), lambda: GroundTruth(hand, workers=0, progress=False))
+    model = worker_cache(("model", hand_ref), lambda: DistanceModel.load(hand.name))
+    problem = problems[problem_index]
+    exp_name = _experiment_name(cfg, problem, checker)
+    with tempfile.TemporaryDirectory(prefix="ompl_handnet-task-") as tmp:
+        lp = Path(tmp) / "part.log"
+        entries = [e for e in cfg.planners if e.checker == checker]
+        rows, crashed = _run_experiment(problem, exp_name, checker, entries, lp, cfg=cfg, hand=hand, model=model,
+                                        gt=gt, runs=n_runs, limit=limit, first_run=first_run)
+        text = lp.read_text()
+    return {"log": text, "verified": {k: [bool(r["verified_success"]) for r in v] for k, v in rows.items()},
+            "crashed": crashed}
+
+
+def _reseed_ompl(seed: int) -> None:
+    """OMPL's seed for the random generators created from now on (each planner's samplers, made
+    anew after every ``clear()``); OMPL's complaint that sampling already started is not shown."""
+    from ompl import util as ou
+
+    level = ou.getLogLevel()
+    ou.setLogLevel(ou.LogLevel.LOG_NONE)
+    try:
+        ou.RNG.setSeed(int(seed) + 1)  # OMPL ignores a seed of 0 (the log's seed: cfg.seed + 1, run 0's)
+    finally:
+        ou.setLogLevel(level)
+
+
+def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerEntry], log_path: Path, *,
+                    cfg: BenchmarkConfig, hand, model, gt, runs: int, limit: float, first_run: int = 0
+                    ) -> tuple[dict[str, list[dict]], dict[str, int]]:
+    """Runs ``first_run`` ... ``first_run + runs - 1`` of the planner entries on a problem and checker
+    through one ``ompl.tools.Benchmark`` -> ``log_path``; returns, per label, the runs' extra columns
+    and the number of crashed runs."""
     from ompl import base as ob
     from ompl import tools as ot
 
@@ -217,40 +361,38 @@ def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerE
     if rec is not None:
         b.addExperimentParameter("family", "VARCHAR(32)", rec["family"])
         b.addExperimentParameter("exact_baseline_s", "REAL", repr(float(rec["exact_baseline_s"])))
-    extra: dict[str, list[dict]] = {e.label: [] for e in entries}
-    counter = {e.label: 0 for e in entries}
+    rows: dict[str, list[dict]] = {e.label: [] for e in entries}
     state = {}
 
     def pre(planner):
         interrupts.check()  # Ctrl-C during the last run: out of benchmark() (no C++ thread here)
-        k = counter[planner.getName()]
+        k = first_run + len(rows[planner.getName()])
+        _reseed_ompl(cfg.seed + k)  # run k: seed + k, for OMPL's planners and ours, wherever it runs
         if hasattr(planner, "params_dict"):
-            planner.seed = cfg.seed + k  # run k of our planners: seed + k
+            planner.seed = cfg.seed + k
         state["checks"] = chk.state_checks
 
     def post(planner, run):
         interrupts.check()
-        name = planner.getName()
-        counter[name] += 1
-        extra[name].append(_verified_row(planner, problem, gt, space, chk.state_checks - state.get("checks", 0), limit))
-        bar.update(1)
+        rows[planner.getName()].append(_verified_row(planner, problem, gt, space, chk.state_checks - state.get("checks", 0),
+                                                     limit))
 
     b.setPreRunEvent(pre)
     b.setPostRunEvent(post)
     for e in entries:
         b.addPlannerAllocator(lambda si, e=e: _make(e, si, cfg.seed))
+    _reseed_ompl(cfg.seed)  # the setup text's samples (validity probability, motion length) too
     with interrupts.solving(benchmark_max_mem_mb=cfg.mem_limit):  # Ctrl-C ends the run at once
         b.benchmark(ot.Request(limit, cfg.mem_limit, runs, 0.5, False, False, cfg.simplify))
     data = b.getRecordedExperimentData()
     planners = list(data.planners)
-    summary = {}
+    crashed = {}
+    crash = str(ob.PlannerStatus.CRASH.value)
     for p, e in zip(planners, entries):
-        rows = extra[e.label]
         recorded = list(p.runs)
         # read before `p.runs = recorded`: the assignment moves the C++ maps out of these objects
-        crash = str(ob.PlannerStatus.CRASH.value)
-        crashed = sum(1 for rp in recorded if str(rp.to_dict().get("status ENUM", "")).strip() == crash)
-        for rp, row in zip(recorded, rows):
+        crashed[e.label] = sum(1 for rp in recorded if str(rp.to_dict().get("status ENUM", "")).strip() == crash)
+        for rp, row in zip(recorded, rows[e.label]):
             for k, v in row.items():
                 col = _column(k, v)
                 if col is not None:
@@ -265,13 +407,10 @@ def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerE
             for k, v in e.params.items():
                 common[k] = str(v)
         p.common = common
-        ok = [r["verified_success"] for r in rows]
-        summary[f"{exp_name}/{e.label}"] = {"success": float(np.mean(ok)) if ok else 0.0, "runs": len(rows),
-                                            "crashed": crashed, "log": out / log_path.name}
     data.planners = planners
     b.saveResultsToFile(str(log_path))
     del b, ss  # the Benchmark holds a raw reference to ss: drop them together
-    return summary
+    return rows, crashed
 
 
 def _verified_row(planner, problem, gt, space, queries: int, limit: float = np.inf) -> dict:

@@ -1,4 +1,4 @@
-"""Datasets of exact signed distances, generated in worker processes, resumable, with metadata.
+"""Datasets of exact signed distances, generated in parallel tasks, resumable, with metadata.
 
 Two kinds:
 
@@ -18,17 +18,17 @@ hash against the current hand: data labelled on other geometry is refused.
 Shards (and the metadata) are written atomically (temporary file, fsync, rename, folder fsync). On
 resume every existing shard is verified (it opens as npz, its arrays have the expected dtype and
 shape) and a bad one is generated again; :func:`load` verifies them too and names a bad shard in a
-``ValueError`` that says how to regenerate it. Worker processes ignore Ctrl-C (the parent handles
+``ValueError`` that says how to regenerate it. One task per shard runs on an executor
+(:mod:`~ompl_handnet.executor`: this machine's worker processes by default, or a Ray cluster); the
+shards are written by this process as they arrive. Local workers ignore Ctrl-C (the parent handles
 it: the pool is killed, no waiting for running shards) and die with the parent, even a SIGKILLed one.
 """
 from __future__ import annotations
 
 import json
 import logging
-import multiprocessing as mp
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -279,25 +279,20 @@ def _regenerate_hint(spec: DatasetSpec, folder: Path) -> str:
     return f"run `{' '.join(cmd)}` (or generate() with the same settings) again: it replaces bad shards"
 
 
-def _pool_init(die_with_parent: bool) -> None:
-    from ..interrupts import worker_init
-
-    worker_init(die_with_parent)  # SIGINT ignored (the parent handles Ctrl-C); killed with the parent, even by SIGKILL
-
-
 def generate(
     spec: DatasetSpec,
     root: str | os.PathLike | None = None,
     workers: int | None = None,
     progress: bool = True,
+    executor=None,
 ) -> Path:
     """Generate (or finish generating) a dataset; returns its folder.
 
     Shards already on disk are kept. A folder holding a dataset of other settings or geometry is
-    refused rather than mixed.
+    refused rather than mixed. One task per shard runs on ``executor`` (an
+    :class:`~ompl_handnet.executor.Executor`; default: ``workers`` local processes); the shards do
+    not depend on where they were computed (shard k is drawn from seed ``(seed, k)``).
     """
-    from tqdm.auto import tqdm
-
     hand = Hand.load(spec.hand)
     geometry = HandGeometry(hand)
     if spec.kind == "object" and spec.model not in hand.spec.object_models:
@@ -326,36 +321,16 @@ def generate(
         elif (why := _shard_problem(f, sizes[k], d_in, d_out)) is not None:
             log.warning("shard %s %s: regenerating it", f, why)
             todo.append(k)
-    bar = tqdm(total=spec.n, initial=spec.n - sum(sizes[k] for k in todo), unit="sample",
-               desc=f"dataset {spec.name}", disable=not progress, smoothing=0.05)
-    workers = (os.cpu_count() or 1) if workers is None else workers
+    from ..executor import make_executor
+
+    executor = executor or make_executor("local", workers)
     spec_path = str(hand.spec.source)
-    try:
-        if workers <= 1:
-            for k in todo:
-                _write_shard(folder, k, *_make_shard(spec, spec_path, k, sizes[k]))
-                bar.update(sizes[k])
-        elif todo:
-            from concurrent.futures import as_completed
-
-            from ..interrupts import die_with_parent, kill_pool
-
-            ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-            pool = ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_pool_init,
-                                       initargs=(die_with_parent(),))
-            try:
-                futs = {pool.submit(_make_shard, spec, spec_path, k, sizes[k]): k for k in todo}
-                for f in as_completed(futs):
-                    k = futs[f]
-                    _write_shard(folder, k, *f.result())
-                    bar.update(sizes[k])
-            except BaseException:  # an error or Ctrl-C: no waiting for the shards being computed
-                kill_pool(pool)
-                raise
-            else:
-                pool.shutdown()
-    finally:
-        bar.close()
+    tasks = [(spec, spec_path, k, sizes[k]) for k in todo]
+    # shards are written here, as they arrive (from any worker or machine): one file each, atomically
+    for i, (inputs, targets) in executor.map_unordered(
+            _make_shard, tasks, desc=f"dataset {spec.name}", progress=progress, units=[sizes[k] for k in todo],
+            unit="sample", initial=spec.n - sum(sizes[k] for k in todo)):
+        _write_shard(folder, todo[i], inputs, targets)
     return folder
 
 

@@ -35,39 +35,64 @@ def _fit_and_score(train: Dataset, test: Dataset, cfg: TrainConfig, hand: Hand) 
     return classification_metrics(pred, test.targets)
 
 
-def search_widths(data: Dataset, hand: Hand, out: Path, n: int = 200_000, folds: int = 3, epochs: int = 15,
-                  widths=WIDTHS, seed: int = 0, progress: bool = True) -> dict:
-    """k-fold cross-validated collision-detection accuracy per hidden-layer structure; bar chart."""
-    from tqdm.auto import tqdm
+def _trial(train_idx: np.ndarray, test_idx: np.ndarray, cfg: TrainConfig, hand_file: str, *,
+           data: Dataset) -> dict:
+    """One search trial (an executor task): train on ``data[train_idx]``, score on ``data[test_idx]``."""
+    from ..executor import worker_cache
 
+    hand = worker_cache(("hand", hand_file), lambda: Hand.load(hand_file))
+    return _fit_and_score(_subset(data, train_idx), _subset(data, test_idx), cfg, hand)
+
+
+def _run_trials(trials: list[tuple], data: Dataset, hand: Hand, executor, desc: str, progress: bool) -> list[dict]:
+    """The trials' metrics in trial order; each trial one task (the data sent to each worker once)."""
+    from ..executor import make_executor
+
+    ex = executor or make_executor("local")
+    hand_file = str(hand.spec.source)
+    tasks = [(tr, te, cfg, hand_file) for tr, te, cfg in trials]
+    out: list = [None] * len(tasks)
+    for i, m in ex.map_unordered(_trial, tasks, desc=desc, progress=progress, shared={"data": data}):
+        out[i] = m
+    return out
+
+
+def search_widths(data: Dataset, hand: Hand, out: Path, n: int = 200_000, folds: int = 3, epochs: int = 15,
+                  widths=WIDTHS, seed: int = 0, progress: bool = True, executor=None) -> dict:
+    """k-fold cross-validated collision-detection accuracy per hidden-layer structure; bar chart.
+
+    One trial (structure, fold) per task on ``executor`` (default: this machine's processes); the
+    results do not depend on the executor (each trial is seeded and runs on one thread)."""
     rng = np.random.default_rng(seed)
     sub = _subset(data, rng.permutation(len(data))[:n])
-    res = {}
-    jobs = [(w, f) for w in widths for f in range(folds)]
     splits = _folds(len(sub), folds, rng)
-    for w, f in tqdm(jobs, desc="width search", disable=not progress):
-        tr, te = splits[f]
-        cfg = TrainConfig(hidden=list(w), epochs=epochs, seed=seed + f, val_fraction=0.02)
-        res.setdefault(str(w), []).append(_fit_and_score(_subset(sub, tr), _subset(sub, te), cfg, hand)["accuracy"])
+    jobs = [(w, f) for w in widths for f in range(folds)]
+    trials = [(*splits[f], TrainConfig(hidden=list(w), epochs=epochs, seed=seed + f, val_fraction=0.02))
+              for w, f in jobs]
+    scores = _run_trials(trials, sub, hand, executor, "width search", progress)
+    res: dict = {}
+    for (w, _), m in zip(jobs, scores):
+        res.setdefault(str(w), []).append(m["accuracy"])
     summary = {k: {"mean": float(np.mean(v)), "std": float(np.std(v)), "folds": v} for k, v in res.items()}
     _bar_chart(summary, out / "search_widths.png", n, folds, epochs)
     return summary
 
 
 def search_weights(data: Dataset, hand: Hand, out: Path, n: int = 200_000, epochs: int = 12,
-                   values=(1.0, 2.0, 4.0, 6.0, 8.0), hidden=(350, 175, 90), seed: int = 0, progress: bool = True) -> dict:
-    """Held-out FP rate for each (w2, w3) with w1 = 0.1; heat map."""
-    from tqdm.auto import tqdm
-
+                   values=(1.0, 2.0, 4.0, 6.0, 8.0), hidden=(350, 175, 90), seed: int = 0, progress: bool = True,
+                   executor=None) -> dict:
+    """Held-out FP rate for each (w2, w3) with w1 = 0.1; heat map. One trial per task on ``executor``."""
     rng = np.random.default_rng(seed)
     perm = rng.permutation(len(data))[: n + n // 4]
-    tr, te = _subset(data, perm[:n]), _subset(data, perm[n:])
+    sub = _subset(data, perm)
+    tr, te = np.arange(n), np.arange(n, len(perm))
+    cells = list(itertools.product(enumerate(values), enumerate(values)))
+    trials = [(tr, te, TrainConfig(hidden=list(hidden), epochs=epochs, seed=seed, loss_weights=(0.1, w2, w3),
+                                   val_fraction=0.02)) for (_, w2), (_, w3) in cells]
+    scores = _run_trials(trials, sub, hand, executor, "loss-weight search", progress)
     grid = np.zeros((len(values), len(values)))
     acc = np.zeros_like(grid)
-    for (i, w2), (j, w3) in tqdm(list(itertools.product(enumerate(values), enumerate(values))),
-                                 desc="loss-weight search", disable=not progress):
-        cfg = TrainConfig(hidden=list(hidden), epochs=epochs, seed=seed, loss_weights=(0.1, w2, w3), val_fraction=0.02)
-        m = _fit_and_score(tr, te, cfg, hand)
+    for ((i, _), (j, _)), m in zip(cells, scores):
         grid[i, j], acc[i, j] = m["fp"], m["accuracy"]
     _heat_map(grid, acc, values, out / "search_weights.png", n, epochs)
     i, j = np.unravel_index(np.argmin(grid), grid.shape)

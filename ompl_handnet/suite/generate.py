@@ -34,15 +34,13 @@ __all__ = ["generate_suite", "check_candidate", "exact_baseline", "load_index", 
 log = logging.getLogger("ompl_handnet")
 
 INDEX = "index.json"
-_GT: dict = {}  # per worker process: the ground truth of each hand (built once, reused by its tasks)
 
 
 def _groundtruth(hand: str):
+    from ..executor import worker_cache
     from ..groundtruth import GroundTruth
 
-    if hand not in _GT:
-        _GT[hand] = GroundTruth(hand, workers=0, progress=False)
-    return _GT[hand]
+    return worker_cache(("groundtruth", hand), lambda: GroundTruth(hand, workers=0, progress=False))
 
 
 def check_candidate(p: Problem, gt) -> str | None:
