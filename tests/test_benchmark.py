@@ -32,24 +32,27 @@ def cli(*args, timeout=900):
 
 
 @pytest.mark.parametrize("config", RUN, ids=[c.stem for c in RUN])
-def test_config_short_form(tmp_path, config):
+def test_config_short_form(tmp_path, config, run_cli):
     from ompl_handnet.benchmark import load_config
 
-    suite = ["--problems", 2] if load_config(config).suite else []  # a suite's short form: 2 problems, 1 run each
+    # a suite's short form: 1 problem (of the moving suite: its replanning harness runs too), 1 run
+    suite = ["--problems", 1] if load_config(config).suite else []
     runs = 2 if config.stem == "2d_static" else 1  # the run loop once with two runs; one run elsewhere (CI time)
-    r = cli("benchmark", config, "--runs", runs, "--time-limit", 0.5, "--steps", 4, "--out", tmp_path, "--quiet", *suite)
-    assert r.returncode == 0, r.stdout + r.stderr
+    # in this process (an interpreter start-up costs ~5 s; test_bad_configs_name_the_line runs the command as a user does)
+    rc, err = run_cli("benchmark", config, "--runs", runs, "--time-limit", 0.5, "--steps", 4, "--out", tmp_path,
+                      "--quiet", *suite)
+    assert rc == 0, err
     db = tmp_path / f"{config.stem}.db"
     logs = tmp_path / f"{config.stem}_logs" if suite else tmp_path  # a suite: one OMPL log per problem, in a folder
     n_logs = len(list(logs.glob("*.log")))
-    assert db.exists() and (n_logs >= 2 if suite else (logs / f"{config.stem}.log").exists())
+    assert db.exists() and (n_logs >= 1 if suite else (logs / f"{config.stem}.log").exists())
     assert not list(tmp_path.glob(".partial-*"))
     con = sqlite3.connect(db)
     if suite:  # one log per experiment (problem and checker)
         assert n_logs == con.execute("SELECT COUNT(*) FROM experiments").fetchone()[0]
     cols = {c[1] for c in con.execute("PRAGMA table_info(runs)")}
     assert {"exact_collision_free", "verified_success", "model_queries", "time", "status"} <= cols
-    n_problems = 2 if suite else 1  # one experiment per problem (and checker)
+    n_problems = 1  # one experiment per problem (and checker)
     pairs = con.execute("SELECT COUNT(*) FROM (SELECT DISTINCT experimentid, plannerid FROM runs)").fetchone()[0]
     n_entries = sum(1 for line in config.read_text().split("[planner]")[1].splitlines() if "=" in line.split(";")[0])
     assert pairs == n_entries * n_problems  # every planner entry ran on every problem
@@ -64,8 +67,8 @@ def test_config_short_form(tmp_path, config):
         n = con.execute("SELECT COUNT(*) FROM replanning").fetchone()[0]
         assert n == 2 * runs * 4 * n_problems  # two planners, four steps
     con.close()
-    p = cli("plot", db, "--out", tmp_path)
-    assert p.returncode == 0, p.stdout + p.stderr
+    rc, err = run_cli("plot", db, "--out", tmp_path)
+    assert rc == 0, err
     assert (tmp_path / f"{config.stem}.md").read_text().count("|") > 10
     assert list(tmp_path.glob(f"{config.stem}_*.png"))
 

@@ -126,13 +126,25 @@ def test_plan_with_the_refined_checker(model):
         plan(problem.start, problem.goal, problem.scene, planner="RRTConnect", checker="nope")
 
 
+def test_plan_seed_repeats_ompl_planners(model):
+    """plan(seed=s) reseeds OMPL's random generators: an OMPL planner's path repeats, another seed differs."""
+    from ompl_handnet import plan
+
+    problem = middle_finger_2d()
+    kw = dict(planner="RRTConnect", time_limit=5.0, model=model, joints=problem.joints, verify=False)
+    a, b, c = (plan(problem.start, problem.goal, problem.scene, seed=s, **kw) for s in (5, 5, 6))
+    assert a.solved and b.solved and c.solved
+    assert np.array_equal(a.path, b.path)
+    assert a.path.shape != c.path.shape or not np.array_equal(a.path, c.path)
+
+
 @pytest.mark.parametrize("planner", ["DSRRTstar", "DynamicPRMstar", "RRTConnect"])
 def test_plan_one_call(model, planner):
     from ompl_handnet import plan
 
     problem = open_hand_to_fist()
-    # RRTConnect at its default range: with range 0.5 some of OMPL's random streams (they depend on the
-    # tests run before: OMPL is seeded once per process) leave its start tree stuck for over 30 s
+    # RRTConnect at its default range: with range 0.5 some of OMPL's random streams leave its start
+    # tree stuck for over 30 s
     r = plan(problem.start, problem.goal, problem.scene, planner=planner, time_limit=30.0, seed=1, model=model)
     assert r.solved and r.exact_valid, r.status
     assert r.path.shape[1] == 16 and r.path.shape[0] >= 2

@@ -6,6 +6,7 @@ dtypes, NaN and inf, configurations inside, near and far outside the joint limit
 radii (NaN, negative, wrong length). "Correct" is checked against an independent route to the same
 number: the model's unpruned parts, the ground truth's own parts, the state's reduced/full round trip.
 """
+import functools
 import threading
 
 import numpy as np
@@ -180,13 +181,18 @@ class _Hand16:  # the shape facts _expected_error needs, for inputs that do not 
     upper = np.full(16, np.inf)
 
 
-@settings(max_examples=60, deadline=None)
-@given(S=_configurations(dof=2))
-def test_space_round_trip(S):
+@functools.lru_cache(maxsize=1)
+def _space_2d():
     from ompl_handnet.hand import Hand
     from ompl_handnet.planning.space import make_space
 
-    space = make_space(Hand.load("allegro_left"), joints=["joint_5.0", "joint_6.0"])
+    return make_space(Hand.load("allegro_left"), joints=["joint_5.0", "joint_6.0"])
+
+
+@settings(max_examples=60, deadline=None)
+@given(S=_configurations(dof=2))
+def test_space_round_trip(S):
+    space = _space_2d()  # built once: the examples test the conversions, not the loading
     s = np.asarray(S)
     bad = s.ndim not in (1, 2) or s.shape[-1] != 2 or not np.isfinite(s.astype(float)).all()
     if bad:

@@ -196,7 +196,7 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
                     exp_name = _experiment_name(cfg, problem, checker)
                     parts = [partial.get(_task_key(*t)) for t in tasks if t[0] == i and t[1] == checker]
                     lp = tmp / f"{slug(exp_name)}.log"
-                    lp.write_text(merge_logs([r["log"] for r in parts], seed=cfg.seed + 1))  # blocks in order
+                    lp.write_text(merge_logs([r["log"] for r in parts], seed=cfg.seed + 1))  # blocks in order (seed: run 0's, see seed_ompl)
                     logs.append(lp)
                     for j in entries:
                         label = cfg.planners[j].label
@@ -324,19 +324,6 @@ def _benchmark_task(problem_index: int, checker: str, first_run: int, n_runs: in
             "crashed": crashed}
 
 
-def _reseed_ompl(seed: int) -> None:
-    """OMPL's seed for the random generators created from now on (each planner's samplers, made
-    anew after every ``clear()``); OMPL's complaint that sampling already started is not shown."""
-    from ompl import util as ou
-
-    level = ou.getLogLevel()
-    ou.setLogLevel(ou.LogLevel.LOG_NONE)
-    try:
-        ou.RNG.setSeed(int(seed) + 1)  # OMPL ignores a seed of 0 (the log's seed: cfg.seed + 1, run 0's)
-    finally:
-        ou.setLogLevel(level)
-
-
 def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerEntry], log_path: Path, *,
                     cfg: BenchmarkConfig, hand, model, gt, runs: int, limit: float, first_run: int = 0
                     ) -> tuple[dict[str, list[dict]], dict[str, int]]:
@@ -346,7 +333,7 @@ def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerE
     from ompl import base as ob
     from ompl import tools as ot
 
-    from ..planning.api import make_setup
+    from ..planning.api import make_setup, seed_ompl
     from ..planning.planners import PYTHON_PLANNERS
 
     ss, space, chk = make_setup(hand, problem.start, problem.goal, problem.scene, problem.d_safe, problem.joints,
@@ -367,7 +354,7 @@ def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerE
     def pre(planner):
         interrupts.check()  # Ctrl-C during the last run: out of benchmark() (no C++ thread here)
         k = first_run + len(rows[planner.getName()])
-        _reseed_ompl(cfg.seed + k)  # run k: seed + k, for OMPL's planners and ours, wherever it runs
+        seed_ompl(cfg.seed + k)  # run k: seed + k, for OMPL's planners and ours, wherever it runs
         if hasattr(planner, "params_dict"):
             planner.seed = cfg.seed + k
         state["checks"] = chk.state_checks
@@ -381,7 +368,7 @@ def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerE
     b.setPostRunEvent(post)
     for e in entries:
         b.addPlannerAllocator(lambda si, e=e: _make(e, si, cfg.seed))
-    _reseed_ompl(cfg.seed)  # the setup text's samples (validity probability, motion length) too
+    seed_ompl(cfg.seed)  # the setup text's samples (validity probability, motion length) too
     with interrupts.solving(benchmark_max_mem_mb=cfg.mem_limit):  # Ctrl-C ends the run at once
         b.benchmark(ot.Request(limit, cfg.mem_limit, runs, 0.5, False, False, cfg.simplify))
     data = b.getRecordedExperimentData()

@@ -135,8 +135,9 @@ def _self_shard(kernel, hand: Hand, rng: np.random.Generator, n: int, balance: f
     want = {True: int(round(n * balance)), False: n - int(round(n * balance))}
     got = {True: [], False: []}
     count = {True: 0, False: 0}
+    batch = min(4096, max(256, 4 * n))  # 4,096 for every shard of >= 1,024 samples (the shipped data)
     while count[True] < want[True] or count[False] < want[False]:
-        q = hand.sample(4096, rng)
+        q = hand.sample(batch, rng)
         d = kernel.self_distances(q)
         free = d.min(axis=1) > 0
         for cls in (True, False):

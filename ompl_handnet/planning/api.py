@@ -14,7 +14,7 @@ from .space import make_space
 from .validity import BatchMotionValidator, ExactValidityChecker, HandValidityChecker, RefinedValidityChecker
 from .verify import METHODS, verify_path
 
-__all__ = ["PlanResult", "plan", "make_setup", "CHECKERS"]
+__all__ = ["PlanResult", "plan", "make_setup", "seed_ompl", "CHECKERS"]
 
 #: the validity checkers :func:`make_setup` builds by name
 CHECKERS = ("learned", "exact", "refined", "spheres:coarse", "spheres:covering")
@@ -51,20 +51,19 @@ class PlanResult:
     verify_time: float = 0.0
 
 
-_OMPL_SEEDED: list[int] = []
+def seed_ompl(seed: int) -> None:
+    """Seed OMPL's random generators created from now on: every planner's samplers, made anew by its
+    ``setup()`` / ``clear()``, so a new planner (or a run of ``ompl.tools.Benchmark``) after this call
+    repeats its random numbers. OMPL warns that sampling already started when the process had drawn
+    random numbers before; the seed takes effect all the same, and the warning is not shown."""
+    from ompl import util as ou
 
-
-def _seed_ompl(seed: int, ou) -> None:
-    """OMPL seeds its sampler once per process, before the first random number is drawn."""
-    import logging
-
-    if not _OMPL_SEEDED:
-        ou.RNG.setSeed(seed + 1)  # OMPL ignores a seed of 0
-        _OMPL_SEEDED.append(seed)
-    elif _OMPL_SEEDED[0] != seed and len(_OMPL_SEEDED) == 1:  # say it once per process
-        _OMPL_SEEDED.append(seed)
-        logging.getLogger("ompl_handnet").warning(
-            "OMPL's sampler was seeded with %d already; OMPL planners cannot be reseeded in this process", _OMPL_SEEDED[0])
+    level = ou.getLogLevel()
+    ou.setLogLevel(ou.LogLevel.LOG_NONE)
+    try:
+        ou.RNG.setSeed(int(seed) + 1)  # OMPL ignores a seed of 0
+    finally:
+        ou.setLogLevel(level)
 
 
 @lru_cache(maxsize=8)
@@ -147,7 +146,7 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
     time_limit : seconds
     d_safe : safety margin (m)
     joints : active joints (names or indices); the others stay at ``start``'s values
-    seed : seeds our planners; OMPL's sampler can only be seeded once per process (the first call)
+    seed : seeds the planner (ours, or OMPL's random generators: :func:`seed_ompl`); the same seed, the same path
     model : a DistanceModel (default: the shipped one for ``hand``)
     resolution : rad between states checked on an edge while planning
     checker : one of :data:`CHECKERS` (default ``"learned"``; ``"refined"``: the model, with the exact
@@ -168,7 +167,6 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
         ("Invalid start" / "Invalid goal").
     """
     from ompl import geometric as og
-    from ompl import util as ou
 
     from .planners import PYTHON_PLANNERS, make_planner
 
@@ -191,7 +189,7 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
     if planner in PYTHON_PLANNERS and seed is not None:
         planner_params.setdefault("seed", seed)
     elif seed is not None:
-        _seed_ompl(int(seed), ou)
+        seed_ompl(seed)
     p = make_planner(planner, si, **planner_params)
     ss.setPlanner(p)
     t = time.perf_counter()
