@@ -5,8 +5,10 @@
 Measured, in one run on this machine:
 
 1. **Dataset generation** (``ompl-handnet dataset self``, balanced, the real job): samples per second
-   with the local backend (1 and 2 worker processes) and the Ray backend (a local instance of 1
-   and 2 CPUs), each into a fresh folder; the datasets are compared bit for bit.
+   with the local backend (1 and 2 worker processes; forked, they inherit this process's warm
+   kernels) and the Ray backend (a local instance of 1 and 2 CPUs: first with new workers, which
+   import the package and build their kernels, then again with the same workers), each into a
+   fresh folder; the datasets are compared bit for bit.
 2. **Per-task overhead**: the median wall time per task of a batch of no-op tasks (the executor's
    own cost: submission, pickling, scheduling, result), local pool vs Ray.
 3. **Benchmark task overhead**: a 4-run benchmark of one planner in 4 tasks (``run_block`` 1) vs
@@ -97,10 +99,11 @@ def main() -> int:
             ray.init(num_cpus=cpus, include_dashboard=False, log_to_driver=False)
             start = time.perf_counter() - t
             with RayExecutor() as ex:
-                dt, folder = _dataset(spec, tmp / f"ray{cpus}", ex)
-                d = load(folder)
-                same = bool(np.array_equal(d.inputs, ref.inputs) and np.array_equal(d.targets, ref.targets))
-                rows.append(("ray", cpus, dt, same))
+                for warm in (False, True):  # new workers (imports, kernels), then the same workers again
+                    dt, folder = _dataset(spec, tmp / f"ray{cpus}{warm}", ex)
+                    d = load(folder)
+                    same = bool(np.array_equal(d.inputs, ref.inputs) and np.array_equal(d.targets, ref.targets))
+                    rows.append(("ray, warm workers" if warm else "ray, new workers", cpus, dt, same))
                 if cpus == 2:
                     overhead["ray"] = _overhead(ex, args.tasks)
                     overhead["ray_start"] = start
