@@ -55,3 +55,36 @@ def test_output_bounds():
     up, low = output_bounds(t)
     assert up[0] == pytest.approx(0.099, abs=0.002) and low[0] == pytest.approx(0.0099, abs=0.001)
     assert low[1] == 1e-3  # no negatives: the floor
+
+
+def test_metrics_are_rates_within_each_class():
+    """The paper's definitions: FP among the colliding, FN among the free; balanced accuracy their mean."""
+    from ompl_handnet.learn.evaluate import calibrated_margin
+    from ompl_handnet.learn.train import classification_metrics
+
+    true = np.array([-1.0, -1.0, -1.0, -1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0])[:, None] * 1e-3  # 4 colliding
+    pred = true.copy()
+    pred[0] = 2e-3  # one colliding sample predicted free (at 2 mm)
+    pred[4:7] = -1e-3  # three free ones predicted colliding
+    m = classification_metrics(pred, true)
+    assert m["fp"] == 1 / 4 and m["fn"] == 3 / 8 and m["n_colliding"] == 4
+    assert m["balanced_accuracy"] == 1 - (1 / 4 + 3 / 8) / 2 and m["accuracy"] == 8 / 12
+    assert m["fp_share"] == 1 / 12 and m["fn_share"] == 3 / 12
+    assert classification_metrics(pred, true, 0.003)["fp"] == 0.0  # the margin removes the 2 mm FP
+    assert calibrated_margin(pred.min(1), true.min(1), 0.0) == 2e-3  # FP rate 0 from 2 mm on
+    assert calibrated_margin(pred.min(1), true.min(1), 0.25) == 0.0  # one in four allowed
+
+
+def test_evaluation_table_states_the_definitions(gt):
+    from ompl_handnet.data import Dataset
+    from ompl_handnet.learn.evaluate import PAPER, evaluate_component, evaluation_markdown
+    from ompl_handnet.learn.model import DistanceModel
+
+    model = DistanceModel.load("allegro_left")
+    q = model.hand.sample(64, np.random.default_rng(0))
+    data = Dataset(q, gt.self_distances(q), {"spec": {"kind": "self", "balance": None}})
+    r = evaluate_component(model, "self", data)
+    assert 0 <= r["fp"] <= 1 and sum(b["n"] for b in r["min_error_bins"]) <= 64
+    text = evaluation_markdown({"hand": "allegro_left", "results": {"self@uniform": r}, "paper": PAPER,
+                                "safety_margin": r["margin_fp_1e-4"]})
+    assert "within its class" in text and "| self (ours) | uniform | 64 |" in text

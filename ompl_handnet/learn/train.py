@@ -44,19 +44,30 @@ def default_device() -> torch.device:
 
 
 def classification_metrics(pred: np.ndarray, true: np.ndarray, margin: float = 0.0) -> dict:
-    """Collision detection on the minimum over columns. Positive = collision-free.
+    """Collision detection on the minimum over columns, with the paper's definitions. Positive = collision-free.
 
     ``pred``/``true`` ``(n, k)`` distances (m). A prediction counts as free when its minimum exceeds
-    ``margin``. FP: predicted free but colliding (the unsafe error); rates are fractions of all samples.
+    ``margin``. Rates within each class, as the paper: ``fp`` = predicted free among the colliding
+    samples (the unsafe error), ``fn`` = predicted colliding among the free ones;
+    ``balanced_accuracy`` = 1 - (fp + fn) / 2 (the paper's accuracy, on its balanced test set);
+    ``accuracy`` = the fraction of all samples classified right (it depends on the class mix);
+    ``fp_share`` / ``fn_share`` = the errors as fractions of all samples.
     """
     p, t = pred.min(axis=1), true.min(axis=1)
     pf, tf = p > margin, t > 0
-    n = len(t)
+    n, n_free = len(t), int(tf.sum())
+    n_coll = n - n_free
+    fp, fn = int((pf & ~tf).sum()), int((~pf & tf).sum())
+    fp_rate, fn_rate = fp / max(n_coll, 1), fn / max(n_free, 1)
     return {
-        "accuracy": float((pf == tf).mean()),
-        "fp": float((pf & ~tf).sum() / n),
-        "fn": float((~pf & tf).sum() / n),
+        "accuracy": float((pf == tf).mean()) if n else 0.0,
+        "balanced_accuracy": float(1.0 - (fp_rate + fn_rate) / 2),
+        "fp": float(fp_rate),
+        "fn": float(fn_rate),
+        "fp_share": float(fp / max(n, 1)),
+        "fn_share": float(fn / max(n, 1)),
         "n": int(n),
+        "n_colliding": int(n_coll),
     }
 
 
