@@ -39,6 +39,7 @@ ON := --backend $(BACKEND) $(if $(ADDRESS),--address $(ADDRESS))
 weights: $(STAMP)
 	$(OH) dataset self --n 2000000 --seed 0 $(ON)
 	$(OH) dataset self --n 200000 --seed 1 $(ON)
+	$(OH) dataset self --n 200000 --seed 2 --balance 0 $(ON)
 	for m in palm thumb index; do \
 	  $(OH) dataset object --model $$m --n 1000000 --seed 0 $(ON) && \
 	  $(OH) dataset object --model $$m --n 200000 --seed 1 $(ON) || exit 1; \
@@ -50,5 +51,6 @@ weights: $(STAMP)
 	done
 	$(OH) export --weights ompl_handnet/weights/allegro_left.safetensors
 	$(OH) evaluate --weights ompl_handnet/weights/allegro_left.safetensors --self-data self-n200000-s1 \
+	  --self-uniform-data self-n200000-s2 \
 	  --object-data palm=object-palm-n200000-s1 thumb=object-thumb-n200000-s1 index=object-index-n200000-s1 \
 	  --out docs --figures --store

@@ -306,7 +306,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     results = {}
     for comp, name in data.items():
         ds = load(_dataset_folder(name, hand.name), hand)
-        results[comp] = evaluate_component(model, comp, ds)
+        results[comp] = evaluate_component(model, comp.split("@")[0], ds)  # "self@uniform": the self net
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     margin = max(r["margin_fp_1e-4"] for r in results.values())
@@ -388,7 +388,8 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)  # errors name the line before anything runs
     with _executor(args, default_workers=1 if args.backend == "local" else None) as ex:
         r = run_benchmark(cfg, runs=args.runs, time_limit=args.time_limit, out=args.out, steps=args.steps,
-                          quiet=args.quiet, problems=args.problems, executor=ex, run_block=args.run_block)
+                          quiet=args.quiet, problems=args.problems, executor=ex, run_block=args.run_block,
+                          split=args.split)
     per_label: dict = {}  # a suite has one experiment per problem: one line per planner
     for k, v in r["summary"].items():
         key = k.split("/", 1)[1] if cfg.suite is not None else k
@@ -577,6 +578,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_backend(be, workers="1, one run at a time, so that runs do not compete for the CPU")
     be.add_argument("--run-block", type=_POS_INT,
                     help="runs per task (default 1; the database depends on it, not on the backend)")
+    be.add_argument("--split", choices=("experiment", "planner"), default="experiment",
+                    help="a task holds the planners of one problem and checker (experiment, the default) or one "
+                         "planner (more, smaller tasks; the same database)")
     be.set_defaults(func=_cmd_benchmark)
 
     pt = sub.add_parser("plot", help="figures (PNG/PDF) and the paper-style Markdown table of a benchmark database")

@@ -142,7 +142,7 @@ def test_sigint_during_benchmark_exits_130_and_keeps_finished_runs(tmp_path, fir
     # no database or log yet; the finished task (run 0) kept for a rerun to resume from
     assert sorted(f.name for f in out.iterdir()) == [".partial-sigint", "earlier.db"]
     kept = sorted(f.name for f in (out / ".partial-sigint").iterdir())
-    assert kept == ["manifest.json", "p0000-learned-r00000-n1.json"], kept
+    assert kept == ["manifest.json", "p0000-learned-e0_1-r00000-n1.json"], kept
     assert earlier.read_bytes() == before
     assert _wait_gone(kids, 3.0) == [], "worker processes outlived the benchmark"
 

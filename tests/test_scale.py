@@ -147,10 +147,13 @@ def test_dataset_on_ray_equals_local_bit_for_bit(tmp_path, cluster):
 
 
 def test_sweep_on_ray_equals_local(tmp_path, sweep, cluster):
+    """One task per (problem, planner, run) on Ray; one per (problem, run) with both planners locally."""
     from ompl_handnet.benchmark import run_benchmark
 
     cfg, local = sweep
-    r = run_benchmark(cfg, out=tmp_path, quiet=True, problems=2, executor=cluster)
+    ex = Counting(cluster)
+    r = run_benchmark(cfg, out=tmp_path, quiet=True, problems=2, executor=ex, split="planner")
+    assert ex.tasks == 2 * 2 * 2
     got = _rows(r["db"])
     assert len(got["runs"]) == 2 * 2 * 2 and len(got["experiments"]) == 2
     _assert_same(got, local)

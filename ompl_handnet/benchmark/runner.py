@@ -111,7 +111,8 @@ def _experiment_name(cfg: BenchmarkConfig, problem, checker: str) -> str:
 
 def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None, time_limit: float | None = None,
                   out: str | Path | None = None, steps: int | None = None, quiet: bool = False,
-                  problems: int | None = None, executor=None, run_block: int | None = None) -> dict:
+                  problems: int | None = None, executor=None, run_block: int | None = None,
+                  split: str = "experiment") -> dict:
     """Run ``config``; return the paths written (``db``, ``logs``) and a per-planner summary.
 
     ``runs``, ``time_limit``, ``steps`` (dynamic replanning steps) and ``problems`` (a suite's first N)
@@ -123,8 +124,9 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
     a suite gives one per problem and checker (named after the problem), all in one database, with
     the problem's family and exact baseline as experiment parameters.
 
-    The runs are tasks of ``run_block`` runs (default 1) of the planners of one problem and checker,
-    run on ``executor`` (default: this process, one run at a time, so that no two runs compete for
+    The runs are tasks of ``run_block`` runs (default 1) of the planners of one problem and checker
+    (``split="planner"``: of one planner each; the same database, more tasks, each paying OMPL's
+    Benchmark set-up), run on ``executor`` (default: this process, one run at a time, so that no two runs compete for
     the CPU; a Ray executor spreads them over a cluster, docs/scale.md). Run k of a planner is
     seeded with ``seed + k`` (OMPL's sampler and our planners alike) wherever it runs, so the
     database does not depend on the executor, timings aside. It does depend on ``run_block``: OMPL's
@@ -172,10 +174,14 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
     checkers: dict[str, list[int]] = {}  # checker -> its planner entries (one experiment per problem and checker)
     for j, e in enumerate(cfg.planners):
         checkers.setdefault(e.checker, []).append(j)
-    # a task: all planners of one problem and checker, a block of runs (OMPL's Benchmark spends ~1,000
-    # validity checks on its setup text, once per task: per planner it would cost more than short runs)
-    tasks = [(i, checker, r0, min(run_block, runs - r0))
-             for i in range(len(problems)) for checker in checkers for r0 in range(0, runs, run_block)]
+    # a task: the planners of one problem and checker (all, or one with split="planner"), a block of runs.
+    # OMPL's Benchmark spends ~1,000 validity checks on its setup text once per task (~1.8 s here)
+    if split not in ("experiment", "planner"):
+        raise ValueError(f"split must be 'experiment' or 'planner', got {split!r}")
+    groups = [(checker, tuple(js) if split == "experiment" else (j,)) for checker, js in checkers.items()
+              for j in (js[:1] if split == "experiment" else js)]
+    tasks = [(i, checker, js, r0, min(run_block, runs - r0))
+             for i in range(len(problems)) for checker, js in groups for r0 in range(0, runs, run_block)]
     partial = _Partial(out / f".partial-{slug(cfg.name)}", _manifest(cfg, runs, limit, sources))
     todo = [t for t in tasks if not partial.has(_task_key(*t))]
     t_start = time.perf_counter()
@@ -183,9 +189,9 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
     # on Ctrl-C (raised in Python, see ompl_handnet.interrupts) both exit: tasks cancelled, finished ones kept
     with gt:
         for k, res in executor.map_unordered(_benchmark_task, todo, desc=f"benchmark {cfg.name}", progress=not quiet,
-                                             shared=shared, units=[t[3] * len(checkers[t[1]]) for t in todo],
+                                             shared=shared, units=[t[4] * len(t[2]) for t in todo],
                                              unit="run", initial=runs * len(cfg.planners) * len(problems)
-                                             - sum(t[3] * len(checkers[t[1]]) for t in todo)):
+                                             - sum(t[4] * len(t[2]) for t in todo)):
             partial.put(_task_key(*todo[k]), res)
         summary: dict = {}
         with tempfile.TemporaryDirectory(dir=out, prefix=".merge-") as tmp:
@@ -200,9 +206,10 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
                     logs.append(lp)
                     for j in entries:
                         label = cfg.planners[j].label
-                        ok = [x for r in parts for x in r["verified"][label]]
+                        ok = [x for r in parts for x in r["verified"].get(label, [])]
                         summary[f"{exp_name}/{label}"] = {"success": float(np.mean(ok)) if ok else 0.0, "runs": len(ok),
-                                                          "crashed": sum(r["crashed"][label] for r in parts), "log": lp}
+                                                          "crashed": sum(r["crashed"].get(label, 0) for r in parts),
+                                                          "log": lp}
             db = tmp / f"{slug(cfg.name)}.db"
             _statistics(logs, db)
             dynamic = [p for p in problems if p.motion is not None]
@@ -231,8 +238,8 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
             "wall_s": time.perf_counter() - t_start}
 
 
-def _task_key(problem: int, checker: str, first_run: int, n_runs: int) -> str:
-    return f"p{problem:04d}-{slug(checker)}-r{first_run:05d}-n{n_runs}"
+def _task_key(problem: int, checker: str, entries: tuple[int, ...], first_run: int, n_runs: int) -> str:
+    return f"p{problem:04d}-{slug(checker)}-e{'_'.join(map(str, entries))}-r{first_run:05d}-n{n_runs}"
 
 
 def _manifest(cfg: BenchmarkConfig, runs: int, limit: float, sources: list) -> dict:
@@ -298,10 +305,10 @@ class _Partial:
         shutil.rmtree(self.folder, ignore_errors=True)
 
 
-def _benchmark_task(problem_index: int, checker: str, first_run: int, n_runs: int, *,
+def _benchmark_task(problem_index: int, checker: str, entries: tuple[int, ...], first_run: int, n_runs: int, *,
                     cfg: BenchmarkConfig, problems: list, hand_ref: str, limit: float) -> dict:
     """One task of a benchmark (any process or machine): runs ``first_run`` .. ``first_run + n_runs - 1``
-    of every planner entry of ``checker`` on one problem; returns the OMPL log of those runs and, per
+    of the planner entries ``entries`` (of ``checker``) on one problem; returns the OMPL log of those runs and, per
     planner label, whether each run is a verified success and how many runs crashed."""
     from ..executor import worker_cache
     from ..groundtruth import GroundTruth
@@ -316,8 +323,7 @@ def _benchmark_task(problem_index: int, checker: str, first_run: int, n_runs: in
     exp_name = _experiment_name(cfg, problem, checker)
     with tempfile.TemporaryDirectory(prefix="ompl_handnet-task-") as tmp:
         lp = Path(tmp) / "part.log"
-        entries = [e for e in cfg.planners if e.checker == checker]
-        rows, crashed = _run_experiment(problem, exp_name, checker, entries, lp, cfg=cfg, hand=hand, model=model,
+        rows, crashed = _run_experiment(problem, exp_name, checker, [cfg.planners[j] for j in entries], lp, cfg=cfg, hand=hand, model=model,
                                         gt=gt, runs=n_runs, limit=limit, first_run=first_run)
         text = lp.read_text()
     return {"log": text, "verified": {k: [bool(r["verified_success"]) for r in v] for k, v in rows.items()},
