@@ -75,6 +75,8 @@ def _make_problem(family: str, seed: int, k: int, hand: str, baseline_limit: flo
     """Task: problem ``k`` of a suite (its file is written by the caller) -> a record."""
     from ompl import util as ou
 
+    from ..planning.api import seed_ompl
+
     ou.setLogLevel(ou.LogLevel.LOG_WARN)
     gt = _groundtruth(hand)
     fam = FAMILIES[family]
@@ -84,6 +86,8 @@ def _make_problem(family: str, seed: int, k: int, hand: str, baseline_limit: flo
         p = fam.draw(rng, gt.hand)
         why = check_candidate(p, gt)
         if why is None:
+            # OMPL's generators seeded per candidate: the same problems wherever they are made (timing aside)
+            seed_ompl(int(np.random.default_rng([seed, k, attempt, 1]).integers(2**31 - 1)))
             t = exact_baseline(p, gt, baseline_limit)
             if t is not None:
                 p.name = f"{family}_s{seed}_{k:04d}"
