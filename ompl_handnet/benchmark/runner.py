@@ -30,6 +30,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -141,17 +142,12 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
     or crashed and never succeeded: the benchmark of those planners says nothing (the CLI fails).
     """
     from ..executor import LocalExecutor
-    from ..groundtruth import GroundTruth
-    from ..hand import Hand
-    from ..learn.model import DistanceModel
-    from ..planning.scenefile import load_scene
+    from ..validation import as_count
 
     cfg = config if isinstance(config, BenchmarkConfig) else load_config(config)
     runs, limit = _check_overrides(cfg, runs, time_limit, steps)
     if problems is not None:
         from dataclasses import replace
-
-        from ..validation import as_count
 
         if cfg.suite is None:
             raise ValueError(f"{cfg.path} names a scene, not a suite: 'problems' is for a suite")
@@ -159,83 +155,121 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
     if out is not None and Path(out).exists() and not Path(out).is_dir():
         raise ValueError(f"output folder {out} exists and is not a folder")
     executor = executor if executor is not None else LocalExecutor(workers=1)
-    from ..validation import as_count
-
     run_block = 1 if run_block is None else as_count(run_block, "run_block", minimum=1)
     sources = _problem_sources(cfg)
+    hand_ref, hand, gt, problems = _load_problems(cfg, sources)
+    out = Path(out) if out is not None else cfg.path.parent.parent / "results"
+    out.mkdir(parents=True, exist_ok=True)
+    tasks = _plan_tasks(cfg, len(problems), runs, run_block, split)
+    partial = _Partial(out / f".partial-{slug(cfg.name)}", _manifest(cfg, runs, limit, sources))
+    todo = [t for t in tasks if not partial.has(_task_key(*t))]
+    t_start = time.perf_counter()
+    shared = {"cfg": cfg, "problems": problems, "hand_ref": str(hand_ref), "limit": limit}  # sent once per worker
+    units = [t.n_runs * len(t.entries) for t in todo]  # runs
+    # on Ctrl-C (raised in Python, see ompl_handnet.interrupts) both exit: tasks cancelled, finished ones kept
+    with gt:
+        for k, res in executor.map_unordered(_benchmark_task, todo, desc=f"benchmark {cfg.name}", progress=not quiet,
+                                             shared=shared, units=units, unit="run",
+                                             initial=runs * len(cfg.planners) * len(problems) - sum(units)):
+            partial.put(_task_key(*todo[k]), res)
+        db, logs, summary = _assemble(cfg, problems, tasks, partial, out, hand=hand, gt=gt, runs=runs, limit=limit,
+                                      steps=int(steps or cfg.dynamic_steps), quiet=quiet)
+    partial.remove()
+    return {"db": db, "logs": logs, "summary": summary, "crashed": _crashes(summary),
+            "wall_s": time.perf_counter() - t_start}
+
+
+class _Task(NamedTuple):
+    """One benchmark task: ``n_runs`` runs from ``first_run`` of the planner entries ``entries`` (indices
+    into the config's planners, all of one checker) on problem ``problem``."""
+
+    problem: int
+    checker: str
+    entries: tuple[int, ...]
+    first_run: int
+    n_runs: int
+
+
+def _load_problems(cfg: BenchmarkConfig, sources: list):
+    """``(hand reference, Hand, GroundTruth, problems)``: the config's problems, checked on the exact geometry."""
+    from ..groundtruth import GroundTruth
+    from ..hand import Hand
+    from ..planning.scenefile import load_scene
+
     hand_ref = load_scene(sources[0], validate=False).extra.get("hand", "allegro_left")  # a name or a hand.toml
     hand = Hand.load(hand_ref)
     gt = GroundTruth(hand, progress=False)
     problems = [load_scene(s, validate=True, groundtruth=gt) for s in sources]
     if any(p.extra.get("hand", hand.name) != hand.name for p in problems):
         raise ValueError(f"the problems of {cfg.path} are for several hands: one benchmark is for one hand")
-    out = Path(out) if out is not None else cfg.path.parent.parent / "results"
-    out.mkdir(parents=True, exist_ok=True)
-    checkers: dict[str, list[int]] = {}  # checker -> its planner entries (one experiment per problem and checker)
+    return hand_ref, hand, gt, problems
+
+
+def _checkers(cfg: BenchmarkConfig) -> dict[str, list[int]]:
+    """checker -> its planner entries (one experiment per problem and checker), in config order."""
+    out: dict[str, list[int]] = {}
     for j, e in enumerate(cfg.planners):
-        checkers.setdefault(e.checker, []).append(j)
-    # a task: the planners of one problem and checker (all, or one with split="planner"), a block of runs.
-    # OMPL's Benchmark spends ~1,000 validity checks on its setup text once per task (~1.8 s here)
+        out.setdefault(e.checker, []).append(j)
+    return out
+
+
+def _plan_tasks(cfg: BenchmarkConfig, n_problems: int, runs: int, run_block: int, split: str) -> list[_Task]:
+    """The tasks, in the order their parts are merged: problem, checker, entries, runs."""
+    # OMPL's Benchmark spends ~1,000 validity checks on its setup text once per task (~1.8 s here):
+    # by default a task holds all planners of one problem and checker
     if split not in ("experiment", "planner"):
         raise ValueError(f"split must be 'experiment' or 'planner', got {split!r}")
-    groups = [(checker, tuple(js) if split == "experiment" else (j,)) for checker, js in checkers.items()
-              for j in (js[:1] if split == "experiment" else js)]
-    tasks = [(i, checker, js, r0, min(run_block, runs - r0))
-             for i in range(len(problems)) for checker, js in groups for r0 in range(0, runs, run_block)]
-    partial = _Partial(out / f".partial-{slug(cfg.name)}", _manifest(cfg, runs, limit, sources))
-    todo = [t for t in tasks if not partial.has(_task_key(*t))]
-    t_start = time.perf_counter()
-    shared = {"cfg": cfg, "problems": problems, "hand_ref": str(hand_ref), "limit": limit}  # sent once per worker
-    # on Ctrl-C (raised in Python, see ompl_handnet.interrupts) both exit: tasks cancelled, finished ones kept
-    with gt:
-        for k, res in executor.map_unordered(_benchmark_task, todo, desc=f"benchmark {cfg.name}", progress=not quiet,
-                                             shared=shared, units=[t[4] * len(t[2]) for t in todo],
-                                             unit="run", initial=runs * len(cfg.planners) * len(problems)
-                                             - sum(t[4] * len(t[2]) for t in todo)):
-            partial.put(_task_key(*todo[k]), res)
-        summary: dict = {}
-        with tempfile.TemporaryDirectory(dir=out, prefix=".merge-") as tmp:
-            tmp = Path(tmp)
-            logs = []
-            for i, problem in enumerate(problems):
-                for checker, entries in checkers.items():
-                    exp_name = _experiment_name(cfg, problem, checker)
-                    parts = [partial.get(_task_key(*t)) for t in tasks if t[0] == i and t[1] == checker]
-                    lp = tmp / f"{slug(exp_name)}.log"
-                    lp.write_text(merge_logs([r["log"] for r in parts], seed=cfg.seed + 1))  # blocks in order (seed: run 0's, see seed_ompl)
-                    logs.append(lp)
-                    for j in entries:
-                        label = cfg.planners[j].label
-                        ok = [x for r in parts for x in r["verified"].get(label, [])]
-                        summary[f"{exp_name}/{label}"] = {"success": float(np.mean(ok)) if ok else 0.0, "runs": len(ok),
-                                                          "crashed": sum(r["crashed"].get(label, 0) for r in parts),
-                                                          "log": lp}
-            db = tmp / f"{slug(cfg.name)}.db"
-            _statistics(logs, db)
-            dynamic = [p for p in problems if p.motion is not None]
-            if dynamic:
-                from .dynamic import replanning_benchmark
+    groups = [(checker, tuple(js)) if split == "experiment" else (checker, (j,))
+              for checker, js in _checkers(cfg).items() for j in (js[:1] if split == "experiment" else js)]
+    return [_Task(i, checker, js, r0, min(run_block, runs - r0))
+            for i in range(n_problems) for checker, js in groups for r0 in range(0, runs, run_block)]
 
-                model = DistanceModel.load(hand.name)
-                online = [e for e in cfg.planners if e.checker == "learned" and e.planner in ("DSRRTstar", "DynamicPRMstar")]
-                for problem in dynamic:
-                    replanning_benchmark(db, cfg, problem, hand, model, gt, online, runs, limit,
-                                         int(steps or cfg.dynamic_steps), quiet=quiet,
-                                         experiment=_experiment_name(cfg, problem, "learned"))
-            dest_db = out / db.name
-            shutil.move(str(db), dest_db)
-            log_dir = out if cfg.suite is None else out / f"{slug(cfg.name)}_logs"  # a suite: one log per experiment
-            if log_dir != out:
-                shutil.rmtree(log_dir, ignore_errors=True)
-                log_dir.mkdir()
-            dest_logs = [log_dir / f.name for f in logs]
-            for f, dest in zip(logs, dest_logs):
-                shutil.move(str(f), dest)
-    partial.remove()
+
+def _assemble(cfg: BenchmarkConfig, problems: list, tasks: list[_Task], partial: _Partial, out: Path, *, hand, gt,
+              runs: int, limit: float, steps: int, quiet: bool) -> tuple[Path, list[Path], dict]:
+    """The finished tasks -> one OMPL log per experiment, the database (with the replanning table of
+    moving scenes), moved into ``out``; returns ``(db, logs, summary)``."""
+    summary: dict = {}
+    with tempfile.TemporaryDirectory(dir=out, prefix=".merge-") as tmp:
+        tmp = Path(tmp)
+        logs = []
+        for i, problem in enumerate(problems):
+            for checker, entries in _checkers(cfg).items():
+                exp_name = _experiment_name(cfg, problem, checker)
+                parts = [partial.get(_task_key(*t)) for t in tasks if t.problem == i and t.checker == checker]
+                lp = tmp / f"{slug(exp_name)}.log"
+                lp.write_text(merge_logs([r["log"] for r in parts], seed=cfg.seed + 1))  # run 0's seed (seed_ompl)
+                logs.append(lp)
+                for j in entries:
+                    label = cfg.planners[j].label
+                    ok = [x for r in parts for x in r["verified"].get(label, [])]
+                    summary[f"{exp_name}/{label}"] = {"success": float(np.mean(ok)) if ok else 0.0, "runs": len(ok),
+                                                      "crashed": sum(r["crashed"].get(label, 0) for r in parts),
+                                                      "log": lp}
+        db = tmp / f"{slug(cfg.name)}.db"
+        _statistics(logs, db)
+        dynamic = [p for p in problems if p.motion is not None]
+        if dynamic:
+            from ..learn.model import DistanceModel
+            from .dynamic import replanning_benchmark
+
+            model = DistanceModel.load(hand.name)
+            online = [e for e in cfg.planners if e.checker == "learned" and e.planner in ("DSRRTstar", "DynamicPRMstar")]
+            for problem in dynamic:
+                replanning_benchmark(db, cfg, problem, hand, model, gt, online, runs, limit, steps, quiet=quiet,
+                                     experiment=_experiment_name(cfg, problem, "learned"))
+        dest_db = out / db.name
+        shutil.move(str(db), dest_db)
+        log_dir = out if cfg.suite is None else out / f"{slug(cfg.name)}_logs"  # a suite: one log per experiment
+        if log_dir != out:
+            shutil.rmtree(log_dir, ignore_errors=True)
+            log_dir.mkdir()
+        dest_logs = [log_dir / f.name for f in logs]
+        for f, dest in zip(logs, dest_logs):
+            shutil.move(str(f), dest)
     for v in summary.values():
         v["log"] = log_dir / v["log"].name
-    return {"db": dest_db, "logs": dest_logs, "summary": summary, "crashed": _crashes(summary),
-            "wall_s": time.perf_counter() - t_start}
+    return dest_db, dest_logs, summary
 
 
 def _task_key(problem: int, checker: str, entries: tuple[int, ...], first_run: int, n_runs: int) -> str:
