@@ -308,3 +308,19 @@ def test_keyboard_interrupt_exits_130(monkeypatch, run_cli):
     monkeypatch.setattr(cli, "_cmd_info", interrupted)
     rc, err = run_cli("info")
     assert rc == 130 and err.strip() == "ompl-handnet: interrupted"
+
+
+def test_benchmark_task_settings_are_checked(tmp_path, run_cli):
+    """run_block, split and the backend flags: bad values are named before anything runs."""
+    cfg = Path(__file__).parents[1] / "benchmarks" / "configs" / "2d_static.cfg"
+    for bad in (0, -1, 1.5, float("nan"), True, "two"):
+        with pytest.raises(ValueError, match="run_block"):
+            run_benchmark(cfg, run_block=bad, out=tmp_path)
+    with pytest.raises(ValueError, match="split must be one of 'experiment', 'planner'"):
+        run_benchmark(cfg, split="planners", out=tmp_path)
+    for argv in (["--backend", "rey"], ["--run-block", "0"], ["--split", "run"], ["--workers", "-1"]):
+        code, err = run_cli("benchmark", cfg, "--out", tmp_path, *argv)
+        assert code == 2 and argv[0] in err, (argv, err)
+    code, err = run_cli("benchmark", cfg, "--out", tmp_path, "--address", "10.0.0.1:6379")
+    assert code == 2 and "--address is for the ray backend" in err
+    assert not list(tmp_path.iterdir())  # nothing written

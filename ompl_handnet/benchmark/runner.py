@@ -38,7 +38,10 @@ from .. import interrupts
 from .config import BenchmarkConfig, PlannerEntry, load_config, slug
 from .logs import merge_logs
 
-__all__ = ["run_benchmark"]
+__all__ = ["run_benchmark", "SPLITS"]
+
+#: how a benchmark's runs are cut into tasks: all planners of a problem and checker, or one planner
+SPLITS = ("experiment", "planner")
 
 log = logging.getLogger("ompl_handnet")
 
@@ -156,6 +159,8 @@ def run_benchmark(config: str | Path | BenchmarkConfig, runs: int | None = None,
         raise ValueError(f"output folder {out} exists and is not a folder")
     executor = executor if executor is not None else LocalExecutor(workers=1)
     run_block = 1 if run_block is None else as_count(run_block, "run_block", minimum=1)
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {', '.join(map(repr, SPLITS))}, got {split!r}")
     sources = _problem_sources(cfg)
     hand_ref, hand, gt, problems = _load_problems(cfg, sources)
     out = Path(out) if out is not None else cfg.path.parent.parent / "results"
@@ -217,8 +222,6 @@ def _plan_tasks(cfg: BenchmarkConfig, n_problems: int, runs: int, run_block: int
     """The tasks, in the order their parts are merged: problem, checker, entries, runs."""
     # OMPL's Benchmark spends ~1,000 validity checks on its setup text once per task (~1.8 s here):
     # by default a task holds all planners of one problem and checker
-    if split not in ("experiment", "planner"):
-        raise ValueError(f"split must be 'experiment' or 'planner', got {split!r}")
     groups = [(checker, tuple(js)) if split == "experiment" else (checker, (j,))
               for checker, js in _checkers(cfg).items() for j in (js[:1] if split == "experiment" else js)]
     return [_Task(i, checker, js, r0, min(run_block, runs - r0))
