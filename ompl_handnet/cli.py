@@ -6,6 +6,7 @@ import math
 import sys
 
 from . import __version__
+from .benchmark.config import SPLITS
 from .executor import BACKENDS
 
 
@@ -578,7 +579,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_backend(be, workers="1, one run at a time, so that runs do not compete for the CPU")
     be.add_argument("--run-block", type=_POS_INT,
                     help="runs per task (default 1; the database depends on it, not on the backend)")
-    be.add_argument("--split", choices=("experiment", "planner"), default="experiment",  # benchmark.runner.SPLITS
+    be.add_argument("--split", choices=SPLITS, default="experiment",
                     help="a task holds the planners of one problem and checker (experiment, the default) or one "
                          "planner (more, smaller tasks; the same database)")
     be.set_defaults(func=_cmd_benchmark)

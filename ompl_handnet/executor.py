@@ -216,9 +216,7 @@ def import_ray():
 
 
 def _ray_task(fn: Callable, args: tuple, shared: dict | None):
-    if not _CACHE.get("_ray_threads"):  # once per Ray worker process
-        task_threads()
-        _CACHE["_ray_threads"] = True
+    worker_cache("task_threads", task_threads)  # once per Ray worker process
     return _call(fn, args, shared)
 
 

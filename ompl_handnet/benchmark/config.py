@@ -48,6 +48,9 @@ _SECTIONS = {"problem": {"name", "scene", "suite", "problems", "resolution"},
              "planner": None}
 
 
+#: how a benchmark's runs are cut into tasks: all planners of a problem and checker, or one planner
+SPLITS = ("experiment", "planner")
+
 @dataclass
 class PlannerEntry:
     """One ``[planner]`` line: ``label`` (unique, as in the database), ``planner`` (registry name),

@@ -35,13 +35,10 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import interrupts
-from .config import BenchmarkConfig, PlannerEntry, load_config, slug
+from .config import SPLITS, BenchmarkConfig, PlannerEntry, load_config, slug
 from .logs import merge_logs
 
 __all__ = ["run_benchmark", "SPLITS"]
-
-#: how a benchmark's runs are cut into tasks: all planners of a problem and checker, or one planner
-SPLITS = ("experiment", "planner")
 
 log = logging.getLogger("ompl_handnet")
 
