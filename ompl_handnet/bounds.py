@@ -9,14 +9,32 @@ cannot be a state's minimum (see :meth:`~ompl_handnet.learn.model.DistanceModel.
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import torch
 
 from .geometry import HandGeometry
 
-__all__ = ["BodySpheres"]
+__all__ = ["BodySpheres", "SphereKinematics"]
 
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
+
+
+class SphereKinematics(NamedTuple):
+    """:meth:`BodySpheres.kinematics`: joint ``j``'s frame is its parent's times ``(R0[j], p0[j])`` times a
+    rotation by ``q[q_index[j]]`` about the unit ``axis[j]`` (joint 0 is the fixed root, ``q_index`` -1);
+    body ``m``'s sphere has its centre ``center[m]`` in joint ``body_joint[m]``'s frame."""
+
+    parent: np.ndarray  # (nj,) int64
+    R0: np.ndarray  # (nj, 3, 3)
+    p0: np.ndarray  # (nj, 3) m
+    axis: np.ndarray  # (nj, 3)
+    q_index: np.ndarray  # (nj,) int64, canonical joint index
+    body_joint: np.ndarray  # (M,) int64
+    center: np.ndarray  # (M, 3) m
+    radius: np.ndarray  # (M,) m
+    body_group: np.ndarray  # (M,) int64, bodies in group order
 
 
 class BodySpheres:
@@ -64,6 +82,7 @@ class BodySpheres:
         P = geometry.body_placement  # body (link) frame in its joint's frame
         centers = np.stack([b.center for b in bodies])
         self._center = np.einsum("mij,mj->mi", P[:, :3, :3], centers) + P[:, :3, 3]  # in the joint frame
+        self._axis, self._q_index, self._body_joint = a, q_index, np.asarray(geometry.body_joint, dtype=np.int64)
         self.radius = np.array([b.radius for b in bodies])
         self.body_group = geometry.body_group
         if np.any(np.diff(self.body_group) < 0):
@@ -94,6 +113,12 @@ class BodySpheres:
                 offset.append(self._p0[j][:, None])
                 col.append(q_index[j])
             self._steps.append((len(W), np.stack(W), np.stack(offset), np.array(col)))
+
+    def kinematics(self) -> "SphereKinematics":
+        """The tree and the spheres as plain arrays (Pinocchio's joint order; joints after their parents),
+        for code that poses the centres itself (the compiled small-batch path)."""
+        return SphereKinematics(self._parent, self._R0, self._p0, self._axis, self._q_index, self._body_joint,
+                                self._center, self.radius, np.asarray(self.body_group, dtype=np.int64))
 
     def _consts(self, like):
         """The set-up arrays as numpy float64, or as torch tensors in ``like``'s dtype and device."""

@@ -168,16 +168,16 @@ def test_pruning_leaves_min_distance_and_gradients_unchanged(model, rng, B):
     np.testing.assert_allclose(model.min_distance(Q, X, radii=r, precision="float32"), full_d, atol=1e-6)
 
 
-def test_numpy_and_torch_paths_agree(model, rng):
+def test_compiled_and_torch_paths_agree(model, rng):
     Q = model.hand.sample(50, rng)
     X = points_near_hand(rng, 10)
     np_out = model.min_distance(Q, X, grad=True, precision="float32")
-    saved, model.numpy_max_rows = model.numpy_max_rows, 0
+    saved, model.compiled_max_rows = model.compiled_max_rows, 0
     try:
         torch_out = model.min_distance(Q, X, grad=True, precision="float32")
         torch_self = model.min_distance(Q, grad=True, precision="float32")
     finally:
-        model.numpy_max_rows = saved
+        model.compiled_max_rows = saved
     for a, b in zip(np_out, torch_out):
         np.testing.assert_allclose(a, b, atol=1e-6)
     np_self = model.min_distance(Q, grad=True, precision="float32")

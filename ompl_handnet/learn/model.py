@@ -339,7 +339,7 @@ class DistanceModel:
     @staticmethod
     def _inputs(q, x, b, n, k, J, R, p):
         """Object-network inputs of rows (state b, point n, served group k): ``[q_group, R^T (x - p)]``
-        (torch; :meth:`_np_inputs` is the numpy twin)."""
+        (torch; :func:`.compiled._group_inputs` is the compiled twin)."""
         R, p = R.to(x.device, x.dtype)[k], p.to(x.device, x.dtype)[k]
         xb = ((x[b, n] - p)[:, None, :] @ R)[:, 0]
         return xb if J is None else torch.cat([q[b[:, None], torch.as_tensor(J, device=q.device)[k]], xb], dim=-1)
@@ -387,12 +387,52 @@ class DistanceModel:
 
         With :attr:`prune`, a point's group network runs only where the exact sphere bound of that
         distance is below the state's self distance (the others cannot be the minimum). numpy inputs
-        of up to :attr:`numpy_max_rows` states (pruned) run in plain numpy, gradients included.
+        of up to :attr:`compiled_max_rows` states (pruned) run as one compiled call (:mod:`.compiled`),
+        gradients included, with the torch path's float32 network arithmetic.
         """
         from .threads import small_batch_threads
 
+        out = self._compiled_query(Q, X, grad, radii, precision)
+        if out is not None:
+            return out
         with small_batch_threads(len(Q) if np.ndim(Q) == 2 else 1):  # one torch thread for planner-sized batches
             return self._min_distance(Q, X, grad, radii, precision)
+
+    def _compiled_query(self, Q, X, grad: bool, radii, precision: str | None):
+        """:meth:`min_distance`'s fast path: float64 numpy arrays of the right shapes in a planner-sized
+        batch, checked (finite, limits, radii) and computed in one compiled call. None when the general
+        path must run: other types or shapes, big batches, bfloat16, or bad values (which it names)."""
+        dof = self.hand.dof
+        if type(Q) is not np.ndarray or Q.dtype != np.float64 or Q.ndim not in (1, 2) or Q.shape[-1] != dof:
+            return None
+        if (precision or self.precision) == "bfloat16" or (precision is not None and precision not in _PRECISIONS):
+            return None
+        single = Q.ndim == 1
+        B = 1 if single else len(Q)
+        N = 0
+        if X is not None:
+            if type(X) is not np.ndarray or X.dtype != np.float64 or X.shape[-1:] != (3,) or not (
+                    X.ndim == 2 or (X.ndim == 3 and len(X) == B)):
+                return None
+            N = X.shape[-2]
+            if radii is not None and (type(radii) is not np.ndarray or radii.dtype != np.float64 or radii.shape != (N,)):
+                return None
+        prune = self.prune and self.spheres is not None
+        if B == 0 or B * (1 if prune else 1 + 5 * N) > self.compiled_max_rows:
+            return None
+        from .compiled import field_min_distance
+
+        q = Q[None] if single else Q
+        out = field_min_distance(self._packed, q if q.flags.c_contiguous else np.ascontiguousarray(q),
+                                 None if X is None else (X if X.flags.c_contiguous else np.ascontiguousarray(X)),
+                                 None if X is None else radii, grad, prune, self.limit_tolerance)
+        if type(out) is int:
+            return None  # a value the general path's checks name
+        if not single:
+            return out
+        if not grad:
+            return float(out[0])
+        return float(out[0][0]), out[1][0], None if out[2] is None else out[2][0]
 
     def _min_distance(self, Q, X, grad: bool, radii, precision: str | None):
         precision = self.precision if precision is None else check_precision(precision)  # never stored: threads share the model
@@ -406,9 +446,15 @@ class DistanceModel:
                 return self._empty(len(qn), n_pts if X is not None else None, grad)
             # pruned, a state costs about one network row (its self row; few point rows are left)
             rows = len(qn) * (1 if self.prune else 1 + 5 * n_pts)
-            if rows <= self.numpy_max_rows and precision != "bfloat16":
-                lb = self._lower_bounds(qn, X if np.ndim(X) == 2 else Xn, radii) if n_pts else None
-                out = self._np_min_distance(qn, Xn, radii, lb, grad)
+            if rows <= self.compiled_max_rows and precision != "bfloat16":
+                from .compiled import field_min_distance
+
+                shared = X is not None and np.ndim(X) == 2  # (N, 3): not copied per state
+                Xc = None if X is None else np.ascontiguousarray(np.asarray(X, np.float64) if shared else Xn)
+                out = field_min_distance(self._packed, qn, Xc, radii, grad, self.prune and self.spheres is not None,
+                                         self.limit_tolerance)
+                if type(out) is int:  # checked above: cannot happen unless the two checks disagree
+                    raise ValueError(f"q, X or radii hold values the distance field refuses (code {out})")
                 if not grad:
                     return float(out[0]) if single else out
                 d, gq, gx = out
@@ -475,10 +521,12 @@ class DistanceModel:
         return (self._out(d.to(q.dtype), single, to_np, dev), self._out(gq, single, to_np, dev),
                 None if gx is None else self._out(gx, single, to_np, dev))
 
-    # ------------------------------------------------------------------ small-batch numpy path
-    #: numpy inputs with at most this many network rows go through plain numpy (float32): torch's
-    #: per-operation overhead (~10 µs) dominates tiny batches such as OMPL's one-state isValid calls.
-    numpy_max_rows = 600  # measured crossover with torch: ~600 rows unpruned, ~1,000 states pruned
+    # ------------------------------------------------------------------ small-batch compiled path
+    #: numpy inputs of at most this many states (pruned; unpruned: network rows, 1 + 5 per point) go
+    #: through one compiled call (:mod:`.compiled`): torch's per-operation overhead (~10 µs) dominates
+    #: planner-sized batches. Crossover measured by ``benchmarks/query_speed.py --small``
+    #: (docs/models.md, "Small batches").
+    compiled_max_rows = 1024
     #: configurations further than this outside the joint limits (rad) are refused with a ValueError:
     #: the networks were trained inside the limits and extrapolate without bound beyond them (at
     #: 1e6 rad: -63 km). Up to 0.1 rad outside, the error against the exact distance is that inside
@@ -488,101 +536,17 @@ class DistanceModel:
     bf16_min_rows = 8192
 
     @property
-    def _np_layers(self) -> dict[str, tuple]:
-        if not hasattr(self, "_np_cache"):
-            cache = {}
-            for k, n in self._nets.items():
-                lin = [m for m in n.mlp if isinstance(m, torch.nn.Linear)]
-                f = lambda t: t.detach().cpu().numpy().astype(np.float32)
-                cache[k] = ([(f(m.weight).T.copy(), f(m.bias)) for m in lin], f(n.in_center), f(n.in_scale),
-                            f(n.out_up), f(n.out_low))
-            self._np_cache = cache
-        return self._np_cache
+    def _packed(self):
+        """The networks, object plan and pruning spheres packed for :mod:`.compiled` (built once)."""
+        if getattr(self, "_packed_field", None) is None:
+            from .compiled import pack_field
 
-    def _np_forward(self, name: str, x: np.ndarray):
-        """Raw inputs ``(R, d_in)`` -> pre-scaling outputs ``y`` and the hidden activations."""
-        layers = self._np_layers[name][0]
-        h = (x - self._np_layers[name][1]) * self._np_layers[name][2]
-        hidden = []
-        for W, b in layers[:-1]:
-            h = np.maximum(h @ W + b, 0.0)
-            hidden.append(h)
-        return h @ layers[-1][0] + layers[-1][1], hidden
-
-    def _np_net(self, name: str, x: np.ndarray) -> np.ndarray:
-        _, _, _, up, low = self._np_layers[name]
-        y, _ = self._np_forward(name, x)
-        return np.where(y >= 0, y * up, y * low)
-
-    def _np_net_grad(self, name: str, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Each row's smallest output ``(R,)`` (m) and its gradient ``(R, d_in)`` for raw inputs ``x``
-        ``(R, d_in)``: :meth:`DistanceNet.value_and_input_grad` in numpy (same hand-written backward)."""
-        layers, _, sc, up, low = self._np_layers[name]
-        y, hidden = self._np_forward(name, x)
-        d = np.where(y >= 0, y * up, y * low)
-        k = d.argmin(axis=1)
-        rows = np.arange(len(x))
-        yk = y[rows, k]
-        g = layers[-1][0].T[k] * np.where(yk >= 0, up[k], low[k])[:, None]  # ∂d_k/∂(last hidden)
-        for (W, _), a in zip(reversed(layers[:-1]), reversed(hidden)):
-            g = np.where(a > 0, g, 0.0) @ W.T  # through the ReLU, then the layer
-        return d[rows, k], g * sc
-
-    def _np_min_distance(self, q: np.ndarray, X: np.ndarray | None, radii, lb: np.ndarray | None, grad: bool = False):
-        """:meth:`min_distance` in numpy (float32 arithmetic, float64 out); ``lb`` (B, N, G) prunes
-        like the torch path. With ``grad``: ``(d, ∂d/∂q, ∂d/∂x or None)``."""
-        q = q.astype(np.float32)
-        if grad:
-            d, gq = self._np_net_grad("self", q)
-        else:
-            d = self._np_net("self", q).min(axis=1)
-        has_pts = X is not None and X.shape[1] > 0
-        gx = None if X is None else np.zeros(X.shape, dtype=np.float32)
-        if has_pts:
-            B, N = X.shape[:2]
-            G = len(self.hand.groups)
-            r = np.zeros(N, np.float32) if radii is None else np.broadcast_to(np.asarray(radii, np.float32), (N,))
-            keep = np.ones((B, N, G), dtype=bool) if lb is None else lb < d[:, None, None]
-            out = np.full((B, N, G), np.inf, dtype=np.float32)
-            plan = self._np_object_plan
-            for model, group_idx, J, R, p in plan:
-                b, n, k = np.nonzero(keep[:, :, group_idx])
-                if len(b):
-                    out[b, n, group_idx[k]] = self._np_net(f"object.{model}", self._np_inputs(q, X, b, n, k, J, R, p)).min(axis=1) - r[n]
-            flat = out.reshape(B, -1)
-            arg = flat.argmin(axis=1)
-            p_min = flat[np.arange(B), arg]
-            win = p_min < d
-            d = np.minimum(d, p_min)
-            if grad:
-                n_idx, g_idx = arg // G, arg % G
-                for model, group_idx, J, R, p in plan:  # rows whose minimum is this model's point
-                    k_of = np.full(G, -1)
-                    k_of[group_idx] = np.arange(len(group_idx))
-                    b = np.flatnonzero(win & (k_of[g_idx] >= 0))
-                    if len(b) == 0:
-                        continue
-                    k = k_of[g_idx[b]]
-                    _, gi = self._np_net_grad(f"object.{model}", self._np_inputs(q, X, b, n_idx[b], k, J, R, p))
-                    gq[b] = 0.0
-                    if J is not None:
-                        gq[b[:, None], J[k]] = gi[:, : J.shape[1]]
-                    gx[b, n_idx[b]] = (R[k] @ gi[:, -3:, None])[:, :, 0]  # ∂d/∂x = R ∂d/∂x_base
-        if not grad:
-            return d.astype(np.float64)
-        return d.astype(np.float64), gq.astype(np.float64), None if gx is None else gx.astype(np.float64)
-
-    @staticmethod
-    def _np_inputs(q, X, b, n, k, J, R, p) -> np.ndarray:
-        """:meth:`_inputs` in numpy."""
-        xb = ((X[b, n].astype(np.float32) - p[k])[:, None, :] @ R[k])[:, 0]
-        return xb if J is None else np.concatenate([q[b[:, None], J[k]], xb], axis=1)
-
-    @property
-    def _np_object_plan(self) -> list[tuple]:
-        if not hasattr(self, "_np_plan_cache"):
-            self._np_plan_cache = [(m, np.asarray(gi), J, R.numpy(), p.numpy()) for m, gi, J, R, p in self._object_plan]
-        return self._np_plan_cache
+            plan = [(m, np.asarray(gi), J, R.numpy(), p.numpy()) for m, gi, J, R, p in self._object_plan]
+            spheres = self.spheres if self.prune else self._spheres  # pruning can be switched on later
+            self._packed_field = pack_field(self._nets, plan, self.hand.groups,
+                                            None if spheres is None else spheres.kinematics(), self.hand.lower,
+                                            self.hand.upper)
+        return self._packed_field
 
     @staticmethod
     def _np_points(X, B: int) -> np.ndarray:

@@ -70,6 +70,7 @@ class HandSpace:
         resolution = as_number(resolution, "resolution", positive=True)
         joints = self.joints
         self.dim = len(joints)
+        self._identity = self.dim == hand.dof and bool(np.all(joints == np.arange(hand.dof)))
         self.space = ob.RealVectorStateSpace(self.dim)
         bounds = ob.RealVectorBounds(self.dim)
         for k, j in enumerate(joints):  # once at set-up
@@ -100,9 +101,17 @@ class HandSpace:
     def to_full(self, S) -> np.ndarray:
         """Reduced ``(B, dim)`` -> full configurations ``(B, dof)`` in canonical order."""
         s, single = self.check(S)
+        Q = self.expand(s)
+        return Q[0] if single else Q
+
+    def expand(self, s: np.ndarray) -> np.ndarray:
+        """:meth:`to_full` of already checked float64 ``(B, dim)`` states, unchecked (the hot path of
+        the validity checkers); ``s`` itself when the space is the whole hand in canonical order."""
+        if self._identity:
+            return s
         Q = np.tile(self.fixed, (len(s), 1))
         Q[:, self.joints] = s
-        return Q[0] if single else Q
+        return Q
 
     def from_full(self, Q) -> np.ndarray:
         """Full ``(B, dof)`` -> reduced ``(B, dim)``."""

@@ -21,6 +21,7 @@ the callbacks answer "invalid" at once.
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 from ompl import base as ob
@@ -64,21 +65,21 @@ class _Checker(ob.StateValidityChecker):
         interrupts.check()  # a pending interrupt surfaces in the first batched query after a solve
         s, single = self.space.check(S)
         self.state_checks += len(s)
-        d = fn(self.space.to_full(s))
+        d = fn(self.space.expand(s))
         return float(d[0]) if single else d
 
     def gradients(self, S) -> np.ndarray:
         """∂d_min/∂s ``(B, dim)`` (m/rad) of reduced states (the active joints' columns)."""
         s, single = self.space.check(S)
         self.state_checks += len(s)
-        g = self._gradient(self.space.to_full(s))[:, self.space.joints]
+        g = self._gradient(self.space.expand(s))[:, self.space.joints]
         return g[0] if single else g
 
     def distances_and_gradients(self, S) -> tuple[np.ndarray, np.ndarray]:
         """Both at once (one model call): ``(B,)`` m and ``(B, dim)`` m/rad."""
         s, single = self.space.check(S)
         self.state_checks += len(s)
-        d, g = self._distance_gradient(self.space.to_full(s))
+        d, g = self._distance_gradient(self.space.expand(s))
         g = g[:, self.space.joints]
         return (float(d[0]), g[0]) if single else (d, g)
 
@@ -101,12 +102,22 @@ class _Checker(ob.StateValidityChecker):
         s = self._buf.read(state)
         return s.copy() if np.isfinite(s).all() else None
 
+    def _state_distance(self, state) -> float | None:
+        """d_min (m) of one OMPL state, None if it holds NaN or inf: OMPL's per-state callbacks, with
+        as few numpy operations as possible (they are most of a state's cost)."""
+        s = self._buf.read(state)
+        if not math.isfinite(s.sum()):  # a sum is finite only if every term is (or it overflowed: invalid too)
+            return None
+        self.state_checks += 1
+        q = self.space.expand(s.copy()[None])  # a new array: the queries release the GIL
+        return float(self._min_distance(q)[0])
+
     def isValid(self, state) -> bool:
         if interrupts.requested():  # a pending Ctrl-C: answer at once, the solve is terminating
             return False
         try:
-            s = self._read(state)
-            return bool(s is not None and self.distances(s[None])[0] > self.d_safe)  # a Python bool for OMPL
+            d = self._state_distance(state)
+            return bool(d is not None and d > self.d_safe)  # a Python bool for OMPL
         except Exception:  # never let an exception reach OMPL's C++ code
             self.errors += 1
             log.exception("isValid failed; the state is treated as invalid")
@@ -119,8 +130,8 @@ class _Checker(ob.StateValidityChecker):
         if interrupts.requested():
             return -np.inf
         try:
-            s = self._read(state)
-            return -np.inf if s is None else float(self.distances(s[None])[0] - self.d_safe)
+            d = self._state_distance(state)
+            return -np.inf if d is None else d - self.d_safe
         except Exception:
             self.errors += 1
             log.exception("clearance failed")
@@ -195,7 +206,7 @@ class HandValidityChecker(_Checker):
         s, _ = self.space.check(S)
         self.state_checks += len(s)
         X, r = self._pts()
-        d, g, gx = self.model.min_distance(self.space.to_full(s), X, grad=True, radii=r, precision=self.precision)
+        d, g, gx = self.model.min_distance(self.space.expand(s), X, grad=True, radii=r, precision=self.precision)
         gx = np.zeros((len(s), 0, 3)) if gx is None else np.asarray(gx).reshape(len(s), -1, 3)
         return np.atleast_1d(d), np.atleast_2d(g)[:, self.space.joints], gx
 
@@ -252,7 +263,7 @@ class RefinedValidityChecker(HandValidityChecker):
     def distances_and_point_gradients(self, S) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         d, g, gx = super().distances_and_point_gradients(S)
         s, _ = self.space.check(S)
-        return self._refine(self.space.to_full(s), d), g, gx
+        return self._refine(self.space.expand(s), d), g, gx
 
 
 class ExactValidityChecker(_Checker):

@@ -1,0 +1,501 @@
+"""The learned distance field as one compiled call per query (numba): the small-batch path.
+
+:meth:`DistanceModel.min_distance <ompl_handnet.learn.model.DistanceModel.min_distance>` on numpy
+inputs of planner-sized batches (OMPL's one-state ``isValid``, an edge's states, a DS step) runs
+here: posing the bodies' bounding spheres, the exact lower bounds that prune point rows, the self
+network, the kept rows' object networks, the minimum and its gradient, all in one compiled loop per
+state, with the same float32 network arithmetic as the torch path (float64 sphere bounds, as the
+numpy bounds). Why numba and not torch or a C++ extension: docs/models.md ("Small batches").
+
+The networks are packed into flat arrays once per model (:class:`PackedField`); the kernels are
+compiled on first use and cached on disk (``$NUMBA_CACHE_DIR``, default the project's cache folder),
+so a new process loads them in ~0.1 s instead of compiling them (~5 s).
+"""
+from __future__ import annotations
+
+import os
+from typing import NamedTuple
+
+import numpy as np
+
+from ..resources import cache_dir
+
+os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_dir("numba")))  # before numba is imported
+
+import numba  # noqa: E402
+
+__all__ = ["PackedField", "pack_field", "field_min_distance"]
+
+_FASTMATH = {"contract", "reassoc", "nsz", "arcp"}  # vectorised dot products (no NaN/inf assumptions)
+
+
+# the packed arrays, in this order (name, dtype); :func:`_unpack` reads them back in the same order
+_F32 = ("weights", "in_center", "in_scale", "out_up", "out_low", "group_R", "group_p")
+_I64 = ("layers", "nets", "group_net", "group_joints", "group_nj", "parent", "q_index", "body_joint", "body_group")
+_F64 = ("R0", "p0", "axis", "body_center", "body_radius", "lower", "upper")
+
+
+class PackedField(NamedTuple):
+    """A :class:`DistanceModel`'s networks, object plan, sphere bounds and limits as three flat arrays
+    (one compiled call unboxes few arguments: ~0.3 µs each) and a header of their offsets.
+
+    Networks: net 0 is the self network; ``layers[l] = (weight offset, bias offset, n_in, n_out)``
+    with weights ``(n_in, n_out)`` row-major; ``nets[k] = (first layer, n_layers, offset of its input
+    normalisation, offset of its output scales)``. Groups: ``group_net[g]`` (its object network),
+    ``group_joints[g, :group_nj[g]]`` (canonical joint indices of its network input), ``group_R``,
+    ``group_p`` (its base frame). The tree and spheres: :class:`~ompl_handnet.bounds.SphereKinematics`.
+    """
+
+    f32: np.ndarray
+    i64: np.ndarray
+    f64: np.ndarray
+    header: np.ndarray  # int64: [dof, max_width, then (offset, size) of each packed array]
+    dof: int
+    n_bodies: int
+
+
+def pack_field(nets: dict, object_plan: list, groups: list[str], kinematics, lower, upper) -> PackedField:
+    """Pack float32 copies of ``nets`` (``"self"`` and ``"object.<model>"`` :class:`DistanceNet`),
+    the model's object plan ``(model, group indices, joints (G, J) or None, R (G,3,3), p (G,3))``,
+    :class:`~ompl_handnet.bounds.SphereKinematics` (or None: no pruning) and the limits (rad) the
+    queries are checked against into a :class:`PackedField`."""
+    import torch
+
+    dof = len(lower)
+    order = ["self"] + [f"object.{m}" for m, *_ in object_plan]
+    weights, layers, net_rows, ins_c, ins_s, outs_u, outs_l = [], [], [], [], [], [], []
+    w_off = io_in = io_out = 0
+    widths = [dof]
+    f32 = lambda t: t.detach().cpu().numpy().astype(np.float32).ravel()
+    for name in order:
+        net = nets[name]
+        lin = [m for m in net.mlp if isinstance(m, torch.nn.Linear)]
+        net_rows.append((len(layers), len(lin), io_in, io_out))
+        for m in lin:
+            W, b = f32(m.weight.T.contiguous()), f32(m.bias)
+            layers.append((w_off, w_off + W.size, m.in_features, m.out_features))
+            weights += [W, b]
+            w_off += W.size + b.size
+            widths += [m.in_features, m.out_features]
+        ins_c.append(f32(net.in_center)), ins_s.append(f32(net.in_scale))
+        outs_u.append(f32(net.out_up)), outs_l.append(f32(net.out_low))
+        io_in += net.d_in
+        io_out += net.d_out
+    G = len(groups)
+    group_net, group_joints, group_nj = np.zeros(G, np.int64), np.zeros((G, 4), np.int64), np.zeros(G, np.int64)
+    group_R, group_p = np.zeros((G, 3, 3), np.float32), np.zeros((G, 3), np.float32)
+    for k, (_, group_idx, J, R, p) in enumerate(object_plan):
+        for i, g in enumerate(group_idx):
+            group_net[g] = k + 1
+            if J is not None:
+                group_nj[g] = J.shape[1]
+                group_joints[g, : J.shape[1]] = J[i]
+            group_R[g], group_p[g] = np.asarray(R[i], np.float32), np.asarray(p[i], np.float32)
+    if kinematics is None:  # no pruning: an empty tree; every point row is evaluated
+        kin = dict(parent=np.zeros(1), R0=np.eye(3)[None], p0=np.zeros((1, 3)), axis=np.zeros((1, 3)),
+                   q_index=np.full(1, -1), body_joint=np.zeros(0), center=np.zeros((0, 3)), radius=np.zeros(0),
+                   body_group=np.zeros(0))
+    else:
+        kin = kinematics._asdict()
+    arrays = dict(weights=np.concatenate(weights), in_center=np.concatenate(ins_c), in_scale=np.concatenate(ins_s),
+                  out_up=np.concatenate(outs_u), out_low=np.concatenate(outs_l), group_R=group_R, group_p=group_p,
+                  layers=np.array(layers), nets=np.array(net_rows), group_net=group_net, group_joints=group_joints,
+                  group_nj=group_nj, parent=kin["parent"], q_index=kin["q_index"], body_joint=kin["body_joint"],
+                  body_group=kin["body_group"], R0=kin["R0"], p0=kin["p0"], axis=kin["axis"],
+                  body_center=kin["center"], body_radius=kin["radius"], lower=np.asarray(lower), upper=np.asarray(upper))
+    header = [dof, max(widths)]
+    packed = []
+    for names, dtype in ((_F32, np.float32), (_I64, np.int64), (_F64, np.float64)):
+        parts = [np.ascontiguousarray(arrays[n], dtype=dtype).ravel() for n in names]
+        off = 0
+        for part in parts:
+            header += [off, part.size]
+            off += part.size
+        packed.append(np.concatenate(parts))
+    return PackedField(*packed, np.array(header, np.int64), dof, len(kin["body_joint"]))
+
+
+#: what :func:`field_min_distance` reports instead of computing (the caller's checks name the culprit)
+BAD_Q, OUTSIDE_LIMITS, BAD_X, BAD_RADII = 1, 2, 3, 4
+
+
+def field_min_distance(f: PackedField, Q: np.ndarray, X: np.ndarray | None, radii: np.ndarray | None,
+                       grad: bool, prune: bool, limit_tolerance: float):
+    """:meth:`DistanceModel.min_distance` on numpy inputs of the right shapes, checked in the same call.
+
+    Parameters
+    ----------
+    Q : (B, dof) float64, rad
+    X : None, (N, 3) shared or (B, N, 3) points, float64, m
+    radii : None or (N,) float64, m
+    grad : also return ∂d/∂q ``(B, dof)`` and ∂d/∂x (``(B, N, 3)``, None without ``X``)
+    prune : skip point rows whose exact sphere bound is not below the state's self distance
+    limit_tolerance : rad; configurations further outside the limits are refused
+
+    Returns
+    -------
+    d (B,) float64, or ``(d, ∂d/∂q, ∂d/∂x)``; or an int status (:data:`BAD_Q`, :data:`OUTSIDE_LIMITS`,
+    :data:`BAD_X`, :data:`BAD_RADII`) when a value is not finite, outside the limits or negative.
+    """
+    B = len(Q)
+    if X is None:
+        X3, r = _NO_POINTS, _NO_RADII
+    else:
+        X3 = X[None] if X.ndim == 2 else X
+        r = _NO_RADII if radii is None else radii
+    N = X3.shape[1]
+    d = np.empty(B)
+    gq = np.zeros((B, f.dof) if grad else (0, f.dof))
+    gx = np.zeros((B, N, 3) if grad else (0, N, 3))
+    status = _field(f.f32, f.i64, f.f64, f.header, Q, X3, r, radii is not None, grad,
+                    prune and f.n_bodies > 0, limit_tolerance, d, gq, gx)
+    if status:
+        return status
+    if not grad:
+        return d
+    return d, gq, None if X is None else gx
+
+
+_NO_POINTS, _NO_RADII = np.zeros((1, 0, 3)), np.zeros(0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _unpack(f32, i64, f64, h):
+    """Views of the packed arrays, in the orders of _F32, _I64, _F64 (shapes from the header)."""
+    dof = h[0]
+    o = 2
+    weights, in_center, in_scale, out_up, out_low = (f32[h[o] : h[o] + h[o + 1]], f32[h[o + 2] : h[o + 2] + h[o + 3]],
+                                                     f32[h[o + 4] : h[o + 4] + h[o + 5]],
+                                                     f32[h[o + 6] : h[o + 6] + h[o + 7]],
+                                                     f32[h[o + 8] : h[o + 8] + h[o + 9]])
+    G = h[o + 11] // 9
+    group_R = f32[h[o + 10] : h[o + 10] + h[o + 11]].reshape((G, 3, 3))
+    group_p = f32[h[o + 12] : h[o + 12] + h[o + 13]].reshape((G, 3))
+    o += 14
+    layers = i64[h[o] : h[o] + h[o + 1]].reshape((h[o + 1] // 4, 4))
+    nets = i64[h[o + 2] : h[o + 2] + h[o + 3]].reshape((h[o + 3] // 4, 4))
+    group_net = i64[h[o + 4] : h[o + 4] + h[o + 5]]
+    group_joints = i64[h[o + 6] : h[o + 6] + h[o + 7]].reshape((G, 4))
+    group_nj = i64[h[o + 8] : h[o + 8] + h[o + 9]]
+    parent = i64[h[o + 10] : h[o + 10] + h[o + 11]]
+    q_index = i64[h[o + 12] : h[o + 12] + h[o + 13]]
+    body_joint = i64[h[o + 14] : h[o + 14] + h[o + 15]]
+    body_group = i64[h[o + 16] : h[o + 16] + h[o + 17]]
+    o += 18
+    nj, M = len(parent), len(body_joint)
+    R0 = f64[h[o] : h[o] + h[o + 1]].reshape((nj, 3, 3))
+    p0 = f64[h[o + 2] : h[o + 2] + h[o + 3]].reshape((nj, 3))
+    axis = f64[h[o + 4] : h[o + 4] + h[o + 5]].reshape((nj, 3))
+    body_center = f64[h[o + 6] : h[o + 6] + h[o + 7]].reshape((M, 3))
+    body_radius = f64[h[o + 8] : h[o + 8] + h[o + 9]]
+    lower = f64[h[o + 10] : h[o + 10] + h[o + 11]]
+    upper = f64[h[o + 12] : h[o + 12] + h[o + 13]]
+    return (weights, in_center, in_scale, out_up, out_low, group_R, group_p, layers, nets, group_net, group_joints,
+            group_nj, parent, q_index, body_joint, body_group, R0, p0, axis, body_center, body_radius, lower, upper,
+            dof, h[1])
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, nogil=True)
+def _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, k, x, buf, y):
+    """Net ``k`` on the raw input rows ``x`` ``(R, d_in)``: signed distances (m) into ``y`` ``(R, d_out)``;
+    every layer's activations stay in ``buf`` for :func:`_backward` (float32, one BLAS product a layer)."""
+    first, n_layers, io_in, io_out = nets[k, 0], nets[k, 1], nets[k, 2], nets[k, 3]
+    R, n_in = x.shape
+    h = buf[: R * n_in].reshape((R, n_in))
+    for r in range(R):
+        for i in range(n_in):
+            h[r, i] = (x[r, i] - in_center[io_in + i]) * in_scale[io_in + i]
+    off = R * n_in
+    for l in range(n_layers):
+        w0, b0, a, o = layers[first + l, 0], layers[first + l, 1], layers[first + l, 2], layers[first + l, 3]
+        out = buf[off : off + R * o].reshape((R, o))
+        np.dot(h, weights[w0 : w0 + a * o].reshape((a, o)), out)
+        bias = weights[b0 : b0 + o]
+        relu = l < n_layers - 1
+        for r in range(R):
+            row = out[r]
+            for j in range(o):
+                v = row[j] + bias[j]
+                row[j] = max(v, np.float32(0.0)) if relu else v
+        h = out
+        off += R * o
+    for r in range(R):
+        for j in range(h.shape[1]):
+            v = h[r, j]
+            y[r, j] = v * out_up[io_out + j] if v >= 0.0 else v * out_low[io_out + j]
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, nogil=True)
+def _backward(weights, layers, nets, in_scale, out_up, out_low, k, col, buf, R):
+    """∂d[r, col[r]]/∂x ``(R, d_in)`` (raw inputs) of net ``k``, from the activations :func:`_forward`
+    left in ``buf`` for the same ``R`` rows: back-propagated by hand through the ReLU masks."""
+    first, n_layers, io_in, io_out = nets[k, 0], nets[k, 1], nets[k, 2], nets[k, 3]
+    offs = np.empty(n_layers + 1, np.int64)  # where each layer's output starts in buf
+    offs[0] = R * layers[first, 2]
+    for l in range(n_layers):
+        offs[l + 1] = offs[l] + R * layers[first + l, 3]
+    last = layers[first + n_layers - 1]
+    n_h, n_out = last[2], last[3]
+    W = weights[last[0] : last[0] + n_h * n_out].reshape((n_h, n_out))
+    y = buf[offs[n_layers - 1] : offs[n_layers]].reshape((R, n_out))
+    g = np.empty((R, n_h), np.float32)
+    for r in range(R):
+        c = col[r]
+        s = out_up[io_out + c] if y[r, c] >= 0.0 else out_low[io_out + c]
+        for i in range(n_h):
+            g[r, i] = W[i, c] * s
+    for l in range(n_layers - 2, -1, -1):
+        a, o = layers[first + l, 2], layers[first + l, 3]
+        act = buf[offs[l] : offs[l] + R * o].reshape((R, o))  # this layer's ReLU output
+        for r in range(R):
+            for j in range(o):
+                if act[r, j] <= 0.0:
+                    g[r, j] = np.float32(0.0)
+        w0 = layers[first + l, 0]
+        g = np.dot(g, weights[w0 : w0 + a * o].reshape((a, o)).T)
+    for r in range(R):
+        for i in range(g.shape[1]):
+            g[r, i] *= in_scale[io_in + i]
+    return g
+
+
+@numba.njit(cache=True, nogil=True)
+def _pose_spheres(q, parent, R0, p0, axis, q_index, body_joint, body_center, Rw, pw, c):
+    """Sphere centres ``c`` (M, 3) in the hand frame for one configuration (float64)."""
+    nj = len(parent)
+    for a in range(3):
+        for b in range(3):
+            Rw[0, a, b] = 1.0 if a == b else 0.0
+        pw[0, a] = 0.0
+    Rj = np.empty((3, 3))
+    for j in range(1, nj):
+        t = q[q_index[j]]
+        ct, st = np.cos(t), np.sin(t)
+        x, y, z = axis[j, 0], axis[j, 1], axis[j, 2]
+        C = 1.0 - ct  # Rodrigues: rotation by t about the unit axis
+        Rj[0, 0], Rj[0, 1], Rj[0, 2] = ct + x * x * C, x * y * C - z * st, x * z * C + y * st
+        Rj[1, 0], Rj[1, 1], Rj[1, 2] = y * x * C + z * st, ct + y * y * C, y * z * C - x * st
+        Rj[2, 0], Rj[2, 1], Rj[2, 2] = z * x * C - y * st, z * y * C + x * st, ct + z * z * C
+        pa = parent[j]
+        for a in range(3):
+            acc = pw[pa, a]
+            for b in range(3):
+                acc += Rw[pa, a, b] * p0[j, b]
+            pw[j, a] = acc
+            for b in range(3):
+                s = 0.0
+                for m in range(3):  # (Rw[pa] R0[j] Rj)[a, b]
+                    r0m = 0.0
+                    for n in range(3):
+                        r0m += Rw[pa, a, n] * R0[j, n, m]
+                    s += r0m * Rj[m, b]
+                Rw[j, a, b] = s
+    for m in range(len(body_joint)):
+        j = body_joint[m]
+        for a in range(3):
+            acc = pw[j, a]
+            for b in range(3):
+                acc += Rw[j, a, b] * body_center[m, b]
+            c[m, a] = acc
+
+
+@numba.njit(cache=True, nogil=True)
+def _group_inputs(q, x, group_joints, group_nj, group_R, group_p, gg, inp):
+    """One object-network input row: ``[q_group, R^T (x - p)]`` of group ``gg`` (float32)."""
+    nj = group_nj[gg]
+    for i in range(nj):
+        inp[i] = q[group_joints[gg, i]]
+    for a in range(3):
+        acc = np.float32(0.0)
+        for m in range(3):
+            acc += group_R[gg, m, a] * (np.float32(x[m]) - group_p[gg, m])
+        inp[nj + a] = acc
+
+
+@numba.njit(cache=True, nogil=True)
+def _buffer_size(layers, nets, k, R):
+    first, n_layers = nets[k, 0], nets[k, 1]
+    n = layers[first, 2]
+    for l in range(n_layers):
+        n += layers[first + l, 3]
+    return R * n
+
+
+@numba.njit(cache=True, nogil=True)
+def _check_inputs(Q64, X, radii, has_radii, lower, upper, tol):
+    """0, or the first problem found: :data:`BAD_Q`, :data:`OUTSIDE_LIMITS`, :data:`BAD_X`, :data:`BAD_RADII`."""
+    for b in range(Q64.shape[0]):
+        for i in range(Q64.shape[1]):
+            v = Q64[b, i]
+            if not np.isfinite(v):
+                return 1
+    for b in range(Q64.shape[0]):
+        for i in range(Q64.shape[1]):
+            v = Q64[b, i]
+            if v < lower[i] - tol or v > upper[i] + tol:
+                return 2
+    for b in range(X.shape[0]):
+        for n in range(X.shape[1]):
+            for a in range(3):
+                if not np.isfinite(X[b, n, a]):
+                    return 3
+    if has_radii:
+        for n in range(len(radii)):
+            if not (np.isfinite(radii[n]) and radii[n] >= 0.0):
+                return 4
+    return 0
+
+
+@numba.njit(cache=True, nogil=True)
+def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol, d_out, gq_out, gx_out):
+    (weights, in_center, in_scale, out_up, out_low, group_R, group_p, layers, nets, group_net, group_joints,
+     group_nj, parent, q_index, body_joint, body_group, R0, p0, axis, body_center, body_radius, lower, upper,
+     _, max_width) = _unpack(f32, i64, f64, header)
+    status = _check_inputs(Q64, X, radii_in, has_radii, lower, upper, tol)
+    if status:
+        return status
+    B, dof = Q64.shape
+    Q = Q64.astype(np.float32)
+    N = X.shape[1]
+    radii = radii_in if has_radii else np.zeros(N)
+    G = len(group_net)
+    M = len(body_joint)
+    K = len(nets)
+    # the self network on every state at once
+    ys = np.empty((B, layers[nets[0, 0] + nets[0, 1] - 1, 3]), np.float32)
+    buf = np.empty(_buffer_size(layers, nets, 0, B), np.float32)
+    _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, 0, Q, buf, ys)
+    col = np.empty(B, np.int64)
+    d_self = np.empty(B, np.float32)
+    for b in range(B):
+        c = 0
+        for j in range(ys.shape[1]):
+            if ys[b, j] < ys[b, c]:
+                c = j
+        col[b], d_self[b] = c, ys[b, c]
+        d_out[b] = d_self[b]
+    if grad:
+        gs = _backward(weights, layers, nets, in_scale, out_up, out_low, 0, col, buf, B)
+        for b in range(B):
+            for i in range(dof):
+                gq_out[b, i] = gs[b, i]
+    if N == 0:
+        return 0
+    # point rows to evaluate: (state, point, group), kept where the exact sphere bound is below d_self
+    keep = np.ones((B, N, G), np.bool_)
+    if prune:
+        eps = np.finfo(np.float64).eps
+        xmax = 0.0
+        for i in range(X.shape[0]):
+            for n in range(N):
+                for a in range(3):
+                    xmax = max(xmax, abs(X[i, n, a]))
+        Rw, pw = np.empty((len(parent), 3, 3)), np.empty((len(parent), 3))
+        c = np.empty((M, 3))
+        lb = np.empty(G)
+        for b in range(B):
+            _pose_spheres(Q64[b], parent, R0, p0, axis, q_index, body_joint, body_center, Rw, pw, c)
+            cmax = 0.0
+            for m in range(M):
+                for a in range(3):
+                    cmax = max(cmax, abs(c[m, a]))
+            slack = 24.0 * eps * (xmax + cmax) ** 2  # rounding of |x - c|^2, as the numpy bounds
+            xb = 0 if X.shape[0] == 1 else b
+            for n in range(N):
+                for gg in range(G):
+                    lb[gg] = np.inf
+                for m in range(M):
+                    sq = 0.0
+                    for a in range(3):
+                        t = X[xb, n, a] - c[m, a]
+                        sq += t * t
+                    v = np.sqrt(max(sq - slack, 0.0)) - body_radius[m] - radii[n]
+                    if v < lb[body_group[m]]:
+                        lb[body_group[m]] = v
+                for gg in range(G):
+                    keep[b, n, gg] = lb[gg] < d_self[b]
+    dp = np.full((B, N, G), np.inf, np.float32)
+    for k in range(1, K):  # each object network once, on all of its kept rows
+        R = 0
+        for b in range(B):
+            for n in range(N):
+                for gg in range(G):
+                    if keep[b, n, gg] and group_net[gg] == k:
+                        R += 1
+        if R == 0:
+            continue
+        d_in = layers[nets[k, 0], 2]
+        inp = np.empty((R, d_in), np.float32)
+        rows = np.empty((R, 3), np.int64)
+        r = 0
+        for b in range(B):
+            xb = 0 if X.shape[0] == 1 else b
+            for n in range(N):
+                for gg in range(G):
+                    if keep[b, n, gg] and group_net[gg] == k:
+                        _group_inputs(Q[b], X[xb, n], group_joints, group_nj, group_R, group_p, gg, inp[r])
+                        rows[r, 0], rows[r, 1], rows[r, 2] = b, n, gg
+                        r += 1
+        y = np.empty((R, layers[nets[k, 0] + nets[k, 1] - 1, 3]), np.float32)
+        kbuf = np.empty(_buffer_size(layers, nets, k, R), np.float32)
+        _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, k, inp, kbuf, y)
+        for r in range(R):
+            v = y[r, 0]
+            for j in range(1, y.shape[1]):
+                v = min(v, y[r, j])
+            dp[rows[r, 0], rows[r, 1], rows[r, 2]] = v - np.float32(radii[rows[r, 1]])
+    win_n = np.full(B, -1, np.int64)
+    win_g = np.zeros(B, np.int64)
+    for b in range(B):  # the first smallest point row (flat (n, g) order), if below d_self
+        best = np.float32(np.inf)
+        bn, bg = -1, -1
+        for n in range(N):
+            for gg in range(G):
+                if dp[b, n, gg] < best:
+                    best, bn, bg = dp[b, n, gg], n, gg
+        if best < d_self[b]:
+            d_out[b] = best
+            win_n[b], win_g[b] = bn, bg
+    if not grad:
+        return 0
+    for k in range(1, K):  # gradients of the winning point rows, per network
+        R = 0
+        for b in range(B):
+            if win_n[b] >= 0 and group_net[win_g[b]] == k:
+                R += 1
+        if R == 0:
+            continue
+        d_in = layers[nets[k, 0], 2]
+        inp = np.empty((R, d_in), np.float32)
+        who = np.empty(R, np.int64)
+        r = 0
+        for b in range(B):
+            if win_n[b] >= 0 and group_net[win_g[b]] == k:
+                xb = 0 if X.shape[0] == 1 else b
+                _group_inputs(Q[b], X[xb, win_n[b]], group_joints, group_nj, group_R, group_p, win_g[b], inp[r])
+                who[r] = b
+                r += 1
+        y = np.empty((R, layers[nets[k, 0] + nets[k, 1] - 1, 3]), np.float32)
+        kbuf = np.empty(_buffer_size(layers, nets, k, R), np.float32)
+        _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, k, inp, kbuf, y)
+        colk = np.empty(R, np.int64)
+        for r in range(R):
+            c = 0
+            for j in range(y.shape[1]):
+                if y[r, j] < y[r, c]:
+                    c = j
+            colk[r] = c
+        gi = _backward(weights, layers, nets, in_scale, out_up, out_low, k, colk, kbuf, R)
+        for r in range(R):
+            b, gg, n = who[r], win_g[who[r]], win_n[who[r]]
+            nj = group_nj[gg]
+            for i in range(dof):
+                gq_out[b, i] = 0.0
+            for i in range(nj):
+                gq_out[b, group_joints[gg, i]] = gi[r, i]
+            for a in range(3):  # ∂d/∂x = R ∂d/∂x_base
+                acc = 0.0
+                for m in range(3):
+                    acc += group_R[gg, a, m] * gi[r, nj + m]
+                gx_out[b, n, a] = acc
+    return 0
