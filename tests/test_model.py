@@ -185,6 +185,37 @@ def test_compiled_and_torch_paths_agree(model, rng):
     np.testing.assert_allclose(np_self[1], torch_self[1], atol=1e-6)
 
 
+def test_compiled_path_answers_every_input_form_like_torch(model, rng):
+    """Per-state point sets with radii, one state, pruning off: the compiled call and torch agree."""
+    Q = model.hand.sample(12, rng)
+    X = np.stack([points_near_hand(rng, 6) for _ in Q])  # (B, N, 3)
+    r = rng.uniform(0.0, 0.01, 6)
+
+    def both(*args, **kw):
+        fast = model.min_distance(*args, **kw)
+        saved, model.compiled_max_rows = model.compiled_max_rows, 0
+        try:
+            return fast, model.min_distance(*args, **kw)
+        finally:
+            model.compiled_max_rows = saved
+
+    for fast, slow in [both(Q, X, grad=True, radii=r, precision="float32"),
+                       both(Q[0], X[0], grad=True, radii=r, precision="float32")]:
+        assert type(fast[0]) is type(slow[0])
+        for a, b in zip(fast, slow):
+            np.testing.assert_allclose(a, b, atol=1e-6)
+    model.prune = False
+    try:
+        fast, slow = both(Q, X[0], radii=r, precision="float32")
+    finally:
+        model.prune = True
+    np.testing.assert_allclose(fast, slow, atol=1e-6)
+    with pytest.raises(ValueError, match="outside the joint limits"):
+        model.min_distance(model.hand.upper + 0.2, X[0])
+    with pytest.raises(ValueError, match="radii"):
+        model.min_distance(Q, X[0], radii=-r)
+
+
 def test_a_hand_the_bounds_cannot_pose_loads_without_pruning(model, rng, monkeypatch, caplog):
     import ompl_handnet.bounds as bounds
 
