@@ -22,7 +22,7 @@ from ompl_handnet.planning.scenefile import load_scene
 from timing import median_seconds  # benchmarks/timing.py
 from verify_speed import surface_points  # benchmarks/verify_speed.py
 
-SIZES = (1, 4, 16, 64, 256, 1024, 4096)
+SIZES = (1, 4, 16, 64, 256, 1024, 2048, 4096)
 
 
 def main() -> None:

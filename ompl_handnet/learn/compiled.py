@@ -322,6 +322,76 @@ def _buffer_size(layers, nets, k, R):
 
 
 @numba.njit(cache=True, nogil=True)
+def _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, body_joint, body_center, body_radius, body_group, G):
+    """``(B, N, G)`` exact lower bounds of the point-to-group distances from the bodies' bounding
+    spheres (float64, as :meth:`BodySpheres.point_lower_bounds`)."""
+    B, N, M = Q64.shape[0], X.shape[1], len(body_joint)
+    eps = np.finfo(np.float64).eps
+    xmax = 0.0
+    for i in range(X.shape[0]):
+        for n in range(N):
+            for a in range(3):
+                xmax = max(xmax, abs(X[i, n, a]))
+    Rw, pw = np.empty((len(parent), 3, 3)), np.empty((len(parent), 3))
+    c = np.empty((M, 3))
+    lb = np.full((B, N, G), np.inf)
+    for b in range(B):
+        _pose_spheres(Q64[b], parent, R0, p0, axis, q_index, body_joint, body_center, Rw, pw, c)
+        cmax = 0.0
+        for m in range(M):
+            for a in range(3):
+                cmax = max(cmax, abs(c[m, a]))
+        slack = 24.0 * eps * (xmax + cmax) ** 2  # rounding of |x - c|^2, as the numpy bounds
+        xb = 0 if X.shape[0] == 1 else b
+        for n in range(N):
+            for m in range(M):
+                sq = 0.0
+                for a in range(3):
+                    t = X[xb, n, a] - c[m, a]
+                    sq += t * t
+                v = np.sqrt(max(sq - slack, 0.0)) - body_radius[m] - radii[n]
+                if v < lb[b, n, body_group[m]]:
+                    lb[b, n, body_group[m]] = v
+    return lb
+
+
+@numba.njit(cache=True, nogil=True)
+def _eval_rows(weights, layers, nets, in_center, in_scale, out_up, out_low, group_net, group_joints, group_nj,
+               group_R, group_p, Q, X, radii, sel, dp):
+    """The point rows ``sel`` ``(B, N, G)``: their group networks' smallest output minus the radius
+    into ``dp``, each object network once on all of its selected rows."""
+    B, N, G = sel.shape
+    for k in range(1, len(nets)):
+        R = 0
+        for b in range(B):
+            for n in range(N):
+                for gg in range(G):
+                    if sel[b, n, gg] and group_net[gg] == k:
+                        R += 1
+        if R == 0:
+            continue
+        inp = np.empty((R, layers[nets[k, 0], 2]), np.float32)
+        rows = np.empty((R, 3), np.int64)
+        r = 0
+        for b in range(B):
+            xb = 0 if X.shape[0] == 1 else b
+            for n in range(N):
+                for gg in range(G):
+                    if sel[b, n, gg] and group_net[gg] == k:
+                        _group_inputs(Q[b], X[xb, n], group_joints, group_nj, group_R, group_p, gg, inp[r])
+                        rows[r, 0], rows[r, 1], rows[r, 2] = b, n, gg
+                        r += 1
+        y = np.empty((R, layers[nets[k, 0] + nets[k, 1] - 1, 3]), np.float32)
+        kbuf = np.empty(_buffer_size(layers, nets, k, R), np.float32)
+        _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, k, inp, kbuf, y)
+        for r in range(R):
+            v = y[r, 0]
+            for j in range(1, y.shape[1]):
+                v = min(v, y[r, j])
+            dp[rows[r, 0], rows[r, 1], rows[r, 2]] = v - np.float32(radii[rows[r, 1]])
+
+
+@numba.njit(cache=True, nogil=True)
 def _check_inputs(Q64, X, radii, has_radii, lower, upper, tol):
     """0, or the first problem found: :data:`BAD_Q`, :data:`OUTSIDE_LIMITS`, :data:`BAD_X`, :data:`BAD_RADII`."""
     for b in range(Q64.shape[0]):
@@ -381,69 +451,37 @@ def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol,
                 gq_out[b, i] = gs[b, i]
     if N == 0:
         return 0
-    # point rows to evaluate: (state, point, group), kept where the exact sphere bound is below d_self
-    keep = np.ones((B, N, G), np.bool_)
-    if prune:
-        eps = np.finfo(np.float64).eps
-        xmax = 0.0
-        for i in range(X.shape[0]):
-            for n in range(N):
-                for a in range(3):
-                    xmax = max(xmax, abs(X[i, n, a]))
-        Rw, pw = np.empty((len(parent), 3, 3)), np.empty((len(parent), 3))
-        c = np.empty((M, 3))
-        lb = np.empty(G)
-        for b in range(B):
-            _pose_spheres(Q64[b], parent, R0, p0, axis, q_index, body_joint, body_center, Rw, pw, c)
-            cmax = 0.0
-            for m in range(M):
-                for a in range(3):
-                    cmax = max(cmax, abs(c[m, a]))
-            slack = 24.0 * eps * (xmax + cmax) ** 2  # rounding of |x - c|^2, as the numpy bounds
-            xb = 0 if X.shape[0] == 1 else b
-            for n in range(N):
-                for gg in range(G):
-                    lb[gg] = np.inf
-                for m in range(M):
-                    sq = 0.0
-                    for a in range(3):
-                        t = X[xb, n, a] - c[m, a]
-                        sq += t * t
-                    v = np.sqrt(max(sq - slack, 0.0)) - body_radius[m] - radii[n]
-                    if v < lb[body_group[m]]:
-                        lb[body_group[m]] = v
-                for gg in range(G):
-                    keep[b, n, gg] = lb[gg] < d_self[b]
+    # point rows (state, point, group) are evaluated where their exact sphere bound is below the
+    # state's best value so far: first the row with the smallest bound (if below d_self), then the
+    # rows whose bound is below min(d_self, that row's value)
     dp = np.full((B, N, G), np.inf, np.float32)
-    for k in range(1, K):  # each object network once, on all of its kept rows
-        R = 0
-        for b in range(B):
+    if not prune:
+        _eval_rows(weights, layers, nets, in_center, in_scale, out_up, out_low, group_net, group_joints, group_nj,
+                   group_R, group_p, Q, X, radii, np.ones((B, N, G), np.bool_), dp)
+    else:
+        lb = _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, body_joint, body_center, body_radius,
+                           body_group, G)
+        sel = np.zeros((B, N, G), np.bool_)
+        for b in range(B):  # phase 1: each state's row of smallest bound
+            best, bn, bg = d_self[b], -1, -1
             for n in range(N):
                 for gg in range(G):
-                    if keep[b, n, gg] and group_net[gg] == k:
-                        R += 1
-        if R == 0:
-            continue
-        d_in = layers[nets[k, 0], 2]
-        inp = np.empty((R, d_in), np.float32)
-        rows = np.empty((R, 3), np.int64)
-        r = 0
-        for b in range(B):
-            xb = 0 if X.shape[0] == 1 else b
+                    if lb[b, n, gg] < best:
+                        best, bn, bg = lb[b, n, gg], n, gg
+            if bn >= 0:
+                sel[b, bn, bg] = True
+        _eval_rows(weights, layers, nets, in_center, in_scale, out_up, out_low, group_net, group_joints, group_nj,
+                   group_R, group_p, Q, X, radii, sel, dp)
+        for b in range(B):  # phase 2: the rows that can still be below the state's best
+            thr = d_self[b]
             for n in range(N):
                 for gg in range(G):
-                    if keep[b, n, gg] and group_net[gg] == k:
-                        _group_inputs(Q[b], X[xb, n], group_joints, group_nj, group_R, group_p, gg, inp[r])
-                        rows[r, 0], rows[r, 1], rows[r, 2] = b, n, gg
-                        r += 1
-        y = np.empty((R, layers[nets[k, 0] + nets[k, 1] - 1, 3]), np.float32)
-        kbuf = np.empty(_buffer_size(layers, nets, k, R), np.float32)
-        _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, k, inp, kbuf, y)
-        for r in range(R):
-            v = y[r, 0]
-            for j in range(1, y.shape[1]):
-                v = min(v, y[r, j])
-            dp[rows[r, 0], rows[r, 1], rows[r, 2]] = v - np.float32(radii[rows[r, 1]])
+                    thr = min(thr, dp[b, n, gg])
+            for n in range(N):
+                for gg in range(G):
+                    sel[b, n, gg] = lb[b, n, gg] < thr and dp[b, n, gg] == np.inf
+        _eval_rows(weights, layers, nets, in_center, in_scale, out_up, out_low, group_net, group_joints, group_nj,
+                   group_R, group_p, Q, X, radii, sel, dp)
     win_n = np.full(B, -1, np.int64)
     win_g = np.zeros(B, np.int64)
     for b in range(B):  # the first smallest point row (flat (n, g) order), if below d_self

@@ -336,6 +336,28 @@ class DistanceModel:
                 cols[g] = d[k]
         return torch.stack(cols, dim=-1)
 
+    def _pruned_points(self, q, x, r, lb, d_self):
+        """Point rows' distances ``(B, N, G)`` minus the radii ``r``, +inf where skipped. With bounds
+        ``lb``, a row is evaluated where its exact lower bound is below the state's best value so far:
+        first each state's row of smallest bound (if below ``d_self``), then the rows whose bound is
+        below min(d_self, that row's value). (:func:`.compiled._field` does the same.)"""
+        sub = (lambda t: t) if r is None else (lambda t: t - r[None, :, None])
+        if lb is None:
+            return sub(self._points(q, x).to(q.dtype))
+        B = len(q)
+        flat = torch.where(lb < d_self[:, None, None], lb, torch.inf).flatten(1)
+        low, first = flat.min(dim=1)
+        has = torch.isfinite(low)
+        sel = torch.zeros_like(flat, dtype=torch.bool)
+        sel[torch.arange(B, device=q.device)[has], first[has]] = True
+        sel = sel.view_as(lb)
+        dp = sub(self._points(q, x, sel).to(q.dtype))
+        thr = torch.minimum(d_self, dp.flatten(1).amin(dim=1))
+        rest = (lb < thr[:, None, None]) & ~sel
+        if rest.any():
+            dp = torch.minimum(dp, sub(self._points(q, x, rest).to(q.dtype)))
+        return dp
+
     @staticmethod
     def _inputs(q, x, b, n, k, J, R, p):
         """Object-network inputs of rows (state b, point n, served group k): ``[q_group, R^T (x - p)]``
@@ -418,7 +440,8 @@ class DistanceModel:
             if radii is not None and (type(radii) is not np.ndarray or radii.dtype != np.float64 or radii.shape != (N,)):
                 return None
         prune = self.prune and self.spheres is not None
-        if B == 0 or B * (1 if prune else 1 + 5 * N) > self.compiled_max_rows:
+        if B == 0 or B * (1 if prune else 1 + 5 * N) > self.compiled_max_rows or \
+                B * N * len(self.hand.groups) > self.compiled_max_entries:
             return None
         from .compiled import field_min_distance
 
@@ -446,7 +469,8 @@ class DistanceModel:
                 return self._empty(len(qn), n_pts if X is not None else None, grad)
             # pruned, a state costs about one network row (its self row; few point rows are left)
             rows = len(qn) * (1 if self.prune else 1 + 5 * n_pts)
-            if rows <= self.compiled_max_rows and precision != "bfloat16":
+            if rows <= self.compiled_max_rows and precision != "bfloat16" and \
+                    len(qn) * n_pts * len(self.hand.groups) <= self.compiled_max_entries:
                 from .compiled import field_min_distance
 
                 shared = X is not None and np.ndim(X) == 2  # (N, 3): not copied per state
@@ -489,11 +513,7 @@ class DistanceModel:
             else:
                 d = self._self(q).to(q.dtype).amin(dim=1)
             if has_pts:
-                # pruned: only the rows whose exact lower bound is below the self distance
-                dp = self._points(q, x, None if lb is None else lb < d[:, None, None]).to(q.dtype)
-                if r is not None:
-                    dp = dp - r[None, :, None]
-                dp = dp.flatten(1)  # (B, N * G)
+                dp = self._pruned_points(q, x, r, lb, d).flatten(1)  # (B, N * G)
                 p_min, p_arg = dp.min(dim=1)
                 win_pts = p_min < d
                 d = torch.minimum(d, p_min)
@@ -525,8 +545,11 @@ class DistanceModel:
     #: numpy inputs of at most this many states (pruned; unpruned: network rows, 1 + 5 per point) go
     #: through one compiled call (:mod:`.compiled`): torch's per-operation overhead (~10 µs) dominates
     #: planner-sized batches. Crossover measured by ``benchmarks/query_speed.py --small``
-    #: (docs/models.md, "Small batches").
-    compiled_max_rows = 1024
+    #: (docs/models.md, "Small batches"): compiled is faster at every size up to 4,096 states.
+    compiled_max_rows = 4096
+    #: ... and at most this many (state, point, group) entries: the compiled call keeps a float64
+    #: bound and a float32 distance per entry (2**21: 25 MB)
+    compiled_max_entries = 2**21
     #: configurations further than this outside the joint limits (rad) are refused with a ValueError:
     #: the networks were trained inside the limits and extrapolate without bound beyond them (at
     #: 1e6 rad: -63 km). Up to 0.1 rad outside, the error against the exact distance is that inside
