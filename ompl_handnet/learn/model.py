@@ -105,10 +105,12 @@ class DistanceModel:
     spheres : BodySpheres, optional (default: built from the hand's geometry when first needed)
     prune : bool, default True
         In :meth:`min_distance`, evaluate a point's group network only where the exact lower bound
-        of that distance (:class:`~ompl_handnet.bounds.BodySpheres`) is below the state's self
-        distance, the upper bound of its minimum: the other rows cannot be the minimum (unless the
-        network predicts a point closer than the exact geometry allows). On the 16-D benchmark
-        scene this leaves 4-9 % of the point rows (docs/models.md).
+        of that distance (:class:`~ompl_handnet.bounds.BodySpheres`) is below the state's best value
+        known: first each state's row of smallest bound (if below the self distance, the upper bound
+        of its minimum), then the rows whose bound is below min(self distance, that row's value). The
+        other rows cannot be the minimum (unless the network predicts a point closer than the exact
+        geometry allows). On the 16-D benchmark scene as 48 points this leaves 3.5 of 240 rows per
+        state (docs/models.md).
     """
 
     def __init__(self, hand: Hand, self_net: DistanceNet, object_nets: dict[str, DistanceNet],
