@@ -22,8 +22,15 @@ from conftest import points_near_hand
 
 SETTINGS = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
-_finite = st.floats(-2.0, 2.0, allow_nan=False, allow_infinity=False)
-_any_float = st.one_of(_finite, st.just(np.nan), st.just(np.inf), st.just(-np.inf), st.floats(-1e7, 1e7))
+def _floats(width: int = 64):
+    """Finite angles, and (any) also NaN, inf and huge values, exactly representable at ``width`` bits
+    (hypothesis refuses elements an array's dtype would round)."""
+    finite = st.floats(-2.0, 2.0, allow_nan=False, allow_infinity=False, allow_subnormal=False, width=width)
+    return finite, st.one_of(finite, st.just(np.nan), st.just(np.inf), st.just(-np.inf),
+                             st.floats(-1e7, 1e7, allow_subnormal=False, width=width))
+
+
+_finite, _any_float = _floats()
 
 
 @pytest.fixture(scope="module")
@@ -41,9 +48,10 @@ def _configurations(dof: int = 16):
     def draw(d):
         w, b, dt = d(width), d(batch), d(dtype)
         shape = d(st.sampled_from([(b, w), (w,)]))
-        elements = _any_float if d(st.booleans()) else _finite
         if dt in (np.int64, np.bool_):
             return d(hnp.arrays(dt, shape))
+        finite, any_float = _floats(32 if dt == np.float32 else 64)
+        elements = any_float if d(st.booleans()) else finite
         return d(hnp.arrays(dt, shape, elements=elements))
 
     return draw()
