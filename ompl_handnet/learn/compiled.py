@@ -82,7 +82,8 @@ def pack_field(nets: dict, object_plan: list, groups: list[str], kinematics, low
         io_in += net.d_in
         io_out += net.d_out
     G = len(groups)
-    group_net, group_joints, group_nj = np.zeros(G, np.int64), np.zeros((G, 4), np.int64), np.zeros(G, np.int64)
+    width = max([1] + [J.shape[1] for _, _, J, _, _ in object_plan if J is not None])  # joints per group input
+    group_net, group_joints, group_nj = np.zeros(G, np.int64), np.zeros((G, width), np.int64), np.zeros(G, np.int64)
     group_R, group_p = np.zeros((G, 3, 3), np.float32), np.zeros((G, 3), np.float32)
     for k, (_, group_idx, J, R, p) in enumerate(object_plan):
         for i, g in enumerate(group_idx):
@@ -175,7 +176,7 @@ def _unpack(f32, i64, f64, h):
     layers = i64[h[o] : h[o] + h[o + 1]].reshape((h[o + 1] // 4, 4))
     nets = i64[h[o + 2] : h[o + 2] + h[o + 3]].reshape((h[o + 3] // 4, 4))
     group_net = i64[h[o + 4] : h[o + 4] + h[o + 5]]
-    group_joints = i64[h[o + 6] : h[o + 6] + h[o + 7]].reshape((G, 4))
+    group_joints = i64[h[o + 6] : h[o + 6] + h[o + 7]].reshape((G, h[o + 7] // G))
     group_nj = i64[h[o + 8] : h[o + 8] + h[o + 9]]
     parent = i64[h[o + 10] : h[o + 10] + h[o + 11]]
     q_index = i64[h[o + 12] : h[o + 12] + h[o + 13]]
