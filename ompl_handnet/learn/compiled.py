@@ -278,11 +278,8 @@ def _pose_spheres(q, parent, R0, p0, axis, q_index, body_joint, body_center, Rw,
         Rj[1, 0], Rj[1, 1], Rj[1, 2] = y * x * C + z * st, ct + y * y * C, y * z * C - x * st
         Rj[2, 0], Rj[2, 1], Rj[2, 2] = z * x * C - y * st, z * y * C + x * st, ct + z * z * C
         pa = parent[j]
+        _affine(Rw[pa], pw[pa], p0[j], pw[j])
         for a in range(3):
-            acc = pw[pa, a]
-            for b in range(3):
-                acc += Rw[pa, a, b] * p0[j, b]
-            pw[j, a] = acc
             for b in range(3):
                 s = 0.0
                 for m in range(3):  # (Rw[pa] R0[j] Rj)[a, b]
@@ -292,12 +289,40 @@ def _pose_spheres(q, parent, R0, p0, axis, q_index, body_joint, body_center, Rw,
                     s += r0m * Rj[m, b]
                 Rw[j, a, b] = s
     for m in range(len(body_joint)):
-        j = body_joint[m]
-        for a in range(3):
-            acc = pw[j, a]
-            for b in range(3):
-                acc += Rw[j, a, b] * body_center[m, b]
-            c[m, a] = acc
+        _affine(Rw[body_joint[m]], pw[body_joint[m]], body_center[m], c[m])
+
+
+@numba.njit(cache=True, nogil=True)
+def _affine(R, p, v, out):
+    """out = R v + p (3-vectors)."""
+    for a in range(3):
+        acc = p[a]
+        for b in range(3):
+            acc += R[a, b] * v[b]
+        out[a] = acc
+
+
+@numba.njit(cache=True, nogil=True)
+def _row_argmin(y, out):
+    """Each row's first smallest column of ``y`` ``(R, C)`` into ``out`` ``(R,)``."""
+    for r in range(y.shape[0]):
+        c = 0
+        for j in range(y.shape[1]):
+            if y[r, j] < y[r, c]:
+                c = j
+        out[r] = c
+
+
+@numba.njit(cache=True, nogil=True)
+def _first_min(a, below):
+    """The first smallest entry of ``a`` ``(N, G)`` (flat order) if below ``below``: ``(value, n, g)``,
+    else ``(below, -1, -1)``."""
+    best, bn, bg = below, -1, -1
+    for n in range(a.shape[0]):
+        for g in range(a.shape[1]):
+            if a[n, g] < best:
+                best, bn, bg = a[n, g], n, g
+    return best, bn, bg
 
 
 @numba.njit(cache=True, nogil=True)
@@ -430,20 +455,16 @@ def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol,
     N = X.shape[1]
     radii = radii_in if has_radii else np.zeros(N)
     G = len(group_net)
-    M = len(body_joint)
     K = len(nets)
     # the self network on every state at once
     ys = np.empty((B, layers[nets[0, 0] + nets[0, 1] - 1, 3]), np.float32)
     buf = np.empty(_buffer_size(layers, nets, 0, B), np.float32)
     _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, 0, Q, buf, ys)
     col = np.empty(B, np.int64)
+    _row_argmin(ys, col)
     d_self = np.empty(B, np.float32)
     for b in range(B):
-        c = 0
-        for j in range(ys.shape[1]):
-            if ys[b, j] < ys[b, c]:
-                c = j
-        col[b], d_self[b] = c, ys[b, c]
+        d_self[b] = ys[b, col[b]]
         d_out[b] = d_self[b]
     if grad:
         gs = _backward(weights, layers, nets, in_scale, out_up, out_low, 0, col, buf, B)
@@ -464,11 +485,7 @@ def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol,
                            body_group, G)
         sel = np.zeros((B, N, G), np.bool_)
         for b in range(B):  # phase 1: each state's row of smallest bound
-            best, bn, bg = d_self[b], -1, -1
-            for n in range(N):
-                for gg in range(G):
-                    if lb[b, n, gg] < best:
-                        best, bn, bg = lb[b, n, gg], n, gg
+            _, bn, bg = _first_min(lb[b], np.float64(d_self[b]))
             if bn >= 0:
                 sel[b, bn, bg] = True
         _eval_rows(weights, layers, nets, in_center, in_scale, out_up, out_low, group_net, group_joints, group_nj,
@@ -486,13 +503,8 @@ def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol,
     win_n = np.full(B, -1, np.int64)
     win_g = np.zeros(B, np.int64)
     for b in range(B):  # the first smallest point row (flat (n, g) order), if below d_self
-        best = np.float32(np.inf)
-        bn, bg = -1, -1
-        for n in range(N):
-            for gg in range(G):
-                if dp[b, n, gg] < best:
-                    best, bn, bg = dp[b, n, gg], n, gg
-        if best < d_self[b]:
+        best, bn, bg = _first_min(dp[b], d_self[b])
+        if bn >= 0:
             d_out[b] = best
             win_n[b], win_g[b] = bn, bg
     if not grad:
@@ -518,12 +530,7 @@ def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol,
         kbuf = np.empty(_buffer_size(layers, nets, k, R), np.float32)
         _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, k, inp, kbuf, y)
         colk = np.empty(R, np.int64)
-        for r in range(R):
-            c = 0
-            for j in range(y.shape[1]):
-                if y[r, j] < y[r, c]:
-                    c = j
-            colk[r] = c
+        _row_argmin(y, colk)
         gi = _backward(weights, layers, nets, in_scale, out_up, out_low, k, colk, kbuf, R)
         for r in range(R):
             b, gg, n = who[r], win_g[who[r]], win_n[who[r]]

@@ -447,10 +447,10 @@ class DistanceModel:
             return None
         from .compiled import field_min_distance
 
-        q = Q[None] if single else Q
-        out = field_min_distance(self._packed, q if q.flags.c_contiguous else np.ascontiguousarray(q),
-                                 None if X is None else (X if X.flags.c_contiguous else np.ascontiguousarray(X)),
-                                 None if X is None else radii, grad, prune, self.limit_tolerance)
+        # C-contiguous and writeable: each other layout (or a read-only array) would compile anew
+        plain = lambda a: a if a is None or (a.flags.c_contiguous and a.flags.writeable) else np.array(a, order="C")
+        out = field_min_distance(self._packed, plain(Q[None] if single else Q), plain(X),
+                                 None if X is None else plain(radii), grad, prune, self.limit_tolerance)
         if type(out) is int:
             return None  # a value the general path's checks name
         if not single:
@@ -469,24 +469,12 @@ class DistanceModel:
             self._check_limits(qn)
             if len(qn) == 0:  # an empty batch: empty results of the right shapes
                 return self._empty(len(qn), n_pts if X is not None else None, grad)
-            # pruned, a state costs about one network row (its self row; few point rows are left)
-            rows = len(qn) * (1 if self.prune else 1 + 5 * n_pts)
-            if rows <= self.compiled_max_rows and precision != "bfloat16" and \
-                    len(qn) * n_pts * len(self.hand.groups) <= self.compiled_max_entries:
-                from .compiled import field_min_distance
-
-                shared = X is not None and np.ndim(X) == 2  # (N, 3): not copied per state
-                Xc = None if X is None else np.ascontiguousarray(np.asarray(X, np.float64) if shared else Xn)
-                out = field_min_distance(self._packed, qn, Xc, radii, grad, self.prune and self.spheres is not None,
-                                         self.limit_tolerance)
-                if type(out) is int:  # checked above: cannot happen unless the two checks disagree
-                    raise ValueError(f"q, X or radii hold values the distance field refuses (code {out})")
-                if not grad:
-                    return float(out[0]) if single else out
-                d, gq, gx = out
-                if single:
-                    return float(d[0]), gq[0], None if gx is None else gx[0]
-                return d, gq, gx
+            # checked now: the compiled call takes them when the batch is planner-sized (else torch below)
+            shared = X is not None and np.ndim(X) == 2  # (N, 3): not copied per state
+            out = self._compiled_query(qn[0] if single else qn, None if X is None else np.asarray(X, np.float64)
+                                       if shared else Xn, grad, radii, precision)
+            if out is not None:
+                return out
         q, single, to_np, dev = self._q(Q)
         x = None if X is None else self._x(X, q)
         if x is not None and radii is not None:
