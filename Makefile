@@ -54,3 +54,15 @@ weights: $(STAMP)
 	  --self-uniform-data self-n200000-s2 \
 	  --object-data palm=object-palm-n200000-s1 thumb=object-thumb-n200000-s1 index=object-index-n200000-s1 \
 	  --out docs --figures --store
+	# the right hand: the left model mirrored (no training), evaluated on the right hand's own held-out data
+	$(OH) mirror --weights ompl_handnet/weights/allegro_left.safetensors --hand allegro_right \
+	  --out ompl_handnet/weights/allegro_right.safetensors
+	$(OH) dataset self --hand allegro_right --n 200000 --seed 1 $(ON)
+	$(OH) dataset self --hand allegro_right --n 200000 --seed 2 --balance 0 $(ON)
+	for m in palm thumb index; do \
+	  $(OH) dataset object --hand allegro_right --model $$m --n 200000 --seed 1 $(ON) || exit 1; \
+	done
+	$(OH) evaluate --weights ompl_handnet/weights/allegro_right.safetensors --self-data self-n200000-s1 \
+	  --self-uniform-data self-n200000-s2 \
+	  --object-data palm=object-palm-n200000-s1 thumb=object-thumb-n200000-s1 index=object-index-n200000-s1 \
+	  --out docs --name model_evaluation_allegro_right --store

@@ -279,6 +279,20 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_mirror(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .learn.mirror import mirror_model
+    from .learn.model import DistanceModel, shipped_weights
+
+    source = Path(args.weights) if Path(args.weights).suffix else shipped_weights(args.weights)
+    model = mirror_model(DistanceModel.load(args.weights), args.hand, source_file=source)
+    path = model.save(args.out)
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB): {model.hand.name}, mirrored from {source.name}; "
+          f"evaluate it on {model.hand.name}'s own held-out data (ompl-handnet evaluate --weights {path} ...)")
+    return 0
+
+
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
@@ -323,8 +337,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             figures[label]["file"] = str(f.relative_to(out))
     report = {"weights": str(args.weights), "hand": hand.name, "precision": args.precision, "results": results, "paper": PAPER,
               "safety_margin": margin, "cspace_slices": figures}
-    (out / "model_evaluation.json").write_text(json.dumps(report, indent=1))
-    (out / "model_evaluation.md").write_text(evaluation_markdown(report))
+    (out / f"{args.name}.json").write_text(json.dumps(report, indent=1))
+    (out / f"{args.name}.md").write_text(evaluation_markdown(report))
     print(evaluation_markdown(report))
     if args.store:
         model.save(args.weights, {"evaluation": results, "safety_margin": margin})
@@ -368,7 +382,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .sim.demo import run_demo
 
-    s = run_demo(args.out, seed=args.seed, time_limit=args.time_limit)
+    s = run_demo(args.out, seed=args.seed, time_limit=args.time_limit, hand_name=args.hand)
     ok = s["exact_valid"] and s["simulation"]["steps_with_object_contact"] == 0 and s["simulation"]["steps_with_self_contact"] == 0
     return 0 if ok else 1
 
@@ -515,12 +529,22 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--weights", type=_out_file, required=True, help="output .safetensors file")
     ex.set_defaults(func=_cmd_export)
 
+    mi = sub.add_parser("mirror", help="a mirror-image hand's weights from the other hand's (no training)",
+                        description="Write the learned model of a hand declared as another's mirror image "
+                                    "([mirror] in its hand.toml, e.g. allegro_right) from that hand's weights: "
+                                    "the same networks with mirrored first layers (docs/models.md).")
+    mi.add_argument("--weights", default="allegro_left", help="the mirrored hand's weights: hand name (shipped) or file")
+    mi.add_argument("--hand", default="allegro_right", help="the mirror-image hand (name or hand.toml)")
+    mi.add_argument("--out", type=_out_file, required=True, help="output .safetensors file")
+    mi.set_defaults(func=_cmd_mirror)
+
     ev = sub.add_parser("evaluate", help="evaluate a DistanceModel on held-out data (paper Tables III-IV)")
     ev.add_argument("--weights", default="allegro_left", help="hand name (shipped weights) or weights file")
     ev.add_argument("--self-data", required=True, help="held-out self-collision dataset (balanced, as the paper's)")
     ev.add_argument("--self-uniform-data", help="a second held-out self-collision dataset, uniform (--balance 0)")
     ev.add_argument("--object-data", nargs="*", metavar="MODEL=DATASET", help="held-out object datasets")
-    ev.add_argument("--out", type=_folder, default="docs", help="folder for model_evaluation.{json,md} and images/")
+    ev.add_argument("--out", type=_folder, default="docs", help="folder for NAME.{json,md} and images/")
+    ev.add_argument("--name", default="model_evaluation", help="report file name without suffix (default: model_evaluation)")
     ev.add_argument("--figures", action="store_true", help="also draw the C-space slices")
     ev.add_argument("--store", action="store_true", help="store the figures and safety margin in the weights file")
     ev.add_argument("--precision", default="float32", choices=["float32", "bfloat16"],
@@ -553,6 +577,8 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument("--out", type=_folder, default="demo_out", help="output folder (default: ./demo_out)")
     de.add_argument("--seed", type=_SEED, default=1)
     de.add_argument("--time-limit", type=_TIME, default=30.0)
+    de.add_argument("--hand", default="allegro_left",
+                    help="allegro_left (default) or allegro_right (the scene mirrored onto the right hand)")
     de.set_defaults(func=_cmd_demo)
 
     si = sub.add_parser("sim", help="run one of the paper's experiments in MuJoCo (headless) and write frames, GIF, JSON",

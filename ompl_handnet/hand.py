@@ -22,7 +22,7 @@ import numpy as np
 from .resources import find_hand_file, find_package_share, read_toml
 from .validation import as_configurations, as_count, as_seed, check_within_limits
 
-__all__ = ["Hand", "HandSpec", "Cut"]
+__all__ = ["Hand", "HandSpec", "Cut", "MirrorSpec"]
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,18 @@ class Cut:
     link: str
     normal: tuple[float, float, float]  # unit normal, link frame
     offsets: tuple[float, ...]  # plane positions along the normal (m)
+
+
+@dataclass(frozen=True)
+class MirrorSpec:
+    """A hand declared as another hand's mirror image (``[mirror]`` in its ``hand.toml``).
+
+    Its bodies at ``q`` are the reflections, in the hand frame's plane normal to ``axis``, of the other
+    hand's bodies at ``q`` with the ``negate`` joints' signs flipped (:mod:`ompl_handnet.mirror`)."""
+
+    of: str  # the mirrored hand (a name or a hand.toml path)
+    axis: str  # "x", "y" or "z": the hand-frame coordinate the reflection negates
+    negate: tuple[str, ...]  # joints whose angles change sign
 
 
 @dataclass(frozen=True)
@@ -47,6 +59,7 @@ class HandSpec:
     cuts: tuple[Cut, ...] = ()
     exclude: tuple[tuple[str, str], ...] = ()
     object_models: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    mirror: MirrorSpec | None = None
     source: Path | None = field(default=None, compare=False)
 
     @classmethod
@@ -90,6 +103,16 @@ class HandSpec:
         joints = need(raw, "joints", list, "")
         if len(set(joints)) != len(joints):
             raise ValueError(f"{path}: 'joints' lists a joint twice")
+        mirror = None
+        if "mirror" in raw:
+            m = need(raw, "mirror", dict, "")
+            axis, negate = need(m, "axis", str, "mirror."), need(m, "negate", list, "mirror.")
+            if axis not in ("x", "y", "z"):
+                raise ValueError(f"{path}: 'mirror.axis' must be \"x\", \"y\" or \"z\", got {axis!r}")
+            unknown = [j for j in negate if j not in joints]
+            if unknown:
+                raise ValueError(f"{path}: 'mirror.negate' names joints not in 'joints': {unknown}")
+            mirror = MirrorSpec(need(m, "of", str, "mirror."), axis, tuple(negate))
         return cls(
             name=need(raw, "name", str, ""),
             description=raw.get("description", ""),
@@ -100,6 +123,7 @@ class HandSpec:
             cuts=tuple(cuts),
             exclude=tuple(excl),
             object_models=object_models,
+            mirror=mirror,
             source=path.resolve(),
         )
 

@@ -7,6 +7,7 @@
     scene = 16d_static           ; a shipped scene name, or a scene file (relative to this config)
     ; suite = fist16/test        ; instead of scene: a shipped suite (family/split) or a suite folder
     ; problems = 2               ; with a suite: only its first N problems (optional)
+    ; hand = allegro_right       ; run a scene on a hand that mirrors the scene's (optional; mirrored)
     resolution = 0.03            ; rad between the states checked on an edge (optional)
 
     [benchmark]
@@ -43,7 +44,7 @@ from pathlib import Path
 
 __all__ = ["BenchmarkConfig", "PlannerEntry", "load_config", "slug"]
 
-_SECTIONS = {"problem": {"name", "scene", "suite", "problems", "resolution"},
+_SECTIONS = {"problem": {"name", "scene", "suite", "problems", "resolution", "hand"},
              "benchmark": {"time_limit", "mem_limit", "run_count", "seed", "dynamic_steps", "verify_every", "simplify"},
              "planner": None}
 
@@ -78,7 +79,8 @@ class BenchmarkConfig:
     planners: list[PlannerEntry]
     suite: str | None = None  # a shipped suite (family/split) or a folder relative to the config
     max_problems: int | None = None  # with a suite: its first N problems
-    simplify: bool = False  # OMPL simplifies each solution (the runs' simplified_* columns)
+    simplify: bool = False
+    hand: str | None = None  # run the scene mirrored onto this hand (ompl_handnet.mirror); None: the scene's  # OMPL simplifies each solution (the runs' simplified_* columns)
 
 
 def slug(name: str) -> str:
@@ -272,6 +274,17 @@ def load_config(path: str | Path) -> BenchmarkConfig:
     elif scene not in scene_names():
         raise err("problem", "scene", f"unknown scene {scene!r}; shipped scenes: {', '.join(scene_names())} "
                                       f"(or a .toml file relative to the config)")
+    hand = pr.get("hand")
+    if hand is not None:
+        from ..resources import find_hand_file
+
+        if suite is not None:  # a suite's exact baselines were timed on its own hand
+            raise err("problem", "hand", "'hand' is for a scene; generate a suite for another hand "
+                                         "(ompl-handnet suite generate FAMILY --hand HAND)")
+        try:
+            find_hand_file(hand)
+        except ValueError as e:
+            raise err("problem", "hand", str(e)) from None
     values = dict(
         resolution=num("problem", "resolution", 0.03, strict=True), time_limit=num("benchmark", "time_limit", None, strict=True),
         mem_limit=num("benchmark", "mem_limit", 4096.0, strict=True), run_count=num("benchmark", "run_count", None, int, 1),
@@ -312,4 +325,4 @@ def load_config(path: str | Path) -> BenchmarkConfig:
     if simplify not in ("true", "false"):
         raise err("benchmark", "simplify", f"simplify must be true or false, got {simplify!r}")
     return BenchmarkConfig(path=path, name=exp_name, scene=scene, planners=planners, suite=suite,
-                           max_problems=max_problems, simplify=simplify == "true", **values)
+                           max_problems=max_problems, simplify=simplify == "true", hand=hand, **values)

@@ -198,10 +198,20 @@ def _load_problems(cfg: BenchmarkConfig, sources: list):
     from ..hand import Hand
     from ..planning.scenefile import load_scene
 
-    hand_ref = load_scene(sources[0], validate=False).extra.get("hand", "allegro_left")  # a name or a hand.toml
+    hand_ref = cfg.hand or load_scene(sources[0], validate=False).extra.get("hand", "allegro_left")  # a name or a hand.toml
     hand = Hand.load(hand_ref)
     gt = GroundTruth(hand, progress=False)
-    problems = [load_scene(s, validate=True, groundtruth=gt) for s in sources]
+    if cfg.hand is None:
+        problems = [load_scene(s, validate=True, groundtruth=gt) for s in sources]
+    else:  # the scene mirrored onto the config's hand, then checked on that hand's exact geometry
+        from ..mirror import problem_for
+        from ..planning.scenefile import problem_issue
+
+        problems = [problem_for(load_scene(s, validate=False), hand) for s in sources]
+        for s, p in zip(sources, problems):
+            issue = problem_issue(p, gt)
+            if issue is not None:
+                raise ValueError(f"{s} mirrored onto {hand.name}: {issue}")
     if any(p.extra.get("hand", hand.name) != hand.name for p in problems):
         raise ValueError(f"the problems of {cfg.path} are for several hands: one benchmark is for one hand")
     return hand_ref, hand, gt, problems

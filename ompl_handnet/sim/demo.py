@@ -19,11 +19,13 @@ def run_demo(out: str | os.PathLike = "demo_out", seed: int = 1, time_limit: flo
     """Plan the 16-D open hand -> fist problem (four obstacle spheres, self-collision) with DSRRTstar on
     the shipped model, verify the path on the exact geometry, execute it in MuJoCo at 200 Hz, and write
     ``demo.png`` (a strip of frames), ``demo.gif`` and ``demo.json`` (the summary) to ``out``.
-    Returns the summary."""
+    ``hand_name``: ``allegro_left`` (the scene's hand) or a hand that mirrors it (``allegro_right``: the
+    scene mirrored, :func:`~ompl_handnet.mirror.problem_for`). Returns the summary."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     import imageio.v2 as imageio
 
     from ..hand import Hand
+    from ..mirror import problem_for
     from ..planning import plan
     from ..planning.problems import open_hand_to_fist
     from .render import frame_strip, render
@@ -33,7 +35,7 @@ def run_demo(out: str | os.PathLike = "demo_out", seed: int = 1, time_limit: flo
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     hand = Hand.load(hand_name)
-    problem = open_hand_to_fist()
+    problem = problem_for(open_hand_to_fist(), hand)
     t0 = time.perf_counter()
     r = plan(problem.start, problem.goal, problem.scene, planner="DSRRTstar", time_limit=time_limit,
              d_safe=problem.d_safe, seed=seed, hand=hand)
@@ -45,7 +47,7 @@ def run_demo(out: str | os.PathLike = "demo_out", seed: int = 1, time_limit: flo
     res = sim.execute(r.path, speed=1.0)
     d_obj, d_self = exact_min_distances(hand, res.q, problem.scene, every=5)
     res.min_distance, res.min_self_distance = d_obj, d_self
-    summary = {"problem": problem.name, "planner": r.planner, "plan_time_s": r.time, "path_length_rad": r.length,
+    summary = {"problem": problem.name, "hand": hand.name, "planner": r.planner, "plan_time_s": r.time, "path_length_rad": r.length,
                "waypoints": int(len(r.path)), "exact_valid": bool(r.exact_valid),
                "plan_min_exact_distance_mm": 1e3 * r.min_exact_distance,
                "tracking_error_final_rad": float(np.abs(res.q[-1] - problem.goal).max()),
