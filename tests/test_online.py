@@ -71,3 +71,53 @@ def test_online_step_of_both_paper_planners(hand, model, gt, name):
     r = planner.step(s, blocked, dt=0.005)
     assert not r.feasible and r.path is None
     assert chk.valid(r.waypoint[None])[0]
+
+
+def test_barrier_qp_is_the_penalised_projection():
+    """One constraint: the least change of the command that satisfies it; many: the KKT conditions hold."""
+    from ompl_handnet.planning.safety import barrier_qp
+
+    g = np.array([0.03, -0.04])
+    u = barrier_qp(np.zeros(2), g[None], np.array([0.1]), -np.full(2, 7.0), np.full(2, 7.0), 1e8)
+    np.testing.assert_allclose(u, g * 0.1 / (g @ g), rtol=1e-4)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        G, b, v = rng.normal(size=(6, 16)) * 0.05, rng.normal(size=6) * 0.2, rng.normal(size=16) * 3
+        lo, hi = np.full(16, -7.0), np.full(16, 7.0)
+        w = 1e6
+        u = barrier_qp(v, G, b, lo, hi, w)
+        assert np.all(u >= lo) and np.all(u <= hi)
+        r = np.maximum(b - G @ u, 0.0)
+        grad = (u - v) - w * G.T @ r
+        held = ((u <= lo) & (grad > 0)) | ((u >= hi) & (grad < 0))
+        assert np.abs(np.where(held, 0.0, grad)).max() < 1e-5
+
+
+def test_safety_filter_keeps_the_hand_out_of_an_arriving_obstacle(hand, model, gt):
+    """A sphere at 0.18 m/s onto the fingertip of a hand told to stand still: hit 16 mm deep without
+    the filter; with it the exact distance stays positive. Far from everything a command passes as is."""
+    from ompl_handnet.planning.safety import SafetyFilter
+
+    p = middle_finger_2d()
+    ss, si, space, chk = _setup(hand, model, p)
+    s0 = space.from_full(p.start)
+    tip = hand.fk(p.start, ["link_7.0_tip"])[0, :3, 3]
+    c0, vel, dt = tip + [0.0, 0.0, 0.03], np.array([0.0, 0.0, -0.18]), 0.005
+    sc = Scene(c0[None], 0.005, t=0.0)
+    chk.set_scene(sc)
+    f = SafetyFilter(chk)
+    v = np.array([0.5, -0.3])
+    np.testing.assert_allclose(f(s0, v, dt)[0], v)  # 30 mm away at the first step: admitted as is
+    assert f.engaged == 0
+    worst = {False: np.inf, True: np.inf}
+    for use in (False, True):
+        s = s0.copy()
+        for k in range(1, 80):
+            sc.set_points((c0 + vel * k * dt)[None], t=k * dt)
+            if use:
+                u, s = f(s, np.zeros_like(s), dt)
+                assert np.all(np.abs(u) <= hand.velocity_limit[space.joints] + 1e-9)
+            nxt = (c0 + vel * (k + 1) * dt)[None]
+            worst[use] = min(worst[use], float(gt.min_distance(space.to_full(s), nxt, [0.005])))
+    assert worst[False] < -0.01 and worst[True] > 0.0
+    assert f.engaged > 0

@@ -113,6 +113,22 @@ class HandPlanner(ob.Planner):
                 raise ValueError(f"{what}: cannot check a value against a default of type {type(d).__name__}")
         return out
 
+    # -------------------------------------------------------------- online commands
+    def _command(self, s: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(velocity, next state)`` actually commanded from reduced state ``s`` for the planner's
+        velocity ``v`` over ``dt``: through the safety filter (:class:`~ompl_handnet.planning.safety.SafetyFilter`)
+        when the planner's ``safety_filter`` is on, else ``v`` and the step clipped to the joint limits."""
+        if not getattr(self, "safety_filter", False):
+            return v, np.clip(s + v * dt, self.space.lower, self.space.upper)
+        from ..safety import SafetyFilter
+
+        f = getattr(self, "_safety", None)
+        if f is None or f.checker is not self.checker:
+            f = self._safety = SafetyFilter(self.checker, rate=self.barrier_rate)
+        v, w = f(s, v, dt)
+        self.counters["safety_filtered"] = f.engaged
+        return v, w
+
     # -------------------------------------------------------------- OMPL anatomy
     def setup(self):
         super().setup()

@@ -76,12 +76,19 @@ class DSRRTstar(HandPlanner):
     lipschitz : 1.5, edge-clearance bound per metre of obstacle motion (see the module docstring)
     eager_rows : 50,000 network rows (states x (1 + 5 points)): edges that may have become invalid are
         re-checked at once when that costs at most this, else marked unknown and checked lazily
+    safety_filter : True, every online command (:meth:`step`) goes through the barrier filter of
+        :class:`~ompl_handnet.planning.safety.SafetyFilter`: no distance of the hand (each self pair,
+        each group to the obstacles) may fall faster than ``barrier_rate`` allows, whichever distance
+        is the smallest (on dynamic16 the hand was otherwise hit where two distances competed)
+    barrier_rate : 50.0 1/s, the filter's rate: a distance x above d_safe may close at most at
+        ``barrier_rate * x``
     """
 
     defaults = dict(alpha2=0.5, dq_u=0.5, dq_l=0.1, i_max=1000, batch=0, goal_bias=0.1, rewire_radius=1.0,
                     ds_probability=0.3, K=50, dt=0.01, ds_gain=10.0, ds_speed=4.0, alpha1=100.0, rho=1.0,
                     ds_connect=0.1, max_parents=24, seed=None,
-                    replan_time=0.02, replan_nodes=32, reroot_tol=0.02, lipschitz=1.5, eager_rows=50_000)
+                    replan_time=0.02, replan_nodes=32, reroot_tol=0.02, lipschitz=1.5, eager_rows=50_000,
+                    safety_filter=True, barrier_rate=50.0)
 
     def clear(self):
         super().clear()
@@ -502,7 +509,7 @@ class DSRRTstar(HandPlanner):
             self._plan = self._find_plan(self.replan_time)
         if self._plan is None:  # no feasible path: evade (Algorithm 3 stays; an obstacle may be arriving)
             v = evasive_velocity(s[None], self.checker)[0]  # up to the joints' velocity limits
-            w = np.clip(s + v * dt, self.space.lower, self.space.upper)
+            v, w = self._command(s, v, dt)
             return StepResult(False, w, v, None, time.perf_counter() - t0, replanned)
         node, curve = self._plan
         idx = self._path_indices(node)
@@ -519,7 +526,7 @@ class DSRRTstar(HandPlanner):
             path = np.concatenate([s[None], self.nodes[idx[1:]], curve])
             if dist <= self.reroot_tol:
                 self._reroot(idx[1])
-        w = np.clip(s + v * dt, self.space.lower, self.space.upper)
+        v, w = self._command(s, v, dt)
         if len(idx) == 1:  # the root moves with the robot; its edges are re-checked at the next update
             self.nodes[self.root] = w
             self.edge_d[self.parent == self.root] = -np.inf

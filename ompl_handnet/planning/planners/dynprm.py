@@ -73,11 +73,17 @@ class DynamicPRMstar(HandPlanner):
     online_speed : 4.0 rad/s, how fast :meth:`step` moves the robot along the roadmap path (DSRRTstar's
         ``ds_speed``; at 1 rad/s the robot reached the goal within the 2 s horizon of 0 of 10 dynamic16
         problems)
+    safety_filter : True, every online command (:meth:`step`) goes through the barrier filter of
+        :class:`~ompl_handnet.planning.safety.SafetyFilter`: no distance of the hand (each self pair,
+        each group to the obstacles) may fall faster than ``barrier_rate`` allows, whichever distance
+        is the smallest (on dynamic16 the hand was otherwise hit where two distances competed)
+    barrier_rate : 50.0 1/s, the filter's rate: a distance x above d_safe may close at most at
+        ``barrier_rate * x``
     """
 
     defaults = dict(n_samples=200, max_samples=4000, beta1=0.5, beta2=2.0, update_iterations=5, update_band=0.015, max_step=0.1,
                     node_tol=0.001, k_scale=1.0, lookahead=0.02, lipschitz=1.5, eager_rows=50_000, coarse_points=1,
-                    seed=None, online_speed=4.0)
+                    seed=None, online_speed=4.0, safety_filter=True, barrier_rate=50.0)
 
     def clear(self):
         super().clear()
@@ -312,11 +318,10 @@ class DynamicPRMstar(HandPlanner):
         self._stepped_version = self.checker.scene.version
         path = self.query(s, self.q_goal)
         if path is None:
-            v = evasive_velocity(s[None], self.checker)[0]
-            w = np.clip(s + v * dt, self.space.lower, self.space.upper)
+            v, w = self._command(s, evasive_velocity(s[None], self.checker)[0], dt)
             return StepResult(False, w, v, None, time.perf_counter() - t0, True)
-        w = follow_path(s, path, self.online_speed * dt)
-        return StepResult(True, w, (w - s) / dt, path, time.perf_counter() - t0, True)
+        v, w = self._command(s, (follow_path(s, path, self.online_speed * dt) - s) / dt, dt)
+        return StepResult(True, w, v, path, time.perf_counter() - t0, True)
 
     _stepped_version = -1
 
