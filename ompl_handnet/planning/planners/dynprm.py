@@ -237,14 +237,28 @@ class DynamicPRMstar(HandPlanner):
                 self.counters["edges_coarse"] = self.counters.get("edges_coarse", 0) + len(todo)
             self.edge_coarse = coarse[:ne]
         w = np.maximum(np.linalg.norm(P[a] - P[b], axis=1), 1e-12)
-        key = np.minimum(a, b) * _KEY + np.maximum(a, b)
+        key = np.minimum(a, b) * _KEY + np.maximum(a, b)  # unique: roadmap keys are, and start/goal edges are new
+        # the graph once, over the edges not known to be invalid: both directions as CSR entries (a
+        # directed search needs no symmetrised copy per round); an edge the search finds invalid gets
+        # an infinite weight instead of a rebuilt graph
+        ue = np.flatnonzero(free[a] & free[b] & ((ed > ds) | np.isnan(ed)))
+        src, dst = np.r_[a[ue], b[ue]], np.r_[b[ue], a[ue]]
+        order = np.lexsort((dst, src))
+        entry_edge = np.r_[ue, ue][order]  # the edge of each CSR entry
+        indptr = np.r_[0, np.cumsum(np.bincount(src, minlength=n + 2))]
+        G = csr_matrix((w[entry_edge], dst[order], indptr), shape=(n + 2, n + 2))
+        twin = np.empty(len(order), dtype=np.int64)  # the entry of the same edge the other way
+        half = len(ue)
+        pos = np.empty(len(order), dtype=np.int64)
+        pos[order] = np.arange(len(order))
+        twin[pos[:half]], twin[pos[half:]] = pos[half:], pos[:half]
+        by_key = np.argsort(key[entry_edge])
+        sorted_keys = key[entry_edge][by_key]
         path = None
         for _ in range(max_rounds):
             if self._stop():
                 break
-            use = free[a] & free[b] & ((ed > ds) | np.isnan(ed))
-            G = csr_matrix((w[use], (a[use], b[use])), shape=(n + 2, n + 2))
-            dist, pred = dijkstra(G, directed=False, indices=n, return_predecessors=True)
+            dist, pred = dijkstra(G, directed=True, indices=n, return_predecessors=True)
             if not np.isfinite(dist[n + 1]):
                 break
             chain, v = [n + 1], n + 1
@@ -252,16 +266,17 @@ class DynamicPRMstar(HandPlanner):
                 v = pred[v]
                 chain.append(v)
             chain = np.array(chain[::-1])
-            # the path's edges: its (min, max) pairs looked up among the usable edges' keys
-            ua = np.flatnonzero(use)
-            order = np.argsort(key[ua])
+            # the path's edges: its (min, max) pairs looked up among the graph's keys
             pk = np.minimum(chain[:-1], chain[1:]) * _KEY + np.maximum(chain[:-1], chain[1:])
-            on = ua[order[np.searchsorted(key[ua][order], pk)]]
-            todo = on[np.isnan(ed[on])]
+            entry = by_key[np.searchsorted(sorted_keys, pk)]  # one of the edge's two entries
+            unknown = np.isnan(ed[entry_edge[entry]])
+            todo = entry_edge[entry[unknown]]
             if len(todo) == 0:
                 path = P[chain]
                 break
             ed[todo] = self._edge_clearance(P[a[todo]], P[b[todo]])
+            bad = entry[unknown][ed[todo] <= ds]
+            G.data[bad] = G.data[twin[bad]] = np.inf
             self.counters["edges_checked"] = self.counters.get("edges_checked", 0) + len(todo)
         self.edge_d = ed[:ne]  # keep what was learned about roadmap edges
         return path
@@ -291,7 +306,8 @@ class DynamicPRMstar(HandPlanner):
         risky = ((valid & (self.edge_d <= ds)) | (invalid & (self.edge_d > ds))) & free[a] & free[b]
         self.edge_d[risky] = np.nan  # unchecked again: query() checks those it needs
         self.edge_coarse[risky] = False  # and screens them again (unchecked edges that passed keep it:
-        self._connect()  # screening only discards, the full check before use decides)
+        if len(moved):  # screening only discards, the full check before use decides); no node moved: the
+            self._connect()  # k-NN graph is the same
         todo = np.flatnonzero(np.isnan(self.edge_d) & free[self.edge_keys // _KEY] & free[self.edge_keys % _KEY])
         if len(todo):  # cheap enough: check them all now, so that query() needs few lazy rounds
             A, B = self.nodes[self.edge_keys[todo] // _KEY], self.nodes[self.edge_keys[todo] % _KEY]
