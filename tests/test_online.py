@@ -1,5 +1,7 @@
 """Online behaviour: budgets never end a solve early, the evasive command when no path is known, and
 the one online step of both paper planners."""
+import time
+
 import numpy as np
 import pytest
 from ompl import base as ob
@@ -29,9 +31,11 @@ def test_a_budget_never_ends_a_solve(hand, model, name, budget):
     ss, si, space, chk = _setup(hand, model, p)
     planner = planning.make_planner(name, si, seed=3, **{budget: 20, "n_samples" if name == "DynamicPRMstar" else "batch": 16})
     ss.setPlanner(planner)
+    t0 = time.perf_counter()
     status = ss.solve(3.0)
+    wall = time.perf_counter() - t0  # from before OMPL starts its timer: at least the limit if it ended the solve
     assert planner.counters.get("budget_growths", 0) >= 1
-    assert status.getStatus() == ob.PlannerStatus.EXACT_SOLUTION or planner.counters["time_s"] >= 2.5
+    assert status.getStatus() == ob.PlannerStatus.EXACT_SOLUTION or wall >= 3.0
 
 
 def test_evasive_command_pushes_away_from_an_arriving_obstacle(hand, model):
