@@ -73,12 +73,8 @@ class DynamicPRMstar(HandPlanner):
     online_speed : 4.0 rad/s, how fast :meth:`step` moves the robot along the roadmap path (DSRRTstar's
         ``ds_speed``; at 1 rad/s the robot reached the goal within the 2 s horizon of 0 of 10 dynamic16
         problems)
-    safety_filter : True, every online command (:meth:`step`) goes through the barrier filter of
-        :class:`~ompl_handnet.planning.safety.SafetyFilter`: no distance of the hand (each self pair,
-        each group to the obstacles) may fall faster than ``barrier_rate`` allows, whichever distance
-        is the smallest (on dynamic16 the hand was otherwise hit where two distances competed)
-    barrier_rate : 50.0 1/s, the filter's rate: a distance x above d_safe may close at most at
-        ``barrier_rate * x``
+    safety_filter, barrier_rate : True, 50.0 1/s: as DSRRTstar's (every command of :meth:`step`
+        through :class:`~ompl_handnet.planning.safety.SafetyFilter`)
     """
 
     defaults = dict(n_samples=200, max_samples=4000, beta1=0.5, beta2=2.0, update_iterations=5, update_band=0.015, max_step=0.1,
