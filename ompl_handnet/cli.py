@@ -280,15 +280,13 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_mirror(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from .learn.mirror import mirror_model
-    from .learn.model import DistanceModel, shipped_weights
+    from .learn.model import DistanceModel
 
-    source = Path(args.weights) if Path(args.weights).suffix else shipped_weights(args.weights)
-    model = mirror_model(DistanceModel.load(args.weights), args.hand, source_file=source)
+    source = DistanceModel.load(args.weights)
+    model = mirror_model(source, args.hand)
     path = model.save(args.out)
-    print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB): {model.hand.name}, mirrored from {source.name}; "
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB): {model.hand.name}, mirrored from {source.path.name}; "
           f"evaluate it on {model.hand.name}'s own held-out data (ompl-handnet evaluate --weights {path} ...)")
     return 0
 

@@ -19,7 +19,7 @@ import dataclasses
 import numpy as np
 
 from .hand import Hand
-from .validation import as_float_array
+from .validation import as_configurations, as_float_array
 
 __all__ = ["Mirror", "problem_for"]
 
@@ -68,11 +68,11 @@ class Mirror:
     # ------------------------------------------------------------------ the maps (either way)
     def q(self, Q) -> np.ndarray:
         """Configurations ``(..., dof)`` (rad, canonical order) of one hand -> the other's."""
-        return _last_axis(as_float_array(Q, "Q"), len(self.joint_signs), "Q") * self.joint_signs
+        return _checked(Q, len(self.joint_signs), "Q") * self.joint_signs
 
     def points(self, X) -> np.ndarray:
         """Points ``(..., 3)`` (m, hand frame) of one hand's scene -> the other's."""
-        return _last_axis(as_float_array(X, "X"), 3, "X") * self.point_signs
+        return _checked(X, 3, "X") * self.point_signs
 
     def poses(self, T) -> np.ndarray:
         """Poses ``(..., 4, 4)`` in one hand's frame -> the mirrored poses in the other's: ``P T P``
@@ -106,7 +106,8 @@ class Mirror:
         """Raise ``ValueError`` unless the declaration holds on the kinematics: the same links and
         groups, mirrored joint limits, and every link frame of :attr:`hand` at ``q`` equal to the
         reflected frame of :attr:`source` at ``joint_signs * q`` (``n`` random configurations, to
-        ``atol`` m / rad). The meshes' agreement is measured, not assumed (docs/hand.md)."""
+        ``atol`` m / rad), and every group's base frame the reflection of the other hand's (the frames
+        the object models take points in). The meshes' agreement is measured, not assumed (docs/hand.md)."""
         a, b = self.source, self.hand
         if a.link_names != b.link_names or a.groups != b.groups:
             raise ValueError(f"{b.name} cannot mirror {a.name}: their links or groups differ")
@@ -119,6 +120,9 @@ class Mirror:
         if err > atol:
             raise ValueError(f"{b.name} is not {a.name}'s mirror image as declared in {b.spec.source}: a link frame "
                              f"differs from the reflected one by {err:.3g}")
+        for g in b.groups:  # the object models' input frames: x in them reflects like x in the hand frame
+            if not np.allclose(self.poses(a.group_base[g]), b.group_base[g], atol=atol):
+                raise ValueError(f"group {g!r}'s base frame of {b.name} is not the reflection of {a.name}'s")
 
 
 def problem_for(problem, hand: Hand):
@@ -136,7 +140,10 @@ def problem_for(problem, hand: Hand):
     raise ValueError(f"problem {problem.name!r} is for hand {own!r}, and {hand.name!r} is not its mirror image")
 
 
-def _last_axis(a: np.ndarray, n: int, name: str) -> np.ndarray:
+def _checked(A, n: int, name: str) -> np.ndarray:
+    """``A`` ``(..., n)`` as float64, refused (``ValueError``) for another last axis, NaN or inf."""
+    a = as_float_array(A, name)
     if a.ndim == 0 or a.shape[-1] != n:
         raise ValueError(f"{name} must have shape (..., {n}), got {a.shape}")
+    as_configurations(a.reshape(-1, n), n, name)  # the project's finite check
     return a

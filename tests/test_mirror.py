@@ -36,6 +36,10 @@ def test_declared_mirror_holds(mirror, right_hand):
         mirror.q(np.zeros((2, 15)))
     with pytest.raises(ValueError, match=r"shape \(\.\.\., 3\)"):
         mirror.points(np.zeros(4))
+    with pytest.raises(ValueError, match="Q contains NaN"):
+        mirror.q(np.full(16, np.nan))
+    with pytest.raises(ValueError, match="X contains NaN or inf"):
+        mirror.points([[0.0, np.inf, 0.0]])
     with pytest.raises(ValueError, match="not declared as another hand's mirror image"):
         Mirror(mirror.source)
 

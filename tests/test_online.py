@@ -125,7 +125,9 @@ def test_safety_filter_keeps_the_hand_out_of_an_arriving_obstacle(hand, model, g
             worst[use] = min(worst[use], float(gt.min_distance(space.to_full(s), nxt, [0.005])))
     assert worst[False] < -0.01 and worst[True] > 0.0
     assert f.engaged > 0
-    with pytest.raises(ValueError, match="finite vectors of shape"):
+    with pytest.raises(ValueError, match="v contains NaN"):
         f(s0, np.array([np.nan, 0.0]), dt)
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        f(s0, np.zeros(3), dt)
     with pytest.raises(ValueError, match="dt must be"):
         f(s0, v, 0.0)

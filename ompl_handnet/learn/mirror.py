@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import copy
 import hashlib
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -51,20 +50,20 @@ def input_signs(mirror: Mirror, hand: Hand) -> dict[str, np.ndarray]:
     return signs
 
 
-def mirror_model(model: DistanceModel, hand: Hand | str, source_file: str | Path | None = None) -> DistanceModel:
+def mirror_model(model: DistanceModel, hand: Hand | str) -> DistanceModel:
     """The learned model of ``hand`` made from ``model``, the model of the hand it mirrors.
 
     Parameters
     ----------
     model : DistanceModel of the mirrored hand (``allegro_left`` for ``allegro_right``)
     hand : the mirror-image hand (a name or Hand); its description declares ``[mirror] of = model.hand``
-    source_file : the weights file ``model`` came from, recorded by SHA-256 in the metadata
 
     Returns
     -------
     DistanceModel for ``hand``: the same networks with mirrored first layers, on the model's device,
-    dtype and precision; its metadata says where it came from (``mirrored_from``) and carries no
-    evaluation figures (they were the other hand's).
+    dtype and precision; its metadata says where it came from (``mirrored_from``: the hand and, for a
+    model loaded from a file, that file's name and SHA-256) and carries no evaluation figures (they
+    were the other hand's).
     """
     hand = hand if isinstance(hand, Hand) else Hand.load(hand)
     mirror = Mirror(hand)
@@ -74,21 +73,13 @@ def mirror_model(model: DistanceModel, hand: Hand | str, source_file: str | Path
         raise ValueError(f"{hand.name} mirrors {mirror.source.name}, not {model.hand.name} (the model's hand)")
     if set(model.hand.spec.object_models) != set(hand.spec.object_models):
         raise ValueError(f"{hand.name} and {model.hand.name} have different object models")
-    for name, base in hand.group_base.items():  # x in a base frame reflects like x in the hand frame
-        if not np.allclose(mirror.poses(mirror.source.group_base[name]), base, atol=1e-9):
-            raise ValueError(f"group {name!r}'s base frame of {hand.name} is not the reflection of {mirror.source.name}'s")
     signs = input_signs(mirror, hand)
     nets = {k: _flip_inputs(n, signs[k]) for k, n in model._nets.items()}
     meta = {k: v for k, v in model.metadata.items() if k not in ("evaluation", "safety_margin")}  # the other hand's figures
     record = {"hand": model.hand.name, "axis": hand.spec.mirror.axis, "negated": list(hand.spec.mirror.negate)}
-    if source_file is not None:
-        record["weights"] = Path(source_file).name
-        record["sha256"] = hashlib.sha256(Path(source_file).read_bytes()).hexdigest()
+    if model.path is not None:  # the file it came from, by name and content
+        record["weights"] = model.path.name
+        record["sha256"] = hashlib.sha256(model.path.read_bytes()).hexdigest()
     meta["mirrored_from"] = record
-    from ..bounds import BodySpheres
-    from ..geometry import HandGeometry
-    from .model import _spheres_or_none
-
-    spheres = _spheres_or_none(BodySpheres, HandGeometry(hand))
     return DistanceModel(hand, nets.pop("self"), {k.split(".", 1)[1]: v for k, v in nets.items()}, meta,
-                         model.device, model.dtype, model.precision, spheres=spheres, prune=spheres is not None)
+                         model.device, model.dtype, model.precision)  # sphere bounds built from hand when first needed

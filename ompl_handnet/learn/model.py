@@ -130,6 +130,7 @@ class DistanceModel:
         self.dtype = dtype
         self.precision = check_precision(precision)
         self._local = threading.local()  # per-thread arithmetic state: queries never share it
+        self.path: Path | None = None  # the weights file, when loaded from one (:meth:`load`)
         self._nets = {"self": self_net.eval(), **{f"object.{k}": v.eval() for k, v in object_nets.items()}}
         for n in self._nets.values():
             n.requires_grad_(False)
@@ -200,7 +201,9 @@ class DistanceModel:
         from ..bounds import BodySpheres
 
         spheres = _spheres_or_none(BodySpheres, geometry)
-        return cls(h, nets["self"], objects, meta, device, dtype, precision, spheres=spheres, prune=spheres is not None)
+        model = cls(h, nets["self"], objects, meta, device, dtype, precision, spheres=spheres, prune=spheres is not None)
+        model.path = p
+        return model
 
     def save(self, path: str | os.PathLike, metadata: dict | None = None) -> Path:
         """Write the weights and metadata (merged with ``metadata``) to a safetensors file."""
@@ -221,6 +224,7 @@ class DistanceModel:
         path.parent.mkdir(parents=True, exist_ok=True)
         save_file(tensors, str(path), metadata={_META_KEY: json.dumps(meta)})
         self.metadata = meta
+        self.path = path
         return path
 
     # ------------------------------------------------------------------ properties

@@ -105,10 +105,10 @@ class SafetyFilter:
         """``(v, w)``: the filtered velocity ``(dim,)`` (rad/s) and the state it reaches after ``dt``
         (inside the joint limits); ``v`` itself where the command already keeps the barrier."""
         sp = self.checker.space
-        s, v = (np.asarray(a, dtype=float) for a in (s, v))
-        if s.shape != (sp.dim,) or v.shape != (sp.dim,) or not (np.isfinite(s).all() and np.isfinite(v).all()):
-            raise ValueError(f"the state and the command must be finite vectors of shape ({sp.dim},), "
-                             f"got {s.shape} and {v.shape}")
+        (s, one_s), (v, one_v) = sp.check(s, "s"), sp.check(v, "v")  # the space's check: shape, NaN, inf
+        if not (one_s and one_v):
+            raise ValueError(f"the state and the command must be single vectors of shape ({sp.dim},)")
+        s, v = s[0], v[0]
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
         w = np.clip(s + v * dt, sp.lower, sp.upper)
