@@ -318,8 +318,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         data[f"object.{m}"] = d
     results = {}
     for comp, name in data.items():
-        ds = load(_dataset_folder(name, hand.name), hand)
-        results[comp] = evaluate_component(model, comp.split("@")[0], ds)  # "self@uniform": the self net
+        data = load(_dataset_folder(name, hand.name), hand)
+        results[comp] = evaluate_component(model, comp.split("@")[0], data)  # "self@uniform": the self net
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     margin = max(r["margin_fp_1e-4"] for r in results.values())
@@ -454,6 +454,27 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_planners(args: argparse.Namespace) -> int:
+    from .planning.planners import OMPL_PLANNERS, PYTHON_PLANNERS, is_online
+
+    names = [args.name] if args.name else list(PYTHON_PLANNERS)
+    if args.name and args.name not in PYTHON_PLANNERS:
+        if args.name in OMPL_PLANNERS:
+            print(f"{args.name} is OMPL's: its parameters are its setters without 'set' (range=0.5 calls setRange)")
+            return 0
+        raise ValueError(f"unknown planner {args.name!r}; known: {', '.join((*PYTHON_PLANNERS, *OMPL_PLANNERS))}")
+    for name in names:
+        rows = PYTHON_PLANNERS[name].Settings.describe()
+        print(f"{name}{'  (online: update, step)' if is_online(name) else ''}")
+        w = max(len(r[0]) for r in rows)
+        for k, default, rng, doc in rows:
+            print(f"  {k:<{w}}  {default!s:<8} {rng:<14} {doc}")
+        print()
+    if not args.name:
+        print(f"OMPL's, with their setters as parameters: {', '.join(OMPL_PLANNERS)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="ompl-handnet", description="Collision-free finger motion planning for multi-fingered hands.")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -461,23 +482,26 @@ def build_parser() -> argparse.ArgumentParser:
     info = sub.add_parser("info", help="print the hand: joints, limits, groups, collision bodies, excluded pairs, files")
     info.add_argument("hand", nargs="?", default="allegro_left", help="hand name or path to a hand.toml (default: allegro_left)")
     info.set_defaults(func=_cmd_info)
+    pn = sub.add_parser("planners", help="list the planners and their parameters (default, range, meaning)")
+    pn.add_argument("name", nargs="?", help="one planner (default: all)")
+    pn.set_defaults(func=_cmd_planners)
 
-    ds = sub.add_parser("dataset", help="generate a dataset of exact distances (resumable; cache folder)",
-                        description="Generate a dataset of exact signed distances into the cache folder "
-                                    "($OMPL_HANDNET_CACHE or ~/.cache/ompl_handnet). Rerunning the same "
-                                    "command resumes an interrupted generation.")
-    ds.add_argument("kind", choices=["self", "object"], help="self-collision or hand-object")
-    ds.add_argument("--n", type=_POS_INT, required=True, help="number of samples")
-    ds.add_argument("--seed", type=_SEED, default=0, help="base seed (use another seed for a held-out set)")
-    ds.add_argument("--model", help="object model: a key of the hand's object_models (palm, thumb, index)")
-    ds.add_argument("--hand", default="allegro_left")
-    ds.add_argument("--balance", type=_finite(0.0, maximum=1.0), default=0.5,
-                    help="self: fraction of collision-free samples (0: none)")
-    ds.add_argument("--shard-size", type=_POS_INT, default=50_000)
-    ds.add_argument("--root", type=_folder, help="dataset root folder (default: the cache folder)")
-    _add_backend(ds)
-    ds.add_argument("--quiet", action="store_true", help="no progress bar")
-    ds.set_defaults(func=_cmd_dataset)
+    dset = sub.add_parser("dataset", help="generate a dataset of exact distances (resumable; cache folder)",
+                          description="Generate a dataset of exact signed distances into the cache folder "
+                                      "($OMPL_HANDNET_CACHE or ~/.cache/ompl_handnet). Rerunning the same "
+                                      "command resumes an interrupted generation.")
+    dset.add_argument("kind", choices=["self", "object"], help="self-collision or hand-object")
+    dset.add_argument("--n", type=_POS_INT, required=True, help="number of samples")
+    dset.add_argument("--seed", type=_SEED, default=0, help="base seed (use another seed for a held-out set)")
+    dset.add_argument("--model", help="object model: a key of the hand's object_models (palm, thumb, index)")
+    dset.add_argument("--hand", default="allegro_left")
+    dset.add_argument("--balance", type=_finite(0.0, maximum=1.0), default=0.5,
+                      help="self: fraction of collision-free samples (0: none)")
+    dset.add_argument("--shard-size", type=_POS_INT, default=50_000)
+    dset.add_argument("--root", type=_folder, help="dataset root folder (default: the cache folder)")
+    _add_backend(dset)
+    dset.add_argument("--quiet", action="store_true", help="no progress bar")
+    dset.set_defaults(func=_cmd_dataset)
 
     su = sub.add_parser("suite", help="problem suites: generate a family of planning problems (resumable)")
     su_sub = su.add_subparsers(dest="suite_command", required=True)

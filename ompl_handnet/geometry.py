@@ -149,7 +149,7 @@ class HandGeometry:
                         planes=planes,
                     )
                 )
-                frame = hand.model.frames[hand._frame_ids[link]]
+                frame = hand.model.frames[hand.frame_ids[link]]
                 joint.append(frame.parentJoint)
                 placement.append(frame.placement.homogeneous)
         self.bodies: list[CollisionBody] = bodies

@@ -22,7 +22,11 @@ import numpy as np
 from .resources import find_hand_file, find_package_share, read_toml
 from .validation import as_configurations, as_count, as_seed, check_within_limits
 
-__all__ = ["Hand", "HandSpec", "Cut", "MirrorSpec"]
+__all__ = ["Hand", "HandSpec", "Cut", "MirrorSpec", "CONTROL_RATE_HZ"]
+
+#: the hand's joint-controller rate (Hz): the Allegro's 200 Hz, the period of the online planners'
+#: steps (``step(..., dt=1 / CONTROL_RATE_HZ)``) and of the simulator's controller
+CONTROL_RATE_HZ = 200.0
 
 
 @dataclass(frozen=True)
@@ -196,7 +200,7 @@ class Hand:
         if unknown:
             raise ValueError(f"{spec.source}: links not in the URDF: {unknown}")
         self.link_group = {l: g for g in self.groups for l in spec.groups[g]}
-        self._frame_ids = {l: frames[l] for l in self.link_names}
+        self.frame_ids = {l: frames[l] for l in self.link_names}  #: link name -> Pinocchio frame index
         child = {}  # Pinocchio joint -> its child link (the first body frame it carries)
         for f in self.model.frames:
             if f.type == pin.FrameType.BODY:
@@ -248,7 +252,7 @@ class Hand:
                     why = f"different joint types of {self.joint_names[x]} and {self.joint_names[y]}"
             vis = {self.model.frames[o.parentFrame].name: o for o in self.visual_model.geometryObjects}
             for la, lb in zip(self.spec.groups[a], self.spec.groups[b]):
-                fa, fb = (self.model.frames[self._frame_ids[l]] for l in (la, lb))
+                fa, fb = (self.model.frames[self.frame_ids[l]] for l in (la, lb))
                 va, vb = vis.get(la), vis.get(lb)
                 if not np.allclose(fa.placement.homogeneous, fb.placement.homogeneous, atol=1e-9):
                     why = f"different frame placements of {la} and {lb}"
@@ -384,8 +388,8 @@ class Hand:
 
     @cached_property
     def _link_frames(self) -> tuple[np.ndarray, np.ndarray]:
-        parents = np.array([self.model.frames[self._frame_ids[l]].parentJoint for l in self.link_names])
-        local = np.stack([self.model.frames[self._frame_ids[l]].placement.homogeneous for l in self.link_names])
+        parents = np.array([self.model.frames[self.frame_ids[l]].parentJoint for l in self.link_names])
+        local = np.stack([self.model.frames[self.frame_ids[l]].placement.homogeneous for l in self.link_names])
         return parents, local
 
     def fk(self, Q, links: list[str] | None = None) -> np.ndarray:

@@ -70,8 +70,8 @@ def test_dsrrtstar_polls_the_termination_condition_inside_an_iteration(hand, mod
     ss.solve(0.3)
     assert "_stop" not in vars(p)
     calls = []
-    edge_clearance = p._edge_clearance
-    p._edge_clearance = lambda A, B: calls.append(len(A)) or edge_clearance(A, B)
+    edge_clearance = p.edge_clearance
+    p.edge_clearance = lambda A, B: calls.append(len(A)) or edge_clearance(A, B)
     p._stop = lambda: True  # as if the time ran out during the iteration
     Qn = p.nodes[:1] + 0.05
     dn, gn = chk.distances_and_gradients(Qn)

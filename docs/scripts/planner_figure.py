@@ -54,7 +54,7 @@ def main() -> None:
     fig.colorbar(cs, ax=ax, label="learned d_min (mm)")
     ax.contour(A, B, D, levels=[P.d_safe * 1e3], colors="k", linewidths=2)
     ax.streamplot(a2, b2, V[:, 0].reshape(m, m), V[:, 1].reshape(m, m), color="w", density=1.0, linewidth=0.6)
-    nodes, parent = planner.nodes, planner.parent
+    nodes, parent = planner.tree.q, planner.tree.parent
     for i in range(1, len(nodes)):
         ax.plot(*nodes[[parent[i], i]].T, color="0.15", lw=0.6)
     ax.plot(W[:, 0], W[:, 1], "r-", lw=2.5, label=f"DSRRTstar path ({len(nodes)} tree nodes)")

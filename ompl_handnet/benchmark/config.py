@@ -63,6 +63,18 @@ class PlannerEntry:
     params: dict = field(default_factory=dict)
     checker: str = "learned"
 
+    def make(self, si, seed: int):
+        """The planner on space information ``si``, named :attr:`label`; ours are seeded with ``seed``
+        unless the entry sets one."""
+        from ..planning.planners import PYTHON_PLANNERS, make_planner
+
+        params = dict(self.params)
+        if self.planner in PYTHON_PLANNERS:
+            params.setdefault("seed", seed)
+        p = make_planner(self.planner, si, **params)
+        p.setName(self.label)
+        return p
+
 
 @dataclass
 class BenchmarkConfig:
@@ -152,7 +164,7 @@ def _bad_params(name: str, params: dict, raw: dict) -> str | None:
 
     if name in PYTHON_PLANNERS:
         try:  # the planners' own check, the one their constructor makes
-            PYTHON_PLANNERS[name].check_params(params)
+            PYTHON_PLANNERS[name].Settings.from_params(params, name)
         except ValueError as e:
             return str(e)
     else:
@@ -180,7 +192,7 @@ def _unknown_params(name: str, params: dict) -> list[str]:
     from ..planning.planners import PYTHON_PLANNERS
 
     if name in PYTHON_PLANNERS:
-        return sorted(set(params) - set(PYTHON_PLANNERS[name].defaults))
+        return sorted(set(params) - set(PYTHON_PLANNERS[name].Settings.names()))
     cls = getattr(og, name)
     return sorted(k for k in params if not hasattr(cls, "set" + k[:1].upper() + k[1:]))
 

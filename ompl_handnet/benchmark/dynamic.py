@@ -12,7 +12,6 @@ Rows go into the database's ``replanning`` table (one per planner, run and step)
 from __future__ import annotations
 
 import sqlite3
-import time
 
 import numpy as np
 
@@ -48,7 +47,6 @@ def replanning_benchmark(db, cfg, problem, hand, model, gt, entries, runs: int, 
     from ..planning.scene import Scene
     from ..planning.verify import verify_path
     from ..planning.api import make_setup
-    from .runner import _make
 
     con = sqlite3.connect(db)
     experiment = experiment or cfg.name
@@ -62,7 +60,7 @@ def replanning_benchmark(db, cfg, problem, hand, model, gt, entries, runs: int, 
         for r in range(runs):
             ss, space, chk = make_setup(hand, problem.start, problem.goal, problem.scene, problem.d_safe, problem.joints,
                                         model, cfg.resolution)
-            planner = _make(e, ss.getSpaceInformation(), cfg.seed + r)
+            planner = e.make(ss.getSpaceInformation(), cfg.seed + r)
             if not _solve_initial(planner, ss, limit):
                 bar.update(steps)
                 rows += [(exp_id, e.label, r, k, None, 0, None, 0, None, None, 0, None) for k in range(1, steps + 1)]

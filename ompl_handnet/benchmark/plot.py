@@ -49,7 +49,7 @@ def check_database(db) -> Path:
             if db.suffix == ".log" else "not an SQLite file"
         raise ValueError(f"{db} is not a benchmark database: {what}")
     try:
-        con = _connect(db)
+        con = connect_readonly(db)
         try:
             tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
         finally:
@@ -63,19 +63,19 @@ def check_database(db) -> Path:
     return db
 
 
-def _connect(db: Path):
+def connect_readonly(db: Path):
     """Read-only: reading never creates or changes a file."""
     return sqlite3.connect(f"{Path(db).resolve().as_uri()}?mode=ro", uri=True)
 
 
-def _cols(con, table: str) -> set[str]:
+def table_columns(con, table: str) -> set[str]:
     return {r[1] for r in con.execute(f"PRAGMA table_info({table})")}
 
 
 def load_runs(db) -> dict:
     """``{experiment: {planner: dict of numpy arrays}}`` with time, length, success, verified and status."""
-    con = _connect(check_database(db))
-    cols = _cols(con, "runs")
+    con = connect_readonly(check_database(db))
+    cols = table_columns(con, "runs")
     vs = "verified_success" if "verified_success" in cols else "0"
     ec = "exact_collision_free" if "exact_collision_free" in cols else "NULL"
     rows = con.execute(f"""SELECT e.name, p.name, r.time, r.solution_length, r.status, {vs}, {ec}
@@ -100,11 +100,11 @@ def load_runs(db) -> dict:
 
 def load_replanning(db) -> dict:
     """``{planner: dict of arrays}`` from the replanning table (empty if the database has none)."""
-    con = _connect(check_database(db))
+    con = connect_readonly(check_database(db))
     if not con.execute("SELECT name FROM sqlite_master WHERE name = 'replanning'").fetchone():
         con.close()
         return {}
-    cols = _cols(con, "replanning")
+    cols = table_columns(con, "replanning")
     extra = [c for c in ("goal_distance", "command_valid", "executed_exact_distance") if c in cols]
     rows = con.execute(f"SELECT planner, experimentid, run, step, latency, feasible, exact_checked, exact_collision_free"
                        f"{''.join(', ' + c for c in extra)} FROM replanning ORDER BY planner, experimentid, run, step").fetchall()
@@ -188,7 +188,7 @@ def replanning_markdown(db) -> str:
     return "\n".join(lines)
 
 
-def _save(fig, stem: Path) -> list[Path]:
+def save_figure(fig, stem: Path) -> list[Path]:
     """``stem.png`` and ``stem.pdf``; closes the figure."""
     import matplotlib.pyplot as plt
 
@@ -239,7 +239,7 @@ def plot_database(db, out) -> list[Path]:
         n_runs = max(len(planners[n]["success"]) for n in names)
         fig.suptitle(f"{exp}: {n_runs} runs per planner")
         fig.tight_layout()
-        files += _save(fig, out / f"{db.stem}_{slug(exp)}")
+        files += save_figure(fig, out / f"{db.stem}_{slug(exp)}")
     if rep:
         fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
         names = list(rep)
@@ -260,7 +260,7 @@ def plot_database(db, out) -> list[Path]:
         ax[1].legend()
         fig.suptitle(f"{db.stem}: replanning latency, scene update -> new valid path")
         fig.tight_layout()
-        files += _save(fig, out / f"{db.stem}_replanning")
+        files += save_figure(fig, out / f"{db.stem}_replanning")
     md = out / f"{db.stem}.md"
     md.write_text(table_markdown(db))
     files.append(md)

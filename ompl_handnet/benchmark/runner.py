@@ -43,17 +43,6 @@ __all__ = ["run_benchmark", "SPLITS"]
 log = logging.getLogger("ompl_handnet")
 
 
-def _make(entry: PlannerEntry, si, seed: int):
-    from ..planning.planners import PYTHON_PLANNERS, make_planner
-
-    params = dict(entry.params)
-    if entry.planner in PYTHON_PLANNERS:
-        params.setdefault("seed", seed)
-    p = make_planner(entry.planner, si, **params)
-    p.setName(entry.label)
-    return p
-
-
 def _column(key: str, value) -> tuple[str, str] | None:
     if isinstance(value, (bool, np.bool_)):
         return f"{key} BOOLEAN", str(int(value))
@@ -261,10 +250,11 @@ def _assemble(cfg: BenchmarkConfig, problems: list, tasks: list[_Task], partial:
         dynamic = [p for p in problems if p.motion is not None]
         if dynamic:
             from ..learn.model import DistanceModel
+            from ..planning.planners import is_online
             from .dynamic import replanning_benchmark
 
             model = DistanceModel.load(hand.name)
-            online = [e for e in cfg.planners if e.checker == "learned" and e.planner in ("DSRRTstar", "DynamicPRMstar")]
+            online = [e for e in cfg.planners if e.checker == "learned" and is_online(e.planner)]
             for problem in dynamic:
                 replanning_benchmark(db, cfg, problem, hand, model, gt, online, runs, limit, steps, quiet=quiet,
                                      experiment=_experiment_name(cfg, problem, "learned"))
@@ -384,7 +374,7 @@ def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerE
     from ompl import tools as ot
 
     from ..planning.api import make_setup, seed_ompl
-    from ..planning.planners import PYTHON_PLANNERS
+    from ..planning.planners import PYTHON_PLANNERS, HandPlanner
 
     ss, space, chk = make_setup(hand, problem.start, problem.goal, problem.scene, problem.d_safe, problem.joints,
                                 model, cfg.resolution, checker, gt)
@@ -405,8 +395,8 @@ def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerE
         interrupts.check()  # Ctrl-C during the last run: out of benchmark() (no C++ thread here)
         k = first_run + len(rows[planner.getName()])
         seed_ompl(cfg.seed + k)  # run k: seed + k, for OMPL's planners and ours, wherever it runs
-        if hasattr(planner, "params_dict"):
-            planner.seed = cfg.seed + k
+        if isinstance(planner, HandPlanner):
+            planner.seed = cfg.seed + k  # checked into its settings
         state["checks"] = chk.state_checks
 
     def post(planner, run):
@@ -417,7 +407,7 @@ def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerE
     b.setPreRunEvent(pre)
     b.setPostRunEvent(post)
     for e in entries:
-        b.addPlannerAllocator(lambda si, e=e: _make(e, si, cfg.seed))
+        b.addPlannerAllocator(lambda si, e=e: e.make(si, cfg.seed))
     seed_ompl(cfg.seed)  # the setup text's samples (validity probability, motion length) too
     with interrupts.solving(benchmark_max_mem_mb=cfg.mem_limit):  # Ctrl-C ends the run at once
         b.benchmark(ot.Request(limit, cfg.mem_limit, runs, 0.5, False, False, cfg.simplify))
@@ -438,7 +428,7 @@ def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerE
         common = p.common
         common["checker"] = checker
         if e.planner in PYTHON_PLANNERS:
-            for k, v in PYTHON_PLANNERS[e.planner].defaults.items():
+            for k, v in PYTHON_PLANNERS[e.planner].Settings.defaults().items():
                 common[k] = str(e.params.get(k, v))
         else:
             for k, v in e.params.items():

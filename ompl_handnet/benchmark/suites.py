@@ -27,11 +27,11 @@ __all__ = ["is_suite_database", "load_suite_runs", "suite_table_markdown", "plot
 
 def is_suite_database(db) -> bool:
     """Whether ``db``'s experiments carry a problem family (a suite benchmark)."""
-    from .plot import _cols, _connect, check_database
+    from .plot import table_columns, connect_readonly, check_database
 
-    con = _connect(check_database(db))
+    con = connect_readonly(check_database(db))
     try:
-        return "family" in _cols(con, "experiments")
+        return "family" in table_columns(con, "experiments")
     finally:
         con.close()
 
@@ -40,11 +40,11 @@ def load_suite_runs(db) -> dict:
     """``{(family, planner): dict}`` with per-run arrays ``problem``, ``time``, ``success``, ``length``,
     ``clearance`` and per-problem ``baseline`` (s), over the learned-checker and other experiments
     alike (a planner label says which checker it used)."""
-    from .plot import _cols, _connect, check_database
+    from .plot import table_columns, connect_readonly, check_database
 
-    con = _connect(check_database(db))
+    con = connect_readonly(check_database(db))
     try:
-        cols = _cols(con, "runs")
+        cols = table_columns(con, "runs")
         simp = "r.simplified_solution_length" if "simplified_solution_length" in cols else "NULL"
         clr = "r.min_exact_clearance" if "min_exact_clearance" in cols else "NULL"
         rows = con.execute(f"""SELECT e.family, e.scene, e.d_safe, e.exact_baseline_s, p.name, r.time, r.verified_success,
@@ -138,7 +138,7 @@ def plot_suite(db, out) -> list:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .plot import _save
+    from .plot import save_figure
 
     db, out = Path(db), Path(out)
     runs = load_suite_runs(db)
@@ -178,7 +178,7 @@ def plot_suite(db, out) -> list:
         ax[k].tick_params(axis="x", labelrotation=35, labelsize=7)
     fig.suptitle(f"{db.stem}: {', '.join(families)} ({len(planners)} planners)")
     fig.tight_layout()
-    files = _save(fig, out / f"{db.stem}_suite")
+    files = save_figure(fig, out / f"{db.stem}_suite")
     md = out / f"{db.stem}.md"
     md.write_text(suite_table_markdown(db))
     return files + [md]

@@ -38,7 +38,7 @@ def predict_component(model: DistanceModel, component: str, inputs: np.ndarray, 
     """Raw predictions of one network (``"self"`` or ``"object.<model>"``) for dataset inputs, metres."""
     net = model.nets(torch.device("cpu"), torch.float32)[component]
     x = torch.as_tensor(inputs, dtype=torch.float32)
-    with torch.inference_mode(), model._precision(x, len(x)):  # as the model runs batches this size
+    with torch.inference_mode(), model.precision_scope(x, len(x)):  # as the model runs batches this size
         return torch.cat([net(x[s : s + batch]).float() for s in range(0, len(x), batch)]).numpy().astype(np.float64)
 
 

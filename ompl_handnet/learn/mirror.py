@@ -74,7 +74,7 @@ def mirror_model(model: DistanceModel, hand: Hand | str) -> DistanceModel:
     if set(model.hand.spec.object_models) != set(hand.spec.object_models):
         raise ValueError(f"{hand.name} and {model.hand.name} have different object models")
     signs = input_signs(mirror, hand)
-    nets = {k: _flip_inputs(n, signs[k]) for k, n in model._nets.items()}
+    nets = {k: _flip_inputs(n, signs[k]) for k, n in model.networks.items()}
     meta = {k: v for k, v in model.metadata.items() if k not in ("evaluation", "safety_margin")}  # the other hand's figures
     record = {"hand": model.hand.name, "axis": hand.spec.mirror.axis, "negated": list(hand.spec.mirror.negate)}
     if model.path is not None:  # the file it came from, by name and content

@@ -16,6 +16,7 @@ import json
 import os
 import threading
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -84,6 +85,16 @@ def shipped_weights(hand: str) -> Path:
     return Path(__file__).resolve().parent.parent / "weights" / f"{hand}.safetensors"
 
 
+class ObjectPlan(NamedTuple):
+    """One object network and the groups it serves (the loops destructure it in this order)."""
+
+    model: str  #: the object model's name (network ``object.<model>``)
+    groups: list  #: the served groups' columns in :attr:`DistanceModel.groups`
+    joints: np.ndarray | None  #: (G, J) each served group's joint indices (None: the palm, no joints)
+    R: torch.Tensor  #: (G, 3, 3) each group's base rotation
+    p: torch.Tensor  #: (G, 3) each group's base origin (m)
+
+
 class DistanceModel:
     """Learned signed distances of a hand.
 
@@ -135,14 +146,13 @@ class DistanceModel:
         for n in self._nets.values():
             n.requires_grad_(False)
         self._on_device: dict[str, dict[str, DistanceNet]] = {}
-        # per object model: (served groups, group joint indices (G, J), base rotations (G,3,3), origins (G,3))
-        self._object_plan = []
+        self._object_plan: list[ObjectPlan] = []
         for model, served in hand.spec.object_models.items():
             J = np.stack([hand.group_joints[g] for g in served]) if len(hand.group_joints[served[0]]) else None
             T = np.stack([hand.group_base[g] for g in served])
-            self._object_plan.append((model, [hand.groups.index(g) for g in served], J,
-                                      torch.as_tensor(T[:, :3, :3], dtype=torch.float32),
-                                      torch.as_tensor(T[:, :3, 3], dtype=torch.float32)))
+            self._object_plan.append(ObjectPlan(model=model, groups=[hand.groups.index(g) for g in served], joints=J,
+                                                R=torch.as_tensor(T[:, :3, :3], dtype=torch.float32),
+                                                p=torch.as_tensor(T[:, :3, 3], dtype=torch.float32)))
 
     # ------------------------------------------------------------------ persistence
     @classmethod
@@ -229,6 +239,12 @@ class DistanceModel:
 
     # ------------------------------------------------------------------ properties
     @property
+    def networks(self) -> dict:
+        """The networks as loaded, by name: ``"self"`` and ``"object.<model>"`` (torch modules, eval
+        mode; :meth:`nets` gives them on a device and dtype)."""
+        return self._nets
+
+    @property
     def groups(self) -> list[str]:
         return self.hand.groups
 
@@ -255,7 +271,7 @@ class DistanceModel:
 
     def nets(self, device: torch.device | None = None, dtype: torch.dtype | None = None) -> dict[str, DistanceNet]:
         """The networks on ``device`` in ``dtype`` (copies cached per device and dtype); inside
-        :meth:`_precision`'s bfloat16 context, copies whose layers are bfloat16."""
+        :meth:`precision_scope`'s bfloat16 context, copies whose layers are bfloat16."""
         device, dtype = device or self.device, dtype or self.dtype
         bf16 = self._bf16_active and dtype == torch.float32
         key = f"{device}/{dtype}/{'bf16' if bf16 else ''}"
@@ -385,7 +401,7 @@ class DistanceModel:
         self._check_limits(q)
         if len(q) == 0:
             return self._out(q.new_zeros((0, len(self.group_pairs))), single, to_np, dev)
-        with torch.inference_mode(), self._precision(q, len(q)):
+        with torch.inference_mode(), self.precision_scope(q, len(q)):
             d = self._self(q).to(q.dtype)
         return self._out(d, single, to_np, dev)
 
@@ -394,7 +410,7 @@ class DistanceModel:
         q, single, to_np, dev = self._q(Q)
         x = self._x(X, q)
         self._check_limits(q)
-        with torch.inference_mode(), self._precision(q, len(q) * x.shape[1] * len(self.groups)):
+        with torch.inference_mode(), self.precision_scope(q, len(q) * x.shape[1] * len(self.groups)):
             empty = x.shape[1] == 0 or len(q) == 0
             d = x.new_empty((len(q), x.shape[1], len(self.groups))) if empty else self._points(q, x).to(q.dtype)
         return self._out(d, single, to_np, dev)
@@ -446,7 +462,7 @@ class DistanceModel:
             if radii is not None and (type(radii) is not np.ndarray or radii.dtype != np.float64 or radii.shape != (N,)):
                 return None
         prune = self.prune and self.spheres is not None
-        if B == 0 or B * (1 if prune else 1 + 5 * N) > self.compiled_max_rows or \
+        if B == 0 or B * (1 if prune else 1 + len(self.hand.groups) * N) > self.compiled_max_rows or \
                 B * N * len(self.hand.groups) > self.compiled_max_entries:
             return None
         from .compiled import field_min_distance
@@ -500,10 +516,10 @@ class DistanceModel:
         # network rows, for "auto" precision: pruned, a state costs about two (its self row and the few
         # point rows left); bfloat16 only pays from ~8,192 (smaller batches ran slower than float32)
         rows = len(q) * (2 if lb is not None else 1 + (x.shape[1] * G if has_pts else 0))
-        with torch.inference_mode(), self._precision(q, rows, precision):
+        with torch.inference_mode(), self.precision_scope(q, rows, precision):
             if grad:  # self net: value and the gradient of each row's minimum in one pass
-                ds, _, gq = self.nets(q.device, q.dtype)["self"].value_and_input_grad(q)
-                d = ds.amin(dim=1)
+                d_pairs, _, gq = self.nets(q.device, q.dtype)["self"].value_and_input_grad(q)
+                d = d_pairs.amin(dim=1)
             else:
                 d = self._self(q).to(q.dtype).amin(dim=1)
             if has_pts:
@@ -573,11 +589,11 @@ class DistanceModel:
 
     @property
     def _bf16_active(self) -> bool:
-        """Whether this thread is inside a bfloat16 :meth:`_precision` context."""
+        """Whether this thread is inside a bfloat16 :meth:`precision_scope` context."""
         return getattr(self._local, "bf16", False)
 
     @contextlib.contextmanager
-    def _precision(self, q: torch.Tensor, rows: int | None = None, precision: str | None = None):
+    def precision_scope(self, q: torch.Tensor, rows: int | None = None, precision: str | None = None):
         """Within this context (this thread only), float32 CPU inputs run through bfloat16 layers when
         ``precision`` (default: the model's) asks for it (normalisation, frame changes and outputs
         stay float32)."""

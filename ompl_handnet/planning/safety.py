@@ -71,8 +71,8 @@ class SafetyFilter:
     def admits(self, s: np.ndarray, w: np.ndarray, dt: float) -> bool:
         """Whether moving from ``s`` to ``w`` in ``dt`` keeps d_min within the barrier."""
         now, nxt = self._next_min(s, w, dt)
-        ds = self.checker.d_safe
-        return nxt >= ds + (1.0 - self.rate * dt) * (now - ds)
+        d_safe = self.checker.d_safe
+        return nxt >= d_safe + (1.0 - self.rate * dt) * (now - d_safe)
 
     # ------------------------------------------------------------------ every constraint
     def _values(self, Q: np.ndarray, X: np.ndarray | None) -> np.ndarray:
@@ -115,8 +115,8 @@ class SafetyFilter:
         if self.admits(s, w, dt):
             return (w - s) / dt, w
         c, G, cx = self.constraints(s, dt)
-        ds = self.checker.d_safe
-        b = -self.rate * (c - ds) - cx  # g_i . v >= b_i
+        d_safe = self.checker.d_safe
+        b = -self.rate * (c - d_safe) - cx  # g_i . v >= b_i
         dim, C = len(s), len(c)
         lo = np.maximum(-self.vmax, (sp.lower - s) / dt)
         hi = np.minimum(self.vmax, (sp.upper - s) / dt)

@@ -54,7 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from ..resources import read_text, read_toml
-from .problems import Problem
+from .problem import Problem
 from .scene import Scene
 
 __all__ = ["Motion", "load_problem_file", "load_scene", "problem_issue", "save_scene", "scene_names", "scene_path"]

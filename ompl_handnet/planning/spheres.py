@@ -17,7 +17,7 @@ from ..hand import Hand
 from ..spheres import FLAVOURS, SphereModel
 from .scene import Scene
 from .space import HandSpace
-from .validity import _Checker
+from .validity import DistanceChecker
 
 __all__ = ["SphereValidityChecker", "sphere_model"]
 
@@ -28,7 +28,7 @@ def sphere_model(hand: str, spheres: str) -> SphereModel:
     return SphereModel(hand, spheres)
 
 
-class SphereValidityChecker(_Checker):
+class SphereValidityChecker(DistanceChecker):
     """Validity from a sphere model of the hand: valid iff the sphere ``d_min > d_safe``.
 
     Parameters

@@ -31,13 +31,14 @@ from .. import interrupts
 from .scene import Scene
 from .space import HandSpace, StateBuffer
 
-__all__ = ["HandValidityChecker", "ExactValidityChecker", "RefinedValidityChecker", "BatchMotionValidator"]
+__all__ = ["DistanceChecker", "HandValidityChecker", "ExactValidityChecker", "RefinedValidityChecker", "BatchMotionValidator"]
 
 log = logging.getLogger("ompl_handnet")
 
 
-class _Checker(ob.StateValidityChecker):
-    """Shared logic; subclasses provide ``_min_distance(Q_full)`` and ``_gradient(Q_full)``."""
+class DistanceChecker(ob.StateValidityChecker):
+    """Base of the distance-based validity checkers (the batched API of reduced states below, OMPL's
+    ``isValid`` / ``clearance``); subclasses provide ``_min_distance(Q_full)`` and ``_gradient(Q_full)``."""
 
     def __init__(self, si, space: HandSpace | None, scene: Scene | None, d_safe: float, hand, source: str):
         super().__init__(si)
@@ -147,13 +148,18 @@ class _Checker(ob.StateValidityChecker):
             raise ValueError("state contains NaN or inf")
         return self.gradients(s[None])[0]
 
+    def rows_per_state(self) -> int:
+        """Network rows one state's query costs in the current scene: the self-collision row and one
+        per group and obstacle point (the unit of the planners' ``eager_rows`` budgets)."""
+        return 1 + len(self.space.hand.groups) * len(self.scene)
+
     def set_scene(self, scene: Scene) -> None:
         if not isinstance(scene, Scene):
             raise ValueError(f"scene must be a Scene, got {type(scene).__name__}")
         self.scene = scene
 
 
-class HandValidityChecker(_Checker):
+class HandValidityChecker(DistanceChecker):
     """Validity from the learned :class:`DistanceModel`.
 
     Parameters
@@ -266,7 +272,7 @@ class RefinedValidityChecker(HandValidityChecker):
         return self._refine(self.space.expand(s), d), g, gx
 
 
-class ExactValidityChecker(_Checker):
+class ExactValidityChecker(DistanceChecker):
     """Validity from the exact :class:`GroundTruth` (same interface as :class:`HandValidityChecker`).
 
     Gradients are central finite differences of the exact distance (step ``fd_step`` rad): 2 x dim
@@ -307,8 +313,8 @@ class BatchMotionValidator(ob.MotionValidator):
 
     stride = 8
 
-    def __init__(self, si, checker: _Checker):
-        if not isinstance(checker, _Checker):
+    def __init__(self, si, checker: DistanceChecker):
+        if not isinstance(checker, DistanceChecker):
             raise ValueError(f"BatchMotionValidator needs an ompl_handnet validity checker, got {type(checker).__name__}")
         checker.space.check_si(si, "motion validator's space information")
         super().__init__(si)

@@ -22,9 +22,22 @@ from pathlib import Path
 
 import numpy as np
 
+from ..hand import CONTROL_RATE_HZ
+
 __all__ = ["SCENARIOS", "run_scenario"]
 
-OPEN = np.array([0.0] * 12 + [0.5, 0.0, 0.0, 0.0])
+OPEN = np.array([0.0] * 12 + [0.5, 0.0, 0.0, 0.0])  #: the open hand (canonical order, rad), thumb rotated in
+MIDDLE_RING = [f"joint_{i}.0" for i in range(4, 12)]  #: the rope scenario's active joints
+INDEX = [f"joint_{i}.0" for i in range(4)]  #: the sliding scenario's active joints
+
+
+def _with(hand, q: np.ndarray, values: dict[str, float]) -> np.ndarray:
+    """A copy of configuration ``q`` with the joints named in ``values`` set (rad)."""
+    from ..validation import as_joint_indices
+
+    out = q.copy()
+    out[as_joint_indices(list(values), hand.joint_names)] = list(values.values())
+    return out
 
 
 def _checker(hand, model, scene, d_safe, joints=None, fixed=None):
@@ -103,11 +116,11 @@ def _truncate(res, steps):
 
 
 # ---------------------------------------------------------------------- (c) rope
-def _rope(k: int, n: int = 50) -> np.ndarray:
-    """A waving rope above the middle and ring fingertips (m): 50 points along y, swinging 2 cm back and
-    forth and dipping to 10 mm above the extended fingertips."""
+def _rope(k: int, dt: float, n: int = 50) -> np.ndarray:
+    """A waving rope above the middle and ring fingertips (m) at control step ``k`` of ``dt`` s: 50
+    points along y, swinging 2 cm back and forth and dipping to 10 mm above the extended fingertips."""
     s = np.linspace(-1.0, 1.0, n)
-    t = k / 200.0
+    t = k * dt
     x = 0.02 + 0.02 * np.sin(2 * np.pi * 0.5 * t) + 0.004 * np.sin(3 * s + 4 * t)
     z = 0.168 + 0.012 * np.sin(np.pi * s + 2 * np.pi * 0.7 * t)
     return np.stack([x, 0.03 + 0.07 * s, z], axis=1)
@@ -120,12 +133,13 @@ def rope(hand, model, gt, steps=None):
     from ..planning.api import make_setup
     from .simulate import HandSim, exact_min_distances
 
-    joints = list(range(4, 12))
-    start = OPEN.copy()
-    start[[5, 6, 7, 9, 10, 11]] = [1.2, 1.0, 0.6, 1.2, 1.0, 0.6]
+    joints = MIDDLE_RING
+    start = _with(hand, OPEN, {"joint_5.0": 1.2, "joint_6.0": 1.0, "joint_7.0": 0.6,  # middle and ring flexed
+                               "joint_9.0": 1.2, "joint_10.0": 1.0, "joint_11.0": 0.6})
     goal = OPEN.copy()
     n = 600 if steps is None else steps
-    scene = Scene(_rope(0), 0.002, t=0.0)
+    dt = 1.0 / CONTROL_RATE_HZ
+    scene = Scene(_rope(0, dt), 0.002, t=0.0)
     ss, space, chk = make_setup(hand, start, goal, scene, 0.005, joints, model)
     planner = og.DSRRTstar(ss.getSpaceInformation(), seed=0)
     from .. import interrupts
@@ -136,7 +150,7 @@ def rope(hand, model, gt, steps=None):
         raise RuntimeError("DSRRTstar found no initial path for the rope scenario")
     sim = HandSim(hand, scene)
     sim.reset(start)
-    scenes = [Scene(_rope(k), 0.002) for k in range(n)]
+    scenes = [Scene(_rope(k, dt), 0.002) for k in range(n)]
     state = {"s": space.from_full(start), "infeasible": 0}
 
     def controller(q, k):
@@ -149,7 +163,7 @@ def rope(hand, model, gt, steps=None):
     res = sim.run(controller, n, scene_at=lambda k: scenes[k])
     res.min_distance, res.min_self_distance = exact_min_distances(hand, res.q, scenes, every=5, groundtruth=gt)
     info = {"steps_without_path": state["infeasible"],
-            "final_goal_distance_rad": float(np.linalg.norm(res.q[-1][joints] - goal[joints]))}
+            "final_goal_distance_rad": float(np.linalg.norm(res.q[-1][space.joints] - goal[space.joints]))}
     return sim, res, np.stack([s.points for s in scenes]), info
 
 
@@ -176,7 +190,7 @@ def sliding(hand, model, gt, steps=None, objects=("banana", "fork", "bottle")):
     from ..objects import sliding_objects
 
     meshes = sliding_objects()
-    joints = [0, 1, 2, 3]
+    joints = INDEX
     results = {}
     runs = []
     for name in objects:

@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..hand import Hand
+from ..hand import CONTROL_RATE_HZ, Hand
 from .model import OBSTACLE_PREFIX, build_mjcf, joint_qpos_index
 
 __all__ = ["HandSim", "SimResult", "exact_min_distances"]
@@ -75,7 +75,7 @@ class HandSim:
     meshes : static mesh obstacles, see :func:`~ompl_handnet.sim.model.build_mjcf`
     """
 
-    def __init__(self, hand: Hand, scene=None, rate: float = 200.0, timestep: float = 0.001, kp: float = 20.0,
+    def __init__(self, hand: Hand, scene=None, rate: float = CONTROL_RATE_HZ, timestep: float = 0.001, kp: float = 20.0,
                  damping: float = 0.5, meshes=None):
         import mujoco
 

@@ -28,7 +28,7 @@ from typing import Callable
 import numpy as np
 
 from ..hand import Hand
-from ..planning.problems import Problem
+from ..planning.problem import Problem
 from ..planning.scene import Scene
 from ..planning.scenefile import Motion
 

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..planning.problems import Problem
+from ..planning.problem import Problem
 from .families import FAMILIES
 
 __all__ = ["generate_suite", "check_candidate", "exact_baseline", "load_index", "suite_path", "shipped_suites", "INDEX"]

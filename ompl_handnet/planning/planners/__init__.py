@@ -11,13 +11,17 @@ from typing import Callable
 
 from ompl import geometric as og
 
-from .base import HandPlanner
-from .base import StepResult
-from .dsrrtstar import DSRRTstar, PRRTstar, VariableStepRRTstar
-from .dynprm import DynamicPRMstar
-from .ilqr import ILQR
+from .base import HandPlanner, OnlinePlanner, StepResult
+from .dsrrtstar import DSRRTstar, DSRRTstarSettings
+from .dynprm import DynamicPRMstar, DynamicPRMstarSettings
+from .ilqr import ILQR, ILQRSettings
+from .rrtstar import PRRTstar, PRRTstarSettings, VariableStepRRTstar, VariableStepRRTstarSettings
+from .settings import PlannerSettings
 
-__all__ = ["HandPlanner", "DSRRTstar", "DynamicPRMstar", "ILQR", "PRRTstar", "VariableStepRRTstar", "StepResult", "PLANNERS", "planner_names", "make_planner", "allocator"]
+__all__ = ["HandPlanner", "OnlinePlanner", "PlannerSettings", "DSRRTstar", "DSRRTstarSettings", "DynamicPRMstar",
+           "DynamicPRMstarSettings", "ILQR", "ILQRSettings", "PRRTstar", "PRRTstarSettings", "VariableStepRRTstar",
+           "VariableStepRRTstarSettings", "StepResult", "PLANNERS", "planner_names", "make_planner", "allocator",
+           "is_online"]
 
 #: our planners (Python classes)
 PYTHON_PLANNERS: dict[str, type] = {"DSRRTstar": DSRRTstar, "DynamicPRMstar": DynamicPRMstar, "PRRTstar": PRRTstar,
@@ -28,6 +32,12 @@ PLANNERS = (*PYTHON_PLANNERS, *OMPL_PLANNERS)
 
 for _name, _cls in PYTHON_PLANNERS.items():
     setattr(og, _name, _cls)
+
+
+def is_online(name: str) -> bool:
+    """Planner ``name`` implements the online protocol (:class:`OnlinePlanner`: ``update``, ``step``)."""
+    cls = PYTHON_PLANNERS.get(name)
+    return cls is not None and issubclass(cls, OnlinePlanner)
 
 
 def planner_names() -> list[str]:

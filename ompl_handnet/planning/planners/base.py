@@ -11,16 +11,22 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from ompl import base as ob
 from ompl import geometric as og
 
 from ... import interrupts
+from ...hand import CONTROL_RATE_HZ
+from .settings import PlannerSettings
 
-__all__ = ["HandPlanner", "StepResult", "status", "follow_path"]
+__all__ = ["CONTROL_PERIOD_S", "HandPlanner", "OnlinePlanner", "StepResult", "status", "follow_path"]
 
 log = logging.getLogger("ompl_handnet")
+
+#: s, the online planners' default control period (``step``'s ``dt``): 1 / the hand's controller rate
+CONTROL_PERIOD_S = 1.0 / CONTROL_RATE_HZ
 
 
 def status(kind: str) -> "ob.PlannerStatus":
@@ -61,13 +67,27 @@ def follow_path(s: np.ndarray, path: np.ndarray, distance: float) -> np.ndarray:
     return path[i] + (path[i + 1] - path[i]) * (along - before) / max(seg[i], 1e-12)
 
 
-class HandPlanner(ob.Planner):
-    """Base class. Subclasses implement :meth:`_solve` (numpy in, numpy out) and may extend
-    :meth:`setup` / :meth:`clear`. Parameters are constructor keyword arguments stored in
-    :attr:`params_dict` (OMPL's parameter interface cannot be declared from Python)."""
+@runtime_checkable
+class OnlinePlanner(Protocol):
+    """What an online planner offers after its ``solve`` (both paper planners; the replanning
+    benchmark and the simulator drive any such planner the same way)."""
 
-    #: default parameters, overridden per subclass
-    defaults: dict = {}
+    def update(self, scene) -> dict:
+        """Re-evaluate the planner's graph under a changed ``scene``; returns counts."""
+
+    def step(self, q_actual, scene=None, dt: float = CONTROL_PERIOD_S) -> StepResult:
+        """One control step from the robot's state ``q_actual`` ``(dim,)`` (rad): the scene update
+        when ``scene`` changed, the path, the next command."""
+
+
+class HandPlanner(ob.Planner):
+    """Base class. Subclasses implement :meth:`_solve` (numpy in, numpy out), may extend
+    :meth:`setup` / :meth:`clear`, and declare their parameters once in :attr:`Settings` (a frozen
+    :class:`~.settings.PlannerSettings` dataclass; OMPL's parameter interface cannot be declared from
+    Python). The constructor's keyword arguments are checked against it into :attr:`settings`."""
+
+    #: the planner's parameters (overridden per subclass)
+    Settings: type[PlannerSettings] = PlannerSettings
     #: the running solve's termination condition (OMPL's ptc) while :meth:`_solve` runs, for subclasses
     #: to poll inside an iteration too (one iteration's batched work can outlast the time left);
     #: never true outside a solve (OMPL's ptc does not outlive it)
@@ -75,56 +95,38 @@ class HandPlanner(ob.Planner):
 
     def __init__(self, si, name: str | None = None, **params):
         super().__init__(si, name or type(self).__name__)
-        self.params_dict = {**self.defaults, **self.check_params(params)}
-        for k, v in self.params_dict.items():
-            setattr(self, k, v)
+        #: the checked parameters (also readable and settable as attributes: ``planner.dq_u = 0.4``)
+        self.settings = self.Settings.from_params(params, type(self).__name__)
         self.counters: dict = {}
         self._si = si
 
-    @classmethod
-    def check_params(cls, params: dict) -> dict:
-        """Validate keyword parameters against :attr:`defaults` -> the values converted to their
-        defaults' types (an int where a float is expected is fine).
+    def __getattr__(self, name: str):
+        # a parameter reads and writes as an attribute (``planner.dq_u``), like OMPL's getters and
+        # setters: the value lives in (and is checked by) the settings. Only reached when ordinary
+        # lookup failed
+        settings = self.__dict__.get("settings")
+        if settings is not None and name in type(settings).names():
+            return getattr(settings, name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
-        Raises ``ValueError`` naming the planner and parameter: unknown names, a value of another type,
-        NaN or inf, a negative count or seed.
-        """
-        from ...validation import as_count, as_number, as_seed
-
-        unknown = set(params) - set(cls.defaults)
-        if unknown:
-            raise ValueError(f"{cls.__name__} has no parameters {sorted(unknown)}; it has {sorted(cls.defaults)}")
-        out = {}
-        for k, v in params.items():
-            d, what = cls.defaults[k], f"{cls.__name__} parameter {k!r}"
-            if k == "seed":
-                out[k] = as_seed(v, what)
-            elif isinstance(d, bool):
-                if not isinstance(v, (bool, np.bool_)):
-                    raise ValueError(f"{what} must be true or false, got {v!r}")
-                out[k] = bool(v)
-            elif isinstance(d, int):
-                out[k] = as_count(v, what)
-            elif isinstance(d, float):
-                out[k] = as_number(v, what)
-            elif d is None or isinstance(d, str):
-                out[k] = v
-            else:
-                raise ValueError(f"{what}: cannot check a value against a default of type {type(d).__name__}")
-        return out
+    def __setattr__(self, name: str, value) -> None:
+        if name != "settings" and name in self.Settings.names():
+            self.settings = self.settings.replace(**{name: value})  # checked; a ValueError names it
+            return
+        super().__setattr__(name, value)
 
     # -------------------------------------------------------------- online commands
-    def _command(self, s: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def command(self, s: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """``(velocity, next state)`` actually commanded from reduced state ``s`` for the planner's
         velocity ``v`` over ``dt``: through the safety filter (:class:`~ompl_handnet.planning.safety.SafetyFilter`)
         when the planner's ``safety_filter`` is on, else ``v`` and the step clipped to the joint limits."""
-        if not getattr(self, "safety_filter", False):
+        if not getattr(self.settings, "safety_filter", False):
             return v, np.clip(s + v * dt, self.space.lower, self.space.upper)
         from ..safety import SafetyFilter
 
         f = getattr(self, "_safety", None)
-        if f is None or f.checker is not self.checker:
-            f = self._safety = SafetyFilter(self.checker, rate=self.barrier_rate)
+        if f is None or f.checker is not self.checker or f.rate != self.settings.barrier_rate:
+            f = self._safety = SafetyFilter(self.checker, rate=self.settings.barrier_rate)
         v, w = f(s, v, dt)
         self.counters["safety_filtered"] = f.engaged
         return v, w
@@ -172,7 +174,7 @@ class HandPlanner(ob.Planner):
             self.counters["time_s"] = time.perf_counter() - t0
             if path is None:
                 return status("TIMEOUT")
-            ok = exact and np.linalg.norm(path[-1] - q_goal) <= tol + 1e-12 and self._path_valid(path)
+            ok = exact and np.linalg.norm(path[-1] - q_goal) <= tol + 1e-12 and self.path_valid(path)
             self._publish(path, approximate=not ok, q_goal=q_goal)
             return status("EXACT_SOLUTION" if ok else "APPROXIMATE_SOLUTION")
         except Exception:
@@ -188,12 +190,12 @@ class HandPlanner(ob.Planner):
         inside = bool(np.all((s >= self.space.lower) & (s <= self.space.upper)))
         return inside and bool(self.checker.valid(s[None])[0])
 
-    def _snapshot_scene(self, scene) -> None:
-        """Remember the obstacles as last evaluated (for :meth:`_scene_shift`)."""
+    def snapshot_scene(self, scene) -> None:
+        """Remember the obstacles as last evaluated (for :meth:`scene_shift`)."""
         self._scene_points = (scene.points.copy(), scene.radii.copy())
 
-    def _scene_shift(self, scene) -> float:
-        """Largest motion (m) of any obstacle sphere's surface since the last :meth:`_snapshot_scene`
+    def scene_shift(self, scene) -> float:
+        """Largest motion (m) of any obstacle sphere's surface since the last :meth:`snapshot_scene`
         (inf if the cloud changed size): the bound by which any learned clearance can have moved
         (times the planners' ``lipschitz`` slack)."""
         X0, r0 = self._scene_points
@@ -203,7 +205,7 @@ class HandPlanner(ob.Planner):
             return 0.0
         return float(np.max(np.linalg.norm(scene.points - X0, axis=1) + np.abs(scene.radii - r0)))
 
-    def _edge_states(self, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def edge_states(self, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The states the motion validator checks on every edge A[i] -> B[i] (start excluded), stacked,
         and each edge's first row in the stack."""
         counts = np.maximum(self.space.segment_count(A, B), 1)
@@ -212,24 +214,29 @@ class HandPlanner(ob.Planner):
         t = (np.arange(counts.sum()) - np.repeat(first, counts) + 1) / np.repeat(counts, counts)
         return A[idx] + t[:, None] * (B[idx] - A[idx]), first
 
-    def _edge_clearance(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    def edge_rows(self, A: np.ndarray, B: np.ndarray) -> int:
+        """Network rows a check of the edges A[i] -> B[i] costs: the checked states times the rows per
+        state in the current scene (the budget ``eager_rows`` is in these)."""
+        return int(np.maximum(self.space.segment_count(A, B), 1).sum()) * self.checker.rows_per_state()
+
+    def edge_clearance(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
         """Smallest learned distance (m) over the checked states of every edge A[i] -> B[i] ``(M,)``
         (one batched query)."""
         if len(A) == 0:
             return np.zeros(0)
-        S, first = self._edge_states(np.atleast_2d(A), np.atleast_2d(B))
+        S, first = self.edge_states(np.atleast_2d(A), np.atleast_2d(B))
         return np.minimum.reduceat(np.atleast_1d(self.checker.distances(S)), first)
 
-    def _edges_valid(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    def edges_valid(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
         """Validity of every straight edge A[i] -> B[i] (all interpolated states, one batched call)."""
         if len(A) == 0:
             return np.zeros(0, dtype=bool)
-        S, first = self._edge_states(np.atleast_2d(A), np.atleast_2d(B))
+        S, first = self.edge_states(np.atleast_2d(A), np.atleast_2d(B))
         return np.logical_and.reduceat(self.checker.valid(S), first)
 
-    def _path_valid(self, path: np.ndarray) -> bool:
+    def path_valid(self, path: np.ndarray) -> bool:
         """Every state the motion validator would check on every segment is valid (one batched call)."""
-        S = path[:1] if len(path) < 2 else np.concatenate([path[:1], self._edge_states(path[:-1], path[1:])[0]])
+        S = path[:1] if len(path) < 2 else np.concatenate([path[:1], self.edge_states(path[:-1], path[1:])[0]])
         return bool(self.checker.valid(S).all())
 
     def _publish(self, path: np.ndarray, approximate: bool, q_goal: np.ndarray) -> None:

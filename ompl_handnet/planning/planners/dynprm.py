@@ -24,6 +24,7 @@ and the edges of moved nodes, and rebuilds the k-NN graph; :meth:`DynamicPRMstar
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -33,72 +34,71 @@ from scipy.sparse.csgraph import dijkstra
 from ...learn.threads import small_batch_threads
 from ..ds import evasive_velocity
 from ..sliding import node_update
-from .base import HandPlanner, StepResult, follow_path
+from .base import CONTROL_PERIOD_S, HandPlanner, StepResult, follow_path
+from .roadmap import KEY, Roadmap
+from .settings import OnlineSettings, param
 
-__all__ = ["DynamicPRMstar"]
+__all__ = ["DynamicPRMstar", "DynamicPRMstarSettings"]
 
-_KEY = np.int64(1 << 31)  # edge (i, j), i < j  ->  i * _KEY + j
 _CHUNK_S = 0.05  # seconds of sample checking between two polls of the termination condition
 _FIRST_CHUNK = 32  # samples checked before the checker's speed is known
 
 
-class DynamicPRMstar(HandPlanner):
-    """Dynamic PRM*.
+@dataclass(frozen=True, kw_only=True)
+class DynamicPRMstarSettings(OnlineSettings):
+    """DynamicPRMstar's parameters.
 
-    Parameters (keyword arguments)
-    ----------
-    n_samples : 200 samples per round (the paper's roadmap size); rounds repeat until a path is
-        found or the termination condition holds
-    max_samples : 4000, the roadmap's budget: reached without a path, it doubles (each time), so only
-        the termination condition ends a solve
-    beta1 : 0.5, node-update step (0 < beta1 < 1)
-    beta2 : 2.0, nodes settle at ``beta2 * d_safe`` (> 1)
-    update_iterations : 5 batched node updates per round or scene change
-    update_band : 0.015 m, nodes closer than this to collision are updated (the learned distances
-        saturate at 16 mm: a wider band would drag every node along a flat function)
-    max_step : 0.1 rad, largest move of a node per update step
-    node_tol : 0.001 m, a node is left alone when within this of its target distance
-    k_scale : 1.0, multiplies PRM*'s k
-    lookahead : 0.02 s, obstacle motion anticipated by the node update
-    lipschitz : 1.5, edge-clearance bound per metre of obstacle motion
-    eager_rows : 50,000 network rows: after an update the unchecked edges are checked at once when that
-        costs at most this (states x (1 + 5 points)), else lazily by query()
-    coarse_points : 1, states per edge (evenly spaced; 1: the midpoint) screened for every new edge in
-        one batch before the lazy search: edges found invalid there never reach it. On the 16-D
-        problem 80 % of the edges the lazy search checked were invalid, and the midpoint finds 79 %
-        of those (3 points 95 %), so the search needs a few rounds instead of about a hundred.
-        Measured on the 16-D problem (median of 20 seeds static / of 2 runs x 100 online steps):
-        1 point 0.11 s / 28 ms, 3 points 0.10 s / 42 ms, 0 (off) 0.21 s / 58 ms
-    seed : RNG seed (None: random)
-    online_speed : 4.0 rad/s, how fast :meth:`step` moves the robot along the roadmap path (DSRRTstar's
-        ``ds_speed``; at 1 rad/s the robot reached the goal within the 2 s horizon of 0 of 10 dynamic16
-        problems)
-    safety_filter, barrier_rate : True, 50.0 1/s: as DSRRTstar's (every command of :meth:`step`
-        through :class:`~ompl_handnet.planning.safety.SafetyFilter`)
+    ``coarse_points``: on the 16-D problem 80 % of the edges the lazy search checked were invalid, and
+    the midpoint finds 79 % of those (3 points 95 %), so the search needs a few rounds instead of
+    about a hundred. Measured on the 16-D problem (median of 20 seeds static / of 2 runs x 100 online
+    steps): 1 point 0.11 s / 28 ms, 3 points 0.10 s / 42 ms, 0 (off) 0.21 s / 58 ms.
+    ``online_speed``: at 1 rad/s the robot reached the goal within the 2 s horizon of 0 of 10
+    dynamic16 problems.
     """
 
-    defaults = dict(n_samples=200, max_samples=4000, beta1=0.5, beta2=2.0, update_iterations=5, update_band=0.015, max_step=0.1,
-                    node_tol=0.001, k_scale=1.0, lookahead=0.02, lipschitz=1.5, eager_rows=50_000, coarse_points=1,
-                    seed=None, online_speed=4.0, safety_filter=True, barrier_rate=50.0)
+    n_samples: int = param(200, "samples per round (the paper's roadmap size); rounds repeat until a path is found "
+                           "or the termination condition holds", low=1)
+    max_samples: int = param(4000, "the roadmap's budget: reached without a path, it doubles, so only the "
+                             "termination condition ends a solve", low=1)
+    beta1: float = param(0.5, "node-update step (0 < beta1 < 1)", low=0.0, open_low=True, high=1.0)
+    beta2: float = param(2.0, "nodes settle at beta2 * d_safe", low=1.0, open_low=True)
+    update_iterations: int = param(5, "batched node updates per round or scene change", low=0)
+    update_band: float = param(0.015, "m, nodes closer than this to collision are updated (the learned distances "
+                               "saturate at 16 mm: a wider band would drag every node along a flat function)", low=0.0)
+    max_step: float = param(0.1, "rad, largest move of a node per update step", low=0.0)
+    node_tol: float = param(0.001, "m, a node is left alone when within this of its target distance", low=0.0)
+    k_scale: float = param(1.0, "multiplies PRM*'s k", low=0.0, open_low=True)
+    lookahead: float = param(0.02, "s, obstacle motion anticipated by the node update", low=0.0)
+    coarse_points: int = param(1, "states per new edge (evenly spaced; 1: the midpoint) screened in one batch before "
+                               "the lazy search; 0: off", low=0)
+    online_speed: float = param(4.0, "rad/s, how fast step() moves the robot along the roadmap path", low=0.0)
+
+
+class DynamicPRMstar(HandPlanner):
+    """Dynamic PRM*. Parameters: :class:`DynamicPRMstarSettings`; online: :meth:`update`, :meth:`step`
+    (the :class:`~ompl_handnet.planning.planners.base.OnlinePlanner` protocol) and :meth:`query`."""
+
+    Settings = DynamicPRMstarSettings
+    roadmap: Roadmap | None = None
 
     def clear(self):
         super().clear()
-        self.nodes = None
+        self.roadmap = None
+
+    @property
+    def nodes(self) -> np.ndarray | None:
+        """``(n, dim)`` the roadmap's configurations (None before a solve)."""
+        return None if self.roadmap is None else self.roadmap.q
 
     # -------------------------------------------------------------- roadmap
     def _reset(self) -> None:
-        dim = self.space.dim
-        self.nodes = np.zeros((0, dim))
-        self.d = np.zeros(0)
-        self.edge_keys = np.zeros(0, dtype=np.int64)  # sorted
-        self.edge_d = np.zeros(0)  # clearance bound per edge (m): lower if valid, upper if not; NaN unchecked
-        self.edge_coarse = np.zeros(0, dtype=bool)  # unchecked edge whose coarse points were valid
-        self._rng = np.random.default_rng(self.seed)
+        self.roadmap = Roadmap(self.space.dim)
+        self._rng = np.random.default_rng(self.settings.seed)
         self._per_state = None  # measured seconds per added sample (checking and node update)
-        self._snapshot_scene(self.checker.scene)
+        self.snapshot_scene(self.checker.scene)
 
     def _k(self, n: int) -> int:
-        return max(1, int(np.ceil(self.k_scale * np.e * (1.0 + 1.0 / self.space.dim) * np.log(max(n, 2)))))
+        return max(1, int(np.ceil(self.settings.k_scale * np.e * (1.0 + 1.0 / self.space.dim) * np.log(max(n, 2)))))
 
     def _knn(self, P: np.ndarray, Q: np.ndarray, k: int, exclude_self: bool) -> np.ndarray:
         """Indices ``(len(P), k)`` of each row of P's k nearest rows of Q (torch cdist/topk, in chunks)."""
@@ -117,33 +117,34 @@ class DynamicPRMstar(HandPlanner):
 
     def _settle(self, idx: np.ndarray) -> np.ndarray:
         """The node update on nodes ``idx`` (batched, ``update_iterations`` steps); returns the nodes moved."""
-        target = self.beta2 * self.checker.d_safe
+        s, rm = self.settings, self.roadmap
+        target = s.beta2 * self.checker.d_safe
         sc = self.checker.scene
         moving = not sc.empty and np.abs(sc.velocity).max(initial=0.0) > 0
         has_px = moving and hasattr(self.checker, "distances_and_point_gradients")
-        moved = np.zeros(len(self.nodes), dtype=bool)
-        for it in range(self.update_iterations):
+        moved = np.zeros(len(rm), dtype=bool)
+        for it in range(s.update_iterations):
             if len(idx) == 0 or (it and self._stop()):
                 break
             if has_px:
-                d, g, gx = self.checker.distances_and_point_gradients(self.nodes[idx])
-                dx = np.einsum("bnk,nk->b", gx, sc.displacement(self.lookahead))
+                d, g, gx = self.checker.distances_and_point_gradients(rm.q[idx])
+                dx = np.einsum("bnk,nk->b", gx, sc.displacement(s.lookahead))
             else:
-                d, g = self.checker.distances_and_gradients(self.nodes[idx])
+                d, g = self.checker.distances_and_gradients(rm.q[idx])
                 dx = np.zeros(len(idx))
             d, g = np.atleast_1d(d), np.atleast_2d(g)
-            self.d[idx] = d
-            act = (d < self.update_band) & (np.abs(d + dx - target) > self.node_tol)
+            rm.d[idx] = d
+            act = (d < s.update_band) & (np.abs(d + dx - target) > s.node_tol)
             idx, d, g, dx = idx[act], d[act], g[act], dx[act]
             if len(idx) == 0:
                 break
             # predicted distance d + ∂d/∂x δx is driven to the target
-            self.nodes[idx] = np.clip(node_update(self.nodes[idx], d, g, target, self.beta1, dx_term=-dx, max_step=self.max_step),
-                                      self.space.lower, self.space.upper)
+            rm.q[idx] = np.clip(node_update(rm.q[idx], d, g, target, s.beta1, dx_term=-dx, max_step=s.max_step),
+                                self.space.lower, self.space.upper)
             moved[idx] = True
         m = np.flatnonzero(moved)
         if len(m):
-            self.d[m] = np.atleast_1d(self.checker.distances(self.nodes[m]))
+            rm.d[m] = np.atleast_1d(self.checker.distances(rm.q[m]))
         return m
 
     def _add_samples(self, n: int) -> None:
@@ -157,87 +158,83 @@ class DynamicPRMstar(HandPlanner):
             left = n - done
             c = min(left, _FIRST_CHUNK) if self._per_state is None else int(np.clip(_CHUNK_S / self._per_state, 1, left))
             t0 = time.perf_counter()
-            first = len(self.nodes)
-            self.nodes = np.vstack([self.nodes, S[done : done + c]])
             d = np.atleast_1d(self.checker.distances(S[done : done + c]))
-            self.d = np.r_[self.d, d]
-            self._settle(first + np.flatnonzero(d < self.update_band))
+            new = self.roadmap.add_nodes(S[done : done + c], d)
+            self._settle(new[d < self.settings.update_band])
             self._per_state = (time.perf_counter() - t0) / c
             done += c
-
-    def _drop_edges_of(self, nodes: np.ndarray) -> None:
-        if len(nodes) == 0 or len(self.edge_keys) == 0:
-            return
-        i, j = self.edge_keys // _KEY, self.edge_keys % _KEY
-        keep = ~(np.isin(i, nodes) | np.isin(j, nodes))
-        self.edge_keys, self.edge_d, self.edge_coarse = self.edge_keys[keep], self.edge_d[keep], self.edge_coarse[keep]
 
     def _connect(self) -> None:
         """Rebuild the k-NN graph. Edges already in the roadmap keep their clearance bound; new ones are
         unchecked (NaN)."""
-        n = len(self.nodes)
-        nbr = self._knn(self.nodes, self.nodes, self._k(n), exclude_self=True)
-        i = np.repeat(np.arange(n), nbr.shape[1])
-        j = nbr.ravel()
-        keys = np.unique(np.minimum(i, j) * _KEY + np.maximum(i, j))
-        ed = np.full(len(keys), np.nan)
-        coarse = np.zeros(len(keys), dtype=bool)
-        if len(self.edge_keys):
-            pos = np.minimum(np.searchsorted(self.edge_keys, keys), len(self.edge_keys) - 1)
-            known = self.edge_keys[pos] == keys
-            ed[known] = self.edge_d[pos[known]]
-            coarse[known] = self.edge_coarse[pos[known]]
-        self.edge_keys, self.edge_d, self.edge_coarse = keys, ed, coarse
-        self.counters["edges"] = int(len(keys))
+        rm = self.roadmap
+        n = len(rm)
+        nbr = self._knn(rm.q, rm.q, self._k(n), exclude_self=True)
+        rm.set_edges(np.repeat(np.arange(n), nbr.shape[1]), nbr.ravel())
+        self.counters["edges"] = int(len(rm.keys))
 
     def _coarse_check(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
         """Smallest distance (m) at ``coarse_points`` evenly spaced interior states of each edge
         ``(M,)`` (one batched screening query, see ``checker.screen``): an edge it finds invalid is
         dropped, one it passes is still checked in full before a path uses it."""
-        t = np.arange(1, self.coarse_points + 1) / (self.coarse_points + 1)
+        c = self.settings.coarse_points
+        t = np.arange(1, c + 1) / (c + 1)
         S = (A[:, None, :] + t[None, :, None] * (B - A)[:, None, :]).reshape(-1, A.shape[1])
         return np.atleast_1d(self.checker.screen(S)).reshape(len(A), -1).min(axis=1)
+
+    def _require_roadmap(self) -> Roadmap:
+        if self.roadmap is None:
+            raise RuntimeError(f"{self.getName()}: call solve() first (it builds the roadmap)")
+        return self.roadmap
 
     # -------------------------------------------------------------- queries
     def query(self, start, goal, max_rounds: int = 200) -> np.ndarray | None:
         """The shortest valid roadmap path ``(K, dim)`` from ``start`` to ``goal`` (reduced states, rad),
         or None. Start and goal are joined to their k nearest free nodes and to each other; edges are
         checked lazily (only those on candidate shortest paths, one batched query per round)."""
-        if self.nodes is None:
-            raise RuntimeError(f"{self.getName()}: call solve() first (it builds the roadmap)")
+        rm = self._require_roadmap()
         s = self.space.check(start, "start")[0][0]
         g = self.space.check(goal, "goal")[0][0]
-        ds = self.checker.d_safe
+        d_safe = self.checker.d_safe
         if not self.checker.valid(np.stack([s, g])).all():
             return None
-        n = len(self.nodes)
-        P = np.vstack([self.nodes, s, g])
-        free = np.r_[self.d > ds, True, True]
+        n = len(rm)
+        P = np.vstack([rm.q, s, g])
+        free = np.r_[rm.d > d_safe, True, True]
         fi = np.flatnonzero(free[:n])
-        k = self._k(n)
-        att = self._knn(np.stack([s, g]), self.nodes[fi], k, exclude_self=False) if len(fi) else np.zeros((2, 0), int)
+        att = self._knn(np.stack([s, g]), rm.q[fi], self._k(n), exclude_self=False) if len(fi) else np.zeros((2, 0), int)
         tmp_a = np.r_[fi[att[0]], fi[att[1]], n]
         tmp_b = np.r_[np.full(att.shape[1], n), np.full(att.shape[1], n + 1), n + 1]
-        a = np.r_[self.edge_keys // _KEY, tmp_a]
-        b = np.r_[self.edge_keys % _KEY, tmp_b]
-        ed = np.r_[self.edge_d, np.full(len(tmp_a), np.nan)]
-        ne = len(self.edge_keys)
-        if self.coarse_points > 0:  # eager coarse check of every new edge; the invalid ones keep their bound
-            coarse = np.r_[self.edge_coarse, np.zeros(len(tmp_a), dtype=bool)]
+        ri, rj = rm.ends
+        a, b = np.r_[ri, tmp_a], np.r_[rj, tmp_b]
+        ed = np.r_[rm.edge_d, np.full(len(tmp_a), np.nan)]
+        ne = len(rm.keys)
+        if self.settings.coarse_points > 0:  # eager coarse check of every new edge; the invalid ones keep their bound
+            coarse = np.r_[rm.coarse, np.zeros(len(tmp_a), dtype=bool)]
             todo = np.flatnonzero(np.isnan(ed) & ~coarse & free[a] & free[b])
             if len(todo):
                 dc = self._coarse_check(P[a[todo]], P[b[todo]])
-                bad = dc <= ds
+                bad = dc <= d_safe
                 ed[todo[bad]] = dc[bad]
                 coarse[todo[~bad]] = True
                 self.counters["edges_coarse"] = self.counters.get("edges_coarse", 0) + len(todo)
-            self.edge_coarse = coarse[:ne]
+            rm.coarse = coarse[:ne]
+        path = self._lazy_shortest_path(P, a, b, ed, free, max_rounds)
+        rm.edge_d = ed[:ne]  # keep what was learned about roadmap edges
+        return path
+
+    def _lazy_shortest_path(self, P: np.ndarray, a: np.ndarray, b: np.ndarray, ed: np.ndarray, free: np.ndarray,
+                            max_rounds: int) -> np.ndarray | None:
+        """The shortest path from node ``n`` to ``n + 1`` (start, goal: the last two rows of ``P``) over
+        the edges ``a[k] - b[k]`` not known to be invalid, checking its unchecked edges (``ed`` NaN;
+        updated in place) in one batch per round until a path is entirely valid or none is left."""
+        d_safe, n = self.checker.d_safe, len(P) - 2
         w = np.maximum(np.linalg.norm(P[a] - P[b], axis=1), 1e-12)
-        key = np.minimum(a, b) * _KEY + np.maximum(a, b)  # unique: roadmap keys are, and start/goal edges are new
+        key = np.minimum(a, b) * KEY + np.maximum(a, b)  # unique: roadmap keys are, and start/goal edges are new
         # the graph once, over the edges not known to be invalid: both directions as CSR entries (a
         # directed search needs no symmetrised copy per round); an edge the search finds invalid gets
         # an infinite weight instead of a rebuilt graph
-        ue = np.flatnonzero(free[a] & free[b] & ((ed > ds) | np.isnan(ed)))
+        ue = np.flatnonzero(free[a] & free[b] & ((ed > d_safe) | np.isnan(ed)))
         src, dst = np.r_[a[ue], b[ue]], np.r_[b[ue], a[ue]]
         order = np.lexsort((dst, src))
         entry_edge = np.r_[ue, ue][order]  # the edge of each CSR entry
@@ -250,7 +247,6 @@ class DynamicPRMstar(HandPlanner):
         twin[pos[:half]], twin[pos[half:]] = pos[half:], pos[:half]
         by_key = np.argsort(key[entry_edge])
         sorted_keys = key[entry_edge][by_key]
-        path = None
         for _ in range(max_rounds):
             if self._stop():
                 break
@@ -263,76 +259,72 @@ class DynamicPRMstar(HandPlanner):
                 chain.append(v)
             chain = np.array(chain[::-1])
             # the path's edges: its (min, max) pairs looked up among the graph's keys
-            pk = np.minimum(chain[:-1], chain[1:]) * _KEY + np.maximum(chain[:-1], chain[1:])
+            pk = np.minimum(chain[:-1], chain[1:]) * KEY + np.maximum(chain[:-1], chain[1:])
             entry = by_key[np.searchsorted(sorted_keys, pk)]  # one of the edge's two entries
             unknown = np.isnan(ed[entry_edge[entry]])
             todo = entry_edge[entry[unknown]]
             if len(todo) == 0:
-                path = P[chain]
-                break
-            ed[todo] = self._edge_clearance(P[a[todo]], P[b[todo]])
-            bad = entry[unknown][ed[todo] <= ds]
+                return P[chain]
+            ed[todo] = self.edge_clearance(P[a[todo]], P[b[todo]])
+            bad = entry[unknown][ed[todo] <= d_safe]
             G.data[bad] = G.data[twin[bad]] = np.inf
             self.counters["edges_checked"] = self.counters.get("edges_checked", 0) + len(todo)
-        self.edge_d = ed[:ne]  # keep what was learned about roadmap edges
-        return path
+        return None
 
     def update(self, scene) -> dict:
         """Re-evaluate the roadmap under a changed ``scene`` (incremental; see the module docstring).
         Returns counts: nodes moved, edges marked unchecked."""
-        if self.nodes is None:
-            raise RuntimeError(f"{self.getName()}: call solve() first (it builds the roadmap)")
+        rm, s = self._require_roadmap(), self.settings
         t0 = time.perf_counter()
-        shift = self._scene_shift(scene)
+        shift = self.scene_shift(scene)
         self.checker.set_scene(scene)
-        self._snapshot_scene(scene)
-        self.d = np.atleast_1d(self.checker.distances(self.nodes))
+        self.snapshot_scene(scene)
+        rm.d[:] = np.atleast_1d(self.checker.distances(rm.q))
+        d_safe = self.checker.d_safe
         # online, only the nodes the obstacles pushed below the target move (out): pulling others in
         # as well would re-open all their edges at every step
-        moved = self._settle(np.flatnonzero(self.d < self.beta2 * self.checker.d_safe - self.node_tol))
-        self._drop_edges_of(moved)
-        ds = self.checker.d_safe
+        moved = self._settle(np.flatnonzero(rm.d < s.beta2 * d_safe - s.node_tol))
+        rm.drop_edges_of(moved)
         # a checked edge's clearance moves by at most lipschitz x shift: valid edges keep a lower
         # bound, invalid ones an upper bound; an edge is unchecked again once its bound crosses d_safe
-        valid, invalid = self.edge_d > ds, self.edge_d <= ds
-        self.edge_d[valid] -= self.lipschitz * shift
-        self.edge_d[invalid] += self.lipschitz * shift
-        free = self.d > ds
-        a, b = self.edge_keys // _KEY, self.edge_keys % _KEY
-        risky = ((valid & (self.edge_d <= ds)) | (invalid & (self.edge_d > ds))) & free[a] & free[b]
-        self.edge_d[risky] = np.nan  # unchecked again: query() checks those it needs
-        self.edge_coarse[risky] = False  # and screens them again (unchecked edges that passed keep it:
+        valid, invalid = rm.edge_d > d_safe, rm.edge_d <= d_safe
+        rm.edge_d[valid] -= s.lipschitz * shift
+        rm.edge_d[invalid] += s.lipschitz * shift
+        free = rm.d > d_safe
+        a, b = rm.ends
+        risky = ((valid & (rm.edge_d <= d_safe)) | (invalid & (rm.edge_d > d_safe))) & free[a] & free[b]
+        rm.edge_d[risky] = np.nan  # unchecked again: query() checks those it needs
+        rm.coarse[risky] = False  # and screens them again (unchecked edges that passed keep it:
         if len(moved):  # screening only discards, the full check before use decides); no node moved: the
             self._connect()  # k-NN graph is the same
-        todo = np.flatnonzero(np.isnan(self.edge_d) & free[self.edge_keys // _KEY] & free[self.edge_keys % _KEY])
+        a, b = rm.ends
+        todo = np.flatnonzero(np.isnan(rm.edge_d) & free[a] & free[b])
         if len(todo):  # cheap enough: check them all now, so that query() needs few lazy rounds
-            A, B = self.nodes[self.edge_keys[todo] // _KEY], self.nodes[self.edge_keys[todo] % _KEY]
-            n_states = int(np.maximum(self.space.segment_count(A, B), 1).sum())
-            if n_states * (1 + 5 * len(scene)) <= self.eager_rows:
-                self.edge_d[todo] = self._edge_clearance(A, B)
+            A, B = rm.q[a[todo]], rm.q[b[todo]]
+            if self.edge_rows(A, B) <= s.eager_rows:
+                rm.edge_d[todo] = self.edge_clearance(A, B)
         info = dict(moved=int(len(moved)), unchecked=int(risky.sum()), time_s=time.perf_counter() - t0)
         self.counters["updates"] = self.counters.get("updates", 0) + 1
         return info
 
-    def step(self, q_actual, scene=None, dt: float = 0.005) -> StepResult:
+    def step(self, q_actual, scene=None, dt: float = CONTROL_PERIOD_S) -> StepResult:
         """One control step from the robot's state ``q_actual`` ``(dim,)`` (rad): :meth:`update` when
         ``scene`` changed, :meth:`query` to the goal, and a waypoint ``online_speed * dt`` along the
         path; without a path, the evasive command of :func:`~ompl_handnet.planning.ds.evasive_velocity`."""
         t0 = time.perf_counter()
-        if self.nodes is None:
-            raise RuntimeError(f"{self.getName()}: call solve() first (it builds the roadmap)")
-        s, single = self.space.check(q_actual, "q_actual")
+        self._require_roadmap()
+        x, single = self.space.check(q_actual, "q_actual")
         if not single:
             raise ValueError(f"q_actual must be one state of shape ({self.space.dim},)")
-        s = s[0]
+        x = x[0]
         if scene is not None and (scene is not self.checker.scene or scene.version != self._stepped_version):
             self.update(scene)
         self._stepped_version = self.checker.scene.version
-        path = self.query(s, self.q_goal)
+        path = self.query(x, self.q_goal)
         if path is None:
-            v, w = self._command(s, evasive_velocity(s[None], self.checker)[0], dt)
+            v, w = self.command(x, evasive_velocity(x[None], self.checker)[0], dt)
             return StepResult(False, w, v, None, time.perf_counter() - t0, True)
-        v, w = self._command(s, (follow_path(s, path, self.online_speed * dt) - s) / dt, dt)
+        v, w = self.command(x, (follow_path(x, path, self.settings.online_speed * dt) - x) / dt, dt)
         return StepResult(True, w, v, path, time.perf_counter() - t0, True)
 
     _stepped_version = -1
@@ -340,15 +332,16 @@ class DynamicPRMstar(HandPlanner):
     # -------------------------------------------------------------- static solve
     def _solve(self, q_start, q_goal, tol, ptc):
         self._reset()
+        s = self.settings
         self.q_start, self.q_goal = q_start.copy(), q_goal.copy()
-        budget = self.max_samples
+        budget = s.max_samples
         while not ptc():
-            if len(self.nodes) >= budget:  # the sample budget never ends a solve: it grows (x2) until the ptc
+            if len(self.roadmap) >= budget:  # the sample budget never ends a solve: it grows (x2) until the ptc
                 budget *= 2
                 self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
-            self._add_samples(min(self.n_samples, budget - len(self.nodes)))
+            self._add_samples(min(s.n_samples, budget - len(self.roadmap)))
             self._connect()
-            self.counters["nodes"] = len(self.nodes)
+            self.counters["nodes"] = len(self.roadmap)
             self.counters["rounds"] = self.counters.get("rounds", 0) + 1
             path = self.query(q_start, q_goal)  # polls self._stop between its lazy rounds
             if path is not None:

@@ -14,65 +14,71 @@ as an approximate solution.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import casadi as ca
 import numpy as np
 
 from .base import HandPlanner
+from .settings import PlannerSettings, param
 
-__all__ = ["ILQR"]
+__all__ = ["ILQR", "ILQRSettings"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class ILQRSettings(PlannerSettings):
+    """ILQR's parameters (``seed`` is unused: iLQR is deterministic; accepted for a uniform interface)."""
+
+    horizon: int = param(60, "time steps", low=1)
+    step_time: float = param(0.05, "s per step (dt)", low=0.0, open_low=True)
+    max_iterations: int = param(100, "iLQR iterations", low=0)
+    w_u: float = param(1e-2, "weight of the squared joint velocities", low=0.0)
+    w_q: float = param(1e-3, "weight of the squared distance to the goal at every step", low=0.0)
+    w_terminal: float = param(100.0, "weight of the squared distance to the goal at the end", low=0.0)
+    w_barrier: float = param(1e5, "weight of the one-sided quadratic barrier", low=0.0)
+    margin: float = param(0.01, "m, the barrier is active below d_safe + margin", low=0.0)
+    goal_tolerance: float = param(0.05, "rad, the end state is joined to the goal within this", low=0.0)
 
 
 class ILQR(HandPlanner):
-    """iLQR baseline.
+    """iLQR baseline. Parameters: :class:`ILQRSettings`."""
 
-    Parameters (keyword arguments)
-    ----------
-    horizon : 60 steps
-    step_time : 0.05 s (dt)
-    max_iterations : 100
-    w_u, w_q, w_terminal, w_barrier : 1e-2, 1e-3, 100, 1e5 (cost weights)
-    margin : 0.01 m, the barrier is active below d_safe + margin
-    goal_tolerance : 0.05 rad
-    seed : unused (deterministic); accepted for a uniform planner interface
-    """
-
-    defaults = dict(horizon=60, step_time=0.05, max_iterations=100, w_u=1e-2, w_q=1e-3, w_terminal=100.0,
-                    w_barrier=1e5, margin=0.01, goal_tolerance=0.05, seed=None)
+    Settings = ILQRSettings
 
     def _functions(self, dim: int):
         q, u, qg = ca.SX.sym("q", dim), ca.SX.sym("u", dim), ca.SX.sym("qg", dim)
-        l = self.w_u * ca.dot(u, u) + self.w_q * ca.dot(q - qg, q - qg)
-        lT = self.w_terminal * ca.dot(q - qg, q - qg)
-        f = q + self.step_time * u
+        l = self.settings.w_u * ca.dot(u, u) + self.settings.w_q * ca.dot(q - qg, q - qg)
+        lT = self.settings.w_terminal * ca.dot(q - qg, q - qg)
+        f = q + self.settings.step_time * u
         lq, lu = ca.gradient(l, q), ca.gradient(l, u)
         run = ca.Function("run", [q, u, qg], [l, lq, lu, ca.hessian(l, q)[0], ca.hessian(l, u)[0],
                                                ca.jacobian(lu, q), ca.jacobian(f, q), ca.jacobian(f, u)])
         term = ca.Function("term", [q, qg], [lT, ca.gradient(lT, q), ca.hessian(lT, q)[0]])
-        return run.map(self.horizon), term
+        return run.map(self.settings.horizon), term
 
     def _barrier(self, Q: np.ndarray):
         """Cost, gradient (T+1, dim) and Gauss-Newton Hessian (T+1, dim, dim) of the barrier."""
         d, g = self.checker.distances_and_gradients(Q)
         d, g = np.atleast_1d(d), np.atleast_2d(g)
-        v = np.maximum(0.0, self.margin - (d - self.checker.d_safe))
-        c = self.w_barrier * v**2
-        grad = (-2.0 * self.w_barrier * v)[:, None] * g
-        hess = (2.0 * self.w_barrier * (v > 0))[:, None, None] * g[:, :, None] * g[:, None, :]
+        v = np.maximum(0.0, self.settings.margin - (d - self.checker.d_safe))
+        c = self.settings.w_barrier * v**2
+        grad = (-2.0 * self.settings.w_barrier * v)[:, None] * g
+        hess = (2.0 * self.settings.w_barrier * (v > 0))[:, None, None] * g[:, :, None] * g[:, None, :]
         return c, grad, hess
 
     def _cost(self, Q, U, qg):
-        return (self.w_u * (U**2).sum() + self.w_q * ((Q[:-1] - qg) ** 2).sum() + self.w_terminal * ((Q[-1] - qg) ** 2).sum()
+        return (self.settings.w_u * (U**2).sum() + self.settings.w_q * ((Q[:-1] - qg) ** 2).sum() + self.settings.w_terminal * ((Q[-1] - qg) ** 2).sum()
                 + self._barrier(Q)[0].sum())
 
     def _solve(self, q_start, q_goal, tol, ptc):
-        dim, T, dt = self.space.dim, self.horizon, self.step_time
+        dim, T, dt = self.space.dim, self.settings.horizon, self.settings.step_time
         run, term = self._functions(dim)
         lo, hi = self.space.lower, self.space.upper
         U = np.tile((q_goal - q_start) / (T * dt), (T, 1))  # straight line at constant speed
         Q = q_start + np.r_[np.zeros((1, dim)), np.cumsum(U * dt, axis=0)]
         J = self._cost(Q, U, q_goal)
         mu = 1e-3
-        for it in range(self.max_iterations):
+        for it in range(self.settings.max_iterations):
             if ptc():
                 break
             _, lq, lu, lqq, luu, luq, fq, fu = (np.asarray(a) for a in run(Q[:-1].T, U.T, np.tile(q_goal, (T, 1)).T))
@@ -127,6 +133,6 @@ class ILQR(HandPlanner):
                 break
         self.counters["nodes"] = len(Q)
         self.counters["cost"] = float(J)
-        if np.linalg.norm(Q[-1] - q_goal) <= self.goal_tolerance:
+        if np.linalg.norm(Q[-1] - q_goal) <= self.settings.goal_tolerance:
             return np.r_[Q, q_goal[None]], True
         return Q, False

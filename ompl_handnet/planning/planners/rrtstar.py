@@ -1,0 +1,279 @@
+"""Batched RRT* over the learned distances: the variable-step RRT* and P-RRT* baselines, and the tree
+growth DS-guided RRT* (:mod:`~ompl_handnet.planning.planners.dsrrtstar`) builds on.
+
+Each iteration draws a batch of samples (goal-biased), extends the nearest tree nodes by the
+variable step of the paper's Eq. (rrt::step) — the full step ``dq_u`` when the sample direction
+increases the distance, otherwise the step at which the first-order distance model keeps
+``alpha2 * d + dq * n·∇d > d_safe``, bounded to ``[dq_l, dq_u]`` — chooses RRT*-style the cheapest
+collision-free parent among the near nodes, and rewires. Distances and gradients of all candidate
+nodes and edges are batched model queries. A subclass decides what a solution is
+(:meth:`VariableStepRRTstar.solution_check`): here a tree node within the goal tolerance.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import HandPlanner
+from .settings import PlannerSettings, param
+from .tree import Tree
+
+__all__ = ["VariableStepRRTstar", "VariableStepRRTstarSettings", "PRRTstar", "PRRTstarSettings", "TreeSettings"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class TreeSettings(PlannerSettings):
+    """What every batched RRT* here shares (the paper's values where it gives them)."""
+
+    dq_u: float = param(0.5, "rad, the largest (and P-RRT*'s fixed) extension step", low=0.0, open_low=True)
+    i_max: int = param(1000, "tree nodes, the paper's budget; a solve that reaches it without a solution goes on "
+                       "with the budget doubled, so only the termination condition ends a solve", low=1)
+    batch: int = param(8, "samples per iteration (one batched query extends them all; duplicates dropped)", low=0)
+    goal_bias: float = param(0.1, "probability that a sample is the goal", low=0.0, high=1.0)
+    rewire_radius: float = param(1.0, "rad, near-node radius for choose-parent, rewiring and (online) reattaching "
+                                 "detached subtrees", low=0.0, open_low=True)
+    max_parents: int = param(24, "candidate parents checked (cheapest first) before a new node is dropped", low=1)
+
+
+@dataclass(frozen=True, kw_only=True)
+class VariableStepRRTstarSettings(TreeSettings):
+    """VariableStepRRTstar's parameters.
+
+    8 samples per iteration (DSRRTstar: by dimension): without the DS check, 64 fill the 1,000-node
+    budget with nodes along the C-obstacle's boundary before the tree gets around it (2-D, 20 runs:
+    0 solved)."""
+
+    alpha2: float = param(0.5, "the step coefficient of Eq. (rrt::step)", low=0.0)
+    dq_l: float = param(0.1, "rad, the smallest extension step", low=0.0, open_low=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PRRTstarSettings(TreeSettings):
+    """PRRTstar's parameters: fixed steps of ``dq_u`` and randomized gradient descent of the samples."""
+
+    rgd_steps: int = param(3, "randomized gradient descent steps per sample", low=0)
+    rgd_step: float = param(0.05, "rad per descent step", low=0.0)
+    d_star: float = param(0.02, "m, the repulsive potential acts below this distance", low=0.0)
+
+
+class VariableStepRRTstar(HandPlanner):
+    """RRT* with only the paper's variable step (a baseline): a solution is a tree node within the goal
+    tolerance (goal-biased samples are reached exactly when the step allows). Parameters:
+    :class:`VariableStepRRTstarSettings`."""
+
+    Settings = VariableStepRRTstarSettings
+    #: (largest dimension, batch) for ``batch=0``: see DSRRTstarSettings
+    AUTO_BATCH = ((8, 16), (np.inf, 64))
+
+    def clear(self):
+        super().clear()
+        self.tree = None
+
+    tree: Tree | None = None
+
+    @property
+    def nodes(self) -> np.ndarray | None:
+        """``(n, dim)`` the tree's configurations (None before a solve)."""
+        return None if self.tree is None else self.tree.q
+
+    # -------------------------------------------------------------- tree growth
+    def _init_tree(self, q0: np.ndarray) -> None:
+        d, g = self.checker.distances_and_gradients(q0[None])
+        self.tree = Tree(len(q0))
+        self.tree.reset(q0, float(np.asarray(d, dtype=float).reshape(-1)[0]), np.asarray(g, dtype=float).reshape(-1))
+        self._pending = np.zeros(0, dtype=np.int64)  # nodes not yet checked for a solution
+
+    def _step_bounds(self) -> tuple[float, float, float]:
+        """``(alpha2, dq_l, dq_u)`` of the variable step."""
+        s = self.settings
+        return s.alpha2, s.dq_l, s.dq_u
+
+    def _variable_step(self, near: np.ndarray, direction: np.ndarray, gap: np.ndarray) -> np.ndarray:
+        alpha2, dq_l, dq_u = self._step_bounds()
+        t = self.tree
+        slope = np.einsum("bi,bi->b", direction, t.grad[near])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            allowed = (alpha2 * t.d[near] - self.checker.d_safe) / (-slope)
+        step = np.where(slope >= 0, dq_u, np.clip(allowed, dq_l, dq_u))
+        return np.minimum(step, gap)
+
+    def _sample(self, rng, q_goal: np.ndarray) -> np.ndarray:
+        """A batch of samples: uniform in the joint limits, each the goal with probability goal_bias."""
+        lo, hi = self.space.lower, self.space.upper
+        S = rng.uniform(lo, hi, size=(self._batch, len(lo)))
+        S[rng.random(self._batch) < self.settings.goal_bias] = q_goal
+        return S
+
+    def iterate(self, rng, q_goal: np.ndarray, tol: float):
+        """One iteration: sample, extend by the variable step, insert, solution check.
+        Returns ``(node, curve)`` on success (the path: tree path to ``node``, then ``curve``), else None."""
+        t = self.tree
+        S = np.unique(self._sample(rng, q_goal), axis=0)  # goal samples would extend one node many times
+        free = np.flatnonzero((t.d > self.checker.d_safe) & np.isfinite(t.cost))
+        if len(free) == 0:
+            return None
+        dist = np.linalg.norm(S[:, None, :] - t.q[None, free], axis=2)
+        near = free[dist.argmin(axis=1)]
+        vec = S - t.q[near]
+        gap = np.linalg.norm(vec, axis=1)
+        keep = gap > 1e-9
+        near, vec, gap = near[keep], vec[keep], gap[keep]
+        if len(near) == 0:
+            return None
+        direction = vec / gap[:, None]
+        step = self._variable_step(near, direction, gap)
+        Qn = t.q[near] + step[:, None] * direction
+        dn, gn = self.checker.distances_and_gradients(Qn)
+        dn, gn = np.atleast_1d(dn), np.atleast_2d(gn)
+        ok = dn > self.checker.d_safe
+        new_idx = self._insert(Qn[ok], dn[ok], gn[ok], near[ok])
+        self.counters["iterations"] = self.counters.get("iterations", 0) + 1
+        self.counters["nodes"] = len(t)
+        if not new_idx:
+            return None
+        return self.solution_check(np.asarray(new_idx), q_goal, tol, rng)
+
+    def _parent_plans(self, Qn: np.ndarray, near: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per new state: its candidate parents (connected, collision-free, within ``rewire_radius``,
+        cheapest first, at most ``max_parents``; the nearest node always among them) and its distances
+        to every node."""
+        t, s = self.tree, self.settings
+        free = (t.d > self.checker.d_safe) & np.isfinite(t.cost)
+        plans = []
+        for q, nr in zip(Qn, near):
+            nd = np.linalg.norm(t.q - q, axis=1)
+            cands = np.flatnonzero((nd <= s.rewire_radius) & free)
+            if nr not in cands:
+                cands = np.r_[cands, nr]
+            plans.append((cands[np.argsort(t.cost[cands] + nd[cands])][: s.max_parents], nd))
+        return plans
+
+    def _choose_parents(self, Qn: np.ndarray, plans) -> tuple[np.ndarray, np.ndarray]:
+        """``(parent, edge clearance)`` per new state (parent -1: none valid), the candidate edges of
+        all new states checked together in rounds of 2, 6, 16, ... (the cheapest parent is usually
+        valid): one batched check for all still open states per round."""
+        d_safe, m = self.checker.d_safe, self.settings.max_parents
+        parent = np.full(len(Qn), -1)
+        pclear = np.zeros(len(Qn))
+        bounds = [0, 2]
+        while bounds[-1] < m:
+            bounds.append(min(m, 4 * bounds[-1] - 2 if bounds[-1] > 2 else 8))
+        for s0, s1 in zip(bounds[:-1], bounds[1:]):
+            open_ = [k for k in range(len(Qn)) if parent[k] < 0 and len(plans[k][0]) > s0]
+            if not open_ or (s0 and self._stop()):  # out of time: the states without a parent yet are dropped
+                break
+            chunks = [plans[k][0][s0:s1] for k in open_]
+            A = np.concatenate([self.tree.q[c] for c in chunks])
+            B = np.concatenate([np.repeat(Qn[k][None], len(c), axis=0) for k, c in zip(open_, chunks)])
+            clear = np.split(self.edge_clearance(A, B), np.cumsum([len(c) for c in chunks])[:-1])
+            for k, c, e in zip(open_, chunks, clear):
+                v = e > d_safe
+                if v.any():
+                    parent[k], pclear[k] = c[np.argmax(v)], e[np.argmax(v)]
+        return parent, pclear
+
+    def _insert(self, Qn: np.ndarray, dn: np.ndarray, gn: np.ndarray, near: np.ndarray) -> list[int]:
+        """Add new states with RRT*'s choose-parent and rewiring; returns the indices of those added."""
+        t = self.tree
+        plans = self._parent_plans(Qn, near)
+        parent, pclear = self._choose_parents(Qn, plans)
+        ok = np.flatnonzero(parent >= 0)
+        if len(ok) == 0:
+            return []
+        par = parent[ok]
+        cost = t.cost[par] + np.array([plans[k][1][p] for k, p in zip(ok, par)])
+        new_idx = t.add(Qn[ok], par, cost, dn[ok], gn[ok], pclear[ok])
+        rewire = []
+        for i, k, p in zip(new_idx, ok, par):
+            order, nd = plans[k]
+            others = order[order != p]
+            rewire += [(int(i), j, nd[j]) for j in others[t.cost[i] + nd[others] < t.cost[others]]]
+        if rewire and not self._stop():
+            self._rewire(rewire)
+        return new_idx.tolist()
+
+    def _rewire(self, rewire: list[tuple[int, int, float]]) -> None:
+        """Rewire ``(new node i, node j, |q_i - q_j|)`` where the path through ``i`` is cheaper: one
+        batched check of every rewiring edge; never makes a node its own ancestor."""
+        t, d_safe = self.tree, self.checker.d_safe
+        ci = self.edge_clearance(t.q[[i for i, _, _ in rewire]], t.q[[j for _, j, _ in rewire]])
+        for (i, j, dij), e in zip(rewire, ci):
+            if e <= d_safe or t.cost[i] + dij >= t.cost[j] or t.is_ancestor(j, i):
+                continue
+            delta = t.cost[i] + dij - t.cost[j]
+            t.parent[j], t.edge_d[j] = i, e
+            t.propagate(j, delta)
+            self.counters["rewires"] = self.counters.get("rewires", 0) + 1
+
+    def solution_check(self, new_idx: np.ndarray, q_goal: np.ndarray, tol: float, rng):
+        """``(node, curve)`` when a new node is within ``tol`` of the goal (the cheapest), else None."""
+        t = self.tree
+        close = new_idx[np.linalg.norm(t.q[new_idx] - q_goal, axis=1) <= tol]
+        if len(close) == 0:
+            return None
+        best = close[np.argmin(t.cost[close])]
+        return best, q_goal[None]
+
+    # -------------------------------------------------------------- static solve
+    def _resolve_batch(self) -> int:
+        """Samples per iteration: ``batch``, or for ``batch=0`` the dimension rule of :attr:`AUTO_BATCH`."""
+        return self.settings.batch or next(n for dim, n in self.AUTO_BATCH if self.space.dim <= dim)
+
+    def _solve(self, q_start, q_goal, tol, ptc):
+        self._batch = self._resolve_batch()
+        self._rng = np.random.default_rng(self.settings.seed)
+        self.q_goal, self.tol = q_goal.copy(), tol
+        self._init_tree(q_start)
+        if not self.checker.valid(q_start[None])[0]:
+            return None, False
+        self._node_budget = self.settings.i_max
+        while not ptc():
+            if len(self.tree) >= self._node_budget:  # the node budget never ends a solve: it grows (x2) until the ptc
+                self._node_budget *= 2
+                self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
+            hit = self.iterate(self._rng, q_goal, tol)
+            if hit is not None:
+                return self._solution_path(hit), True
+        # no solution: the node closest to the goal, as an approximate path
+        best = int(np.argmin(np.linalg.norm(self.tree.q - q_goal, axis=1)))
+        return self.tree.path(best), False
+
+    def _solution_path(self, hit) -> np.ndarray:
+        node, curve = hit
+        return np.concatenate([self.tree.path(node), curve])
+
+
+class PRRTstar(VariableStepRRTstar):
+    """Potential-guided RRT* (P-RRT*, Qureshi & Ayaz 2016), a baseline. Parameters: :class:`PRRTstarSettings`.
+
+    Fixed steps of ``dq_u`` (no variable step). Each random sample is first moved by randomized
+    gradient descent on an attractive (towards the goal) plus repulsive (along ∇d where d <
+    ``d_star``) potential: ``rgd_steps`` steps of ``rgd_step`` rad, stopping early for samples that
+    come within d_safe of collision. All samples of a batch move together (one model query per step).
+    """
+
+    Settings = PRRTstarSettings
+
+    def _step_bounds(self) -> tuple[float, float, float]:
+        return 0.0, self.settings.dq_u, self.settings.dq_u  # a fixed step
+
+    def _sample(self, rng, q_goal):
+        s = self.settings
+        S = super()._sample(rng, q_goal)
+        active = ~np.all(S == q_goal, axis=1)  # goal samples stay the goal
+        for _ in range(s.rgd_steps):
+            if not active.any():
+                break
+            d, g = self.checker.distances_and_gradients(S[active])
+            d, g = np.atleast_1d(d), np.atleast_2d(g)
+            att = q_goal - S[active]
+            att /= np.maximum(np.linalg.norm(att, axis=1, keepdims=True), 1e-12)
+            rep = np.where((d < s.d_star)[:, None], g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12), 0.0)
+            F = att + rep
+            F /= np.maximum(np.linalg.norm(F, axis=1, keepdims=True), 1e-12)
+            idx = np.flatnonzero(active)
+            stop = d <= self.checker.d_safe
+            S[idx[~stop]] = np.clip(S[idx[~stop]] + s.rgd_step * F[~stop], self.space.lower, self.space.upper)
+            active[idx[stop]] = False
+        return S

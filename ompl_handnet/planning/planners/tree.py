@@ -1,0 +1,149 @@
+"""The RRT* tree of the tree planners: per-node data in one container (OMPL's ``Motion``, as arrays).
+
+A :class:`Tree` is a struct of arrays with capacity doubling: the configuration, parent, cost from
+the root, learned distance and gradient of each node, and the clearance of its edge to its parent.
+The fields are views of the first ``len(tree)`` rows, so ``tree.cost[idx] = ...`` writes through;
+nodes are appended in batches (:meth:`Tree.add`), never one array at a time.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["Tree", "Columns"]
+
+
+class Columns:
+    """Named per-row arrays of one length, grown together with capacity doubling (a struct of arrays).
+
+    ``fields``: ``{name: (width or None, dtype, fill)}``; a field with a width is ``(n, width)``. Each
+    field reads as a view of the first ``len(self)`` rows (``self.cost``), so writes go through.
+    """
+
+    def __init__(self, fields: dict, capacity: int = 256):
+        self._fields = fields
+        self._n = 0
+        self._cap = max(1, int(capacity))
+        self._cols = {k: self._empty(k, self._cap) for k in fields}
+
+    def _empty(self, name: str, rows: int) -> np.ndarray:
+        width, dtype, fill = self._fields[name]
+        return np.full((rows,) if width is None else (rows, width), fill, dtype=dtype)
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getattr__(self, name: str):
+        cols = self.__dict__.get("_cols")
+        if cols is not None and name in cols:
+            return cols[name][: self._n]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def append(self, **values) -> np.ndarray:
+        """Append rows (every field given, each with the same number of rows); returns their indices."""
+        m = len(next(iter(values.values())))
+        if values.keys() != self._cols.keys():
+            raise ValueError(f"append needs exactly the fields {sorted(self._cols)}, got {sorted(values)}")
+        if self._n + m > self._cap:
+            cap = self._cap
+            while cap < self._n + m:
+                cap *= 2
+            self._cols = {k: np.concatenate([c, self._empty(k, cap - self._cap)]) for k, c in self._cols.items()}
+            self._cap = cap
+        for k, v in values.items():
+            self._cols[k][self._n : self._n + m] = v
+        self._n += m
+        return np.arange(self._n - m, self._n)
+
+    def clear(self) -> None:
+        self._n = 0
+
+
+class Tree(Columns):
+    """A rooted tree of ``dim``-dimensional configurations.
+
+    Fields (views of the first ``len(tree)`` rows)
+    ------
+    q : (n, dim) node configurations (reduced state, rad)
+    parent : (n,) int, -1 for the root and for detached subtrees' roots
+    cost : (n,) path length (rad) from the root; inf when detached
+    d : (n,) learned distance (m), or a lower bound of it (the online update lowers it by the
+        obstacles' motion instead of querying)
+    grad : (n, dim) its gradient (m/rad), as last evaluated
+    edge_d : (n,) clearance (m) of the edge to the parent: a lower bound; inf at a root, NaN unknown
+    """
+
+    def __init__(self, dim: int, capacity: int = 256):
+        super().__init__({"q": (int(dim), float, 0.0), "parent": (None, np.int64, -1), "cost": (None, float, np.inf),
+                          "d": (None, float, np.nan), "grad": (int(dim), float, 0.0), "edge_d": (None, float, np.inf)},
+                         capacity)
+        self.dim = int(dim)
+        self.root = 0
+
+    # -------------------------------------------------------------- growth
+    def reset(self, q0: np.ndarray, d0: float, g0: np.ndarray) -> None:
+        """Only the root ``q0`` ``(dim,)`` (distance ``d0`` m, gradient ``g0`` ``(dim,)``), cost 0."""
+        self.clear()
+        self.root = 0
+        self.add(q0[None], np.array([-1]), np.array([0.0]), np.array([d0]), np.reshape(g0, (1, -1)), np.array([np.inf]))
+
+    def add(self, q: np.ndarray, parent: np.ndarray, cost: np.ndarray, d: np.ndarray, grad: np.ndarray,
+            edge_d: np.ndarray) -> np.ndarray:
+        """Append ``m`` nodes (``q`` ``(m, dim)``, the others ``(m,)`` or ``(m, dim)``); returns their indices."""
+        return self.append(q=q, parent=parent, cost=cost, d=d, grad=grad, edge_d=edge_d)
+
+    # -------------------------------------------------------------- structure
+    def path_indices(self, i: int) -> list[int]:
+        """The nodes from the root of ``i``'s subtree to ``i``."""
+        out, parent = [], self.parent
+        while i >= 0:
+            out.append(int(i))
+            i = parent[i]
+        return out[::-1]
+
+    def path(self, i: int) -> np.ndarray:
+        """``(K, dim)`` configurations from the root to node ``i``."""
+        return self.q[self.path_indices(i)]
+
+    def is_ancestor(self, a: int, i: int) -> bool:
+        """``a`` lies on the path from the root to ``i`` (``i`` itself included)."""
+        parent = self.parent
+        while i >= 0 and i != a:
+            i = parent[i]
+        return i == a
+
+    def propagate(self, i: int, delta: float) -> None:
+        """Add ``delta`` to the cost of ``i`` and of all its descendants (after a rewiring)."""
+        stack, parent, cost = [i], self.parent, self.cost
+        while stack:
+            k = stack.pop()
+            cost[k] += delta
+            stack.extend(np.flatnonzero(parent == k).tolist())
+
+    def recompute_costs(self) -> None:
+        """Costs from the root, level by level (nodes cut off from the root get inf)."""
+        q, parent = self.q, self.parent
+        has = parent >= 0
+        elen = np.zeros(len(self))
+        elen[has] = np.linalg.norm(q[has] - q[parent[has]], axis=1)
+        cost = np.full(len(self), np.inf)
+        cost[self.root] = 0.0
+        frontier = np.array([self.root])
+        while len(frontier):
+            ch = np.flatnonzero(np.isin(parent, frontier))
+            cost[ch] = cost[parent[ch]] + elen[ch]
+            frontier = ch
+        self.cost[:] = cost
+
+    def cut(self, idx: np.ndarray) -> None:
+        """Detach nodes ``idx`` from their parents (each becomes a detached subtree's root); costs are
+        not recomputed (call :meth:`recompute_costs`)."""
+        self.parent[idx] = -1
+        self.edge_d[idx] = np.inf
+
+    def reroot(self, c: int) -> None:
+        """Make ``c`` (a child of the root) the root: the edge between them is reversed."""
+        old = self.root
+        self.parent[old], self.edge_d[old] = c, self.edge_d[c]
+        self.parent[c], self.edge_d[c] = -1, np.inf
+        self.root = c
+        self.recompute_costs()

@@ -1,0 +1,103 @@
+"""Planner settings declared once (frozen dataclasses), and the tree and roadmap containers."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+import ompl_handnet.planning as planning
+from ompl_handnet.cli import main
+from ompl_handnet.learn.model import DistanceModel
+from ompl_handnet.planning.planners import PYTHON_PLANNERS, is_online
+from ompl_handnet.planning.planners.roadmap import Roadmap
+from ompl_handnet.planning.planners.tree import Tree
+from ompl_handnet.planning.problems import middle_finger_2d
+
+
+@pytest.mark.parametrize("name", list(PYTHON_PLANNERS))
+def test_each_parameter_is_declared_once_with_a_doc_and_checked(name):
+    S = PYTHON_PLANNERS[name].Settings
+    s = S()
+    assert dataclasses.is_dataclass(s) and S.from_params({}) == s
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.seed = 3
+    for k, default, rng, doc in S.describe():
+        assert doc and getattr(s, k) == default
+    with pytest.raises(ValueError, match=f"{name} has no parameters"):
+        S.from_params({"nodes": 3}, name)
+    with pytest.raises(ValueError, match=f"{name} parameter 'seed' must be >= 0"):
+        S.from_params({"seed": -1}, name)
+    assert s.replace(seed=4).seed == 4 and s.seed is None
+
+
+def test_ranges_are_checked():
+    S = PYTHON_PLANNERS["DSRRTstar"].Settings
+    for bad, match in (({"goal_bias": 1.5}, "goal_bias' must be <= 1"), ({"dq_u": 0.0}, "dq_u' must be > 0"),
+                       ({"i_max": 0}, "i_max' must be >= 1"), ({"safety_filter": 1}, "true or false")):
+        with pytest.raises(ValueError, match=match):
+            S.from_params(bad, "DSRRTstar")
+    assert S.from_params({"dq_u": 1, "batch": 16.0}).dq_u == 1.0  # int for a float, integral float for an int
+
+
+def test_parameters_read_and_write_as_attributes(hand):
+    problem = middle_finger_2d()
+    ss, space, chk = planning.make_setup(hand, problem.start, problem.goal, problem.scene, problem.d_safe,
+                                         problem.joints, DistanceModel.load("allegro_left"), 0.03)
+    p = planning.make_planner("DSRRTstar", ss.getSpaceInformation(), dq_u=0.4)
+    assert p.dq_u == 0.4 == p.settings.dq_u
+    p.replan_time = 1  # checked into the settings
+    assert p.settings.replan_time == 1.0 and isinstance(p.settings.replan_time, float)
+    with pytest.raises(ValueError, match="DSRRTstar parameter 'goal_bias'"):
+        p.goal_bias = 2.0
+    with pytest.raises(AttributeError):
+        p.no_such_parameter
+    # P-RRT* extends by a fixed step: it has no variable-step parameters to be silently overwritten
+    with pytest.raises(ValueError, match="PRRTstar has no parameters \\['dq_l'\\]"):
+        planning.make_planner("PRRTstar", ss.getSpaceInformation(), dq_l=0.2)
+
+
+def test_the_online_protocol_by_class():
+    assert is_online("DSRRTstar") and is_online("DynamicPRMstar")
+    assert not any(is_online(n) for n in ("VariableStepRRTstar", "PRRTstar", "ILQR", "RRTConnect"))
+
+
+def test_planners_command_lists_the_parameters(capsys):
+    assert main(["planners", "DynamicPRMstar"]) == 0
+    out = capsys.readouterr().out
+    assert "online: update, step" in out and "coarse_points" in out and "(0, 1]" in out
+    assert main(["planners", "NoSuch"]) == 2
+
+
+def test_tree_grows_by_doubling_and_keeps_its_structure():
+    t = Tree(2, capacity=2)
+    t.reset(np.zeros(2), 0.01, np.ones(2))
+    idx = t.add(np.array([[1.0, 0.0], [1.0, 1.0], [2.0, 1.0]]), np.array([0, 1, 2]), np.array([1.0, 2.0, 3.0]),
+                np.full(3, 0.02), np.zeros((3, 2)), np.full(3, 0.01))
+    assert list(idx) == [1, 2, 3] and len(t) == 4 and t.q.shape == (4, 2)
+    assert t.path_indices(3) == [0, 1, 2, 3] and t.is_ancestor(1, 3) and not t.is_ancestor(3, 1)
+    t.cost[1:] += 5.0  # views write through
+    t.recompute_costs()
+    np.testing.assert_allclose(t.cost, [0, 1, 2, 3])
+    t.propagate(2, 0.5)
+    np.testing.assert_allclose(t.cost, [0, 1, 2.5, 3.5])
+    t.reroot(1)
+    assert t.root == 1 and t.parent[0] == 1 and t.parent[1] == -1
+    np.testing.assert_allclose(t.cost, [1, 0, 1, 2])
+    t.cut(np.array([2]))
+    t.recompute_costs()
+    assert np.isinf(t.cost[[2, 3]]).all() and t.edge_d[2] == np.inf
+
+
+def test_roadmap_edges_keep_what_was_learned():
+    r = Roadmap(2, capacity=1)
+    r.add_nodes(np.eye(2)[[0, 1, 0]] * [1, 2], np.array([0.01, 0.02, 0.03]))
+    assert len(r) == 3
+    r.set_edges(np.array([0, 1]), np.array([1, 2]))
+    r.edge_d[:] = [0.004, 0.02]
+    r.coarse[1] = True
+    r.set_edges(np.array([1, 2, 0]), np.array([0, 1, 2]))  # (1, 0) is (0, 1): kept; (0, 2) new
+    i, j = r.ends
+    assert list(zip(i, j)) == [(0, 1), (0, 2), (1, 2)]
+    np.testing.assert_array_equal(r.edge_d[[0, 2]], [0.004, 0.02])
+    assert np.isnan(r.edge_d[1]) and list(r.coarse) == [False, False, True]
+    r.drop_edges_of(np.array([2]))
+    assert list(r.keys) == [1]  # only (0, 1)
