@@ -22,11 +22,11 @@ import torch
 
 from ompl_handnet import GroundTruth
 from ompl_handnet.learn.model import DistanceModel
+from ompl_handnet.paper import QUERY_MS
 from timing import median_seconds  # benchmarks/timing.py
 
 SIZES = [1, 10, 100, 1_000, 10_000, 100_000, 1_000_000]
-PAPER = {1: (11.0, 1.3, 5.4), 10: (110.2, 1.7, 5.4), 100: (238.4, 2.8, 5.8), 1_000: (1167.3, 8.3, 5.8),
-         10_000: (11448.5, 31.4, 8.5), 100_000: (122005.7, 458.5, 45.7), 1_000_000: (1189485.1, 4531.8, 412.4)}
+PAPER = QUERY_MS  # the paper's Table V
 
 
 def timed(fn, repeats: int) -> float:

@@ -292,28 +292,24 @@ class _Kernel:
 
 
 # ------------------------------------------------------------------------------ worker processes
-_WORKER: _Kernel | None = None
-_KERNELS: dict[str, _Kernel] = {}
-
-
 def process_kernel(spec_path: str) -> _Kernel:
-    """This process's kernel for the hand described by ``spec_path`` (built once per process)."""
-    if spec_path not in _KERNELS:
-        _KERNELS[spec_path] = _Kernel(HandGeometry(Hand(HandSpec.from_file(spec_path))))
-    return _KERNELS[spec_path]
+    """This process's kernel for the hand described by ``spec_path`` (built once per process, in the
+    executor's per-process cache)."""
+    from .executor import worker_cache
+
+    return worker_cache(("groundtruth-kernel", spec_path),
+                        lambda: _Kernel(HandGeometry(Hand(HandSpec.from_file(spec_path)))))
 
 
 def _worker_init(spec_path: str, die_with_parent: bool = True) -> None:
-    global _WORKER
     from .interrupts import worker_init
 
     worker_init(die_with_parent)  # SIGINT ignored (the parent handles Ctrl-C); killed with the parent
-    _WORKER = process_kernel(spec_path)
+    process_kernel(spec_path)  # built before the first task
 
 
-def _worker_run(kind: str, q: np.ndarray, X: np.ndarray | None) -> np.ndarray:
-    assert _WORKER is not None
-    return _WORKER.run(kind, q, X)
+def _worker_run(spec_path: str, kind: str, q: np.ndarray, X: np.ndarray | None) -> np.ndarray:
+    return process_kernel(spec_path).run(kind, q, X)
 
 
 class GroundTruth:
@@ -566,8 +562,9 @@ class GroundTruth:
         try:
             if parallel:
                 pool = self._get_pool()
+                spec = str(self.hand.spec.source)
                 futs = [
-                    pool.submit(_worker_run, kind, q[s : s + step], None if X is None else np.ascontiguousarray(X[s : s + step]))
+                    pool.submit(_worker_run, spec, kind, q[s : s + step], None if X is None else np.ascontiguousarray(X[s : s + step]))
                     for s in starts
                 ]
                 try:

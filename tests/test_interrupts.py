@@ -164,7 +164,7 @@ def main():
     res = {}
     for name, plain in [("RRTConnect", False), ("RRTstar", False), ("PRMstar", False), ("RRTstar", True), ("PRMstar", True)]:
         ss, space, chk = make_setup(hand, problem.start, problem.goal, problem.scene, problem.d_safe, problem.joints,
-                                    model, 0.03, "learned")
+                                    model, 0.03, checker="learned")
         ss.setPlanner(getattr(og, name)(ss.getSpaceInformation()))
         calls, raised = [0], [None]
         real = chk._min_distance

@@ -218,123 +218,140 @@ def _parse_error(path: Path, e: configparser.Error) -> str:
 def load_config(path: str | Path) -> BenchmarkConfig:
     """Parse and check a benchmark config (unknown sections, keys, planners and malformed values are
     errors naming the line)."""
-    from ..planning.planners import planner_names
+    r = _Reader(Path(path))
+    exp_name, scene, suite, max_problems, hand = r.problem()
+    values = dict(
+        resolution=r.num("problem", "resolution", 0.03, strict=True),
+        time_limit=r.num("benchmark", "time_limit", None, strict=True),
+        mem_limit=r.num("benchmark", "mem_limit", 4096.0, strict=True),
+        run_count=r.num("benchmark", "run_count", None, int, 1), seed=r.num("benchmark", "seed", 1, int),
+        dynamic_steps=r.num("benchmark", "dynamic_steps", 200, int, 1),
+        verify_every=r.num("benchmark", "verify_every", 10, int, 1))
+    planners = r.planners()
+    simplify = r.cp["benchmark"].get("simplify", "false").strip().lower()
+    if simplify not in ("true", "false"):
+        raise r.err("benchmark", "simplify", f"simplify must be true or false, got {simplify!r}")
+    return BenchmarkConfig(path=r.path, name=exp_name, scene=scene, planners=planners, suite=suite,
+                           max_problems=max_problems, simplify=simplify == "true", hand=hand, **values)
 
-    from ..planning.scenefile import scene_names
-    from ..resources import read_text
 
-    path = Path(path)
-    text = read_text(path, "benchmark config")
-    cp = configparser.ConfigParser(inline_comment_prefixes=(";", "#"), interpolation=None)
-    cp.optionxform = str  # planner names are case-sensitive
-    try:
-        cp.read_string(text, source=str(path))
-    except configparser.Error as e:
-        raise ValueError(_parse_error(path, e)) from None
+class _Reader:
+    """A config file parsed and its sections and keys checked; errors name the file and line."""
 
-    def err(section, key, msg):
-        return ValueError(f"{path}:{_line_of(text, section, key)}: {msg}")
+    def __init__(self, path: Path):
+        from ..resources import read_text
 
-    for sec in cp.sections():
-        if sec not in _SECTIONS:
-            raise err(sec, None, f"unknown section [{sec}]; expected [problem], [benchmark], [planner]")
-    for sec, keys in _SECTIONS.items():
-        if sec not in cp:
-            raise ValueError(f"{path}: missing section [{sec}]")
-        if keys is not None:
-            for k in cp[sec]:
-                if k not in keys:
-                    raise err(sec, k, f"unknown key {k!r} in [{sec}]; known: {', '.join(sorted(keys))}")
+        self.path = path
+        self.text = read_text(path, "benchmark config")
+        self.cp = cp = configparser.ConfigParser(inline_comment_prefixes=(";", "#"), interpolation=None)
+        cp.optionxform = str  # planner names are case-sensitive
+        try:
+            cp.read_string(self.text, source=str(path))
+        except configparser.Error as e:
+            raise ValueError(_parse_error(path, e)) from None
+        for sec in cp.sections():
+            if sec not in _SECTIONS:
+                raise self.err(sec, None, f"unknown section [{sec}]; expected [problem], [benchmark], [planner]")
+        for sec, keys in _SECTIONS.items():
+            if sec not in cp:
+                raise ValueError(f"{path}: missing section [{sec}]")
+            if keys is not None:
+                for k in cp[sec]:
+                    if k not in keys:
+                        raise self.err(sec, k, f"unknown key {k!r} in [{sec}]; known: {', '.join(sorted(keys))}")
 
-    def num(sec, key, default, kind=float, minimum=0.0, strict=False):
-        if key not in cp[sec]:
+    def err(self, section, key, msg) -> ValueError:
+        return ValueError(f"{self.path}:{_line_of(self.text, section, key)}: {msg}")
+
+    def num(self, sec, key, default, kind=float, minimum=0.0, strict=False):
+        """``[sec] key`` as ``kind`` (``default`` when absent; None: required), finite and >= (or >) ``minimum``."""
+        if key not in self.cp[sec]:
             if default is None:
-                raise ValueError(f"{path}: [{sec}] needs {key!r}")
+                raise ValueError(f"{self.path}: [{sec}] needs {key!r}")
             return kind(default)
-        raw = cp[sec][key]
+        raw = self.cp[sec][key]
         try:
             v = kind(raw)
         except ValueError:
-            raise err(sec, key, f"{key} must be a{'n integer' if kind is int else ' number'}, got {raw!r}") from None
+            raise self.err(sec, key, f"{key} must be a{'n integer' if kind is int else ' number'}, got {raw!r}") from None
         if not math.isfinite(v):
-            raise err(sec, key, f"{key} must be a finite number, got {raw!r}")
+            raise self.err(sec, key, f"{key} must be a finite number, got {raw!r}")
         if v < minimum or (strict and v <= minimum):
-            raise err(sec, key, f"{key} must be {'>' if strict else '>='} {minimum}, got {raw!r}")
+            raise self.err(sec, key, f"{key} must be {'>' if strict else '>='} {minimum}, got {raw!r}")
         return v
 
-    pr = cp["problem"]
-    if ("scene" in pr) == ("suite" in pr):
-        raise ValueError(f"{path}: [problem] needs either 'scene' or 'suite'")
-    exp_name = pr.get("name", path.stem)
-    if not slug(exp_name):
-        raise err("problem", "name", f"name must contain letters or digits, got {exp_name!r}")
-    scene, suite, max_problems = pr.get("scene"), pr.get("suite"), None
-    if suite is not None:
-        from ..suite import suite_path
+    def problem(self) -> tuple:
+        """``(name, scene, suite, max_problems, hand)`` of ``[problem]``."""
+        from ..planning.scenefile import scene_names
 
-        try:
-            suite_path(suite, path.parent)
-        except ValueError as e:
-            raise err("problem", "suite", str(e)) from None
-        if "problems" in pr:
-            max_problems = num("problem", "problems", None, int, 1)
-    elif "problems" in pr:
-        raise err("problem", "problems", "'problems' is for a suite")
-    elif scene.endswith(".toml"):
-        if not (path.parent / scene).is_file():
-            raise err("problem", "scene", f"scene file {path.parent / scene} does not exist")
-    elif scene not in scene_names():
-        raise err("problem", "scene", f"unknown scene {scene!r}; shipped scenes: {', '.join(scene_names())} "
-                                      f"(or a .toml file relative to the config)")
-    hand = pr.get("hand")
-    if hand is not None:
-        from ..resources import find_hand_file
+        pr, path, err = self.cp["problem"], self.path, self.err
+        if ("scene" in pr) == ("suite" in pr):
+            raise ValueError(f"{path}: [problem] needs either 'scene' or 'suite'")
+        exp_name = pr.get("name", path.stem)
+        if not slug(exp_name):
+            raise err("problem", "name", f"name must contain letters or digits, got {exp_name!r}")
+        scene, suite, max_problems = pr.get("scene"), pr.get("suite"), None
+        if suite is not None:
+            from ..suite import suite_path
 
-        if suite is not None:  # a suite's exact baselines were timed on its own hand
-            raise err("problem", "hand", "'hand' is for a scene; generate a suite for another hand "
-                                         "(ompl-handnet suite generate FAMILY --hand HAND)")
-        try:
-            find_hand_file(hand)
-        except ValueError as e:
-            raise err("problem", "hand", str(e)) from None
-    values = dict(
-        resolution=num("problem", "resolution", 0.03, strict=True), time_limit=num("benchmark", "time_limit", None, strict=True),
-        mem_limit=num("benchmark", "mem_limit", 4096.0, strict=True), run_count=num("benchmark", "run_count", None, int, 1),
-        seed=num("benchmark", "seed", 1, int), dynamic_steps=num("benchmark", "dynamic_steps", 200, int, 1),
-        verify_every=num("benchmark", "verify_every", 10, int, 1))
-    planners: list[PlannerEntry] = []
-    known = planner_names()
-    from ..planning.api import CHECKERS
+            try:
+                suite_path(suite, path.parent)
+            except ValueError as e:
+                raise err("problem", "suite", str(e)) from None
+            if "problems" in pr:
+                max_problems = self.num("problem", "problems", None, int, 1)
+        elif "problems" in pr:
+            raise err("problem", "problems", "'problems' is for a suite")
+        elif scene.endswith(".toml"):
+            if not (path.parent / scene).is_file():
+                raise err("problem", "scene", f"scene file {path.parent / scene} does not exist")
+        elif scene not in scene_names():
+            raise err("problem", "scene", f"unknown scene {scene!r}; shipped scenes: {', '.join(scene_names())} "
+                                          f"(or a .toml file relative to the config)")
+        hand = pr.get("hand")
+        if hand is not None:
+            from ..resources import find_hand_file
 
-    for label, raw in cp["planner"].items():
-        name = label.split(".", 1)[0]
-        if name not in known:
-            raise err("planner", label, f"unknown planner {name!r}; known: {', '.join(known)}")
-        params, written, checker = {}, {}, "learned"
-        for tok in raw.split():
-            if "=" not in tok or not tok.split("=", 1)[0]:
-                raise err("planner", label, f"planner parameters are key=value pairs, got {tok!r}")
-            k, v = tok.split("=", 1)
-            if k in written or (k == "checker" and "checker" in written):
-                raise err("planner", label, f"parameter {k!r} is given twice")
-            written[k] = v
-            if k == "checker":
-                if v not in CHECKERS:
-                    raise err("planner", label, f"checker must be one of {', '.join(CHECKERS)}, got {v!r}")
-                checker = v
-            else:
-                params[k] = _value(v)
-        bad = _unknown_params(name, params)
-        if bad:
-            raise err("planner", label, f"{name} has no parameters {bad}")
-        why = _bad_params(name, params, written)
-        if why:
-            raise err("planner", label, why)
-        planners.append(PlannerEntry(label, name, params, checker))
-    if not planners:
-        raise err("planner", None, "[planner] lists no planners")
-    simplify = cp["benchmark"].get("simplify", "false").strip().lower()
-    if simplify not in ("true", "false"):
-        raise err("benchmark", "simplify", f"simplify must be true or false, got {simplify!r}")
-    return BenchmarkConfig(path=path, name=exp_name, scene=scene, planners=planners, suite=suite,
-                           max_problems=max_problems, simplify=simplify == "true", hand=hand, **values)
+            if suite is not None:  # a suite's exact baselines were timed on its own hand
+                raise err("problem", "hand", "'hand' is for a scene; generate a suite for another hand "
+                                             "(ompl-handnet suite generate FAMILY --hand HAND)")
+            try:
+                find_hand_file(hand)
+            except ValueError as e:
+                raise err("problem", "hand", str(e)) from None
+        return exp_name, scene, suite, max_problems, hand
+
+    def planners(self) -> list[PlannerEntry]:
+        """The ``[planner]`` lines, each checked (name, ``key=value`` parameters, checker)."""
+        from ..planning.api import CHECKERS
+        from ..planning.planners import planner_names
+
+        err, known, out = self.err, planner_names(), []
+        for label, raw in self.cp["planner"].items():
+            name = label.split(".", 1)[0]
+            if name not in known:
+                raise err("planner", label, f"unknown planner {name!r}; known: {', '.join(known)}")
+            params, written, checker = {}, {}, "learned"
+            for tok in raw.split():
+                if "=" not in tok or not tok.split("=", 1)[0]:
+                    raise err("planner", label, f"planner parameters are key=value pairs, got {tok!r}")
+                k, v = tok.split("=", 1)
+                if k in written or (k == "checker" and "checker" in written):
+                    raise err("planner", label, f"parameter {k!r} is given twice")
+                written[k] = v
+                if k == "checker":
+                    if v not in CHECKERS:
+                        raise err("planner", label, f"checker must be one of {', '.join(CHECKERS)}, got {v!r}")
+                    checker = v
+                else:
+                    params[k] = _value(v)
+            bad = _unknown_params(name, params)
+            if bad:
+                raise err("planner", label, f"{name} has no parameters {bad}")
+            why = _bad_params(name, params, written)
+            if why:
+                raise err("planner", label, why)
+            out.append(PlannerEntry(label, name, params, checker))
+        if not out:
+            raise err("planner", None, "[planner] lists no planners")
+        return out

@@ -38,10 +38,15 @@ def _solve_initial(planner, ss, limit: float) -> bool:
     return bool(ss.haveExactSolutionPath())
 
 
-def replanning_benchmark(db, cfg, problem, hand, model, gt, entries, runs: int, limit: float, steps: int,
+def replanning_benchmark(db, cfg, problem, *, hand, model, gt, entries, runs: int, limit: float, steps: int,
                          quiet: bool = False, experiment: str | None = None) -> list[tuple]:
     """Run the harness and append its rows to ``db``'s ``replanning`` table (under ``experiment``, by
-    default the config's name); returns the rows."""
+    default the config's name); returns the rows.
+
+    ``cfg`` the benchmark config (seed, resolution, ``verify_every``), ``problem`` a dynamic problem,
+    ``hand`` / ``model`` / ``gt`` its hand, learned model and ground truth, ``entries`` the online
+    planners' config entries; ``runs`` per entry, ``limit`` s for the initial solve, ``steps``
+    control steps of ``problem.motion.dt`` after it."""
     from tqdm import tqdm
 
     from ..planning.scene import Scene

@@ -11,20 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..paper import LATENCY_S, PLANNING
 from .config import slug
 
 __all__ = ["PAPER", "check_database", "load_runs", "plot_database"]
 
-#: the paper's Table VI (2-D) and Table VII (16-D): planner -> (success, time s, length rad)
-PAPER = {
-    "2d_static": {"RRTstar": (1.0, 1.56, 3.73), "PRRTstar": (1.0, 1.88, 3.70), "VariableStepRRTstar": (1.0, 1.06, 3.82),
-                  "DSRRTstar": (1.0, 0.99, 4.06), "PRMstar": (0.55, 0.10, 3.66), "DynamicPRMstar": (0.7, 0.17, 3.65),
-                  "ILQR": (0.0, None, None)},
-    "16d_static": {"RRTstar": (0.02, None, None), "PRRTstar": (0.02, None, None),
-                   "VariableStepRRTstar": (0.17, 47.81, 6.33), "DSRRTstar": (1.0, 1.61, 13.28),
-                   "PRMstar": (0.8, 0.15, 8.64), "DynamicPRMstar": (0.8, 0.15, 8.47), "ILQR": (0.0, None, None)},
-}
-PAPER_LATENCY_S = 0.030  # "update all nodes' collision state and query a path within 30 ms"
+#: the paper's Tables VI and VII (:data:`ompl_handnet.paper.PLANNING`)
+PAPER = PLANNING
+PAPER_LATENCY_S = LATENCY_S
 
 
 _SQLITE_HEADER = b"SQLite format 3\0"

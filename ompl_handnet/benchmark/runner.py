@@ -256,7 +256,8 @@ def _assemble(cfg: BenchmarkConfig, problems: list, tasks: list[_Task], partial:
             model = DistanceModel.load(hand.name)
             online = [e for e in cfg.planners if e.checker == "learned" and is_online(e.planner)]
             for problem in dynamic:
-                replanning_benchmark(db, cfg, problem, hand, model, gt, online, runs, limit, steps, quiet=quiet,
+                replanning_benchmark(db, cfg, problem, hand=hand, model=model, gt=gt, entries=online, runs=runs,
+                                     limit=limit, steps=steps, quiet=quiet,
                                      experiment=_experiment_name(cfg, problem, "learned"))
         dest_db = out / db.name
         shutil.move(str(db), dest_db)
@@ -370,14 +371,13 @@ def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerE
     """Runs ``first_run`` ... ``first_run + runs - 1`` of the planner entries on a problem and checker
     through one ``ompl.tools.Benchmark`` -> ``log_path``; returns, per label, the runs' extra columns
     and the number of crashed runs."""
-    from ompl import base as ob
     from ompl import tools as ot
 
     from ..planning.api import make_setup, seed_ompl
-    from ..planning.planners import PYTHON_PLANNERS, HandPlanner
+    from ..planning.planners import HandPlanner
 
     ss, space, chk = make_setup(hand, problem.start, problem.goal, problem.scene, problem.d_safe, problem.joints,
-                                model, cfg.resolution, checker, gt)
+                                model, cfg.resolution, checker=checker, groundtruth=gt)
     b = ot.Benchmark(ss, exp_name)
     b.addExperimentParameter("scene", "VARCHAR(64)", problem.name)
     b.addExperimentParameter("checker", "VARCHAR(16)", checker)
@@ -411,7 +411,20 @@ def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerE
     seed_ompl(cfg.seed)  # the setup text's samples (validity probability, motion length) too
     with interrupts.solving(benchmark_max_mem_mb=cfg.mem_limit):  # Ctrl-C ends the run at once
         b.benchmark(ot.Request(limit, cfg.mem_limit, runs, 0.5, False, False, cfg.simplify))
-    data = b.getRecordedExperimentData()
+    crashed = _record(b.getRecordedExperimentData(), entries, rows, checker)
+    b.saveResultsToFile(str(log_path))
+    del b, ss  # the Benchmark holds a raw reference to ss: drop them together
+    return rows, crashed
+
+
+def _record(data, entries: list[PlannerEntry], rows: dict[str, list[dict]], checker: str) -> dict[str, int]:
+    """Write the extra run columns ``rows`` and each entry's settings (``plannerConfigs``) into the
+    benchmark's recorded experiment ``data``; returns the crashed runs per label. (Post-run events
+    see a copy of each run: the columns can only be written here, after ``benchmark()``.)"""
+    from ompl import base as ob
+
+    from ..planning.planners import PYTHON_PLANNERS
+
     planners = list(data.planners)
     crashed = {}
     crash = str(ob.PlannerStatus.CRASH.value)
@@ -427,17 +440,12 @@ def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerE
         p.runs = recorded
         common = p.common
         common["checker"] = checker
-        if e.planner in PYTHON_PLANNERS:
-            for k, v in PYTHON_PLANNERS[e.planner].Settings.defaults().items():
-                common[k] = str(e.params.get(k, v))
-        else:
-            for k, v in e.params.items():
-                common[k] = str(v)
+        declared = PYTHON_PLANNERS[e.planner].Settings.defaults() if e.planner in PYTHON_PLANNERS else {}
+        for k, v in {**declared, **e.params}.items():
+            common[k] = str(v)
         p.common = common
     data.planners = planners
-    b.saveResultsToFile(str(log_path))
-    del b, ss  # the Benchmark holds a raw reference to ss: drop them together
-    return rows, crashed
+    return crashed
 
 
 def _verified_row(planner, problem, gt, space, queries: int, limit: float = np.inf) -> dict:

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from ..data import Dataset
+from ..paper import MODEL
 from .model import DistanceModel
 from .train import classification_metrics
 
@@ -22,16 +23,8 @@ __all__ = ["PAPER", "BINS_MM", "evaluate_component", "calibrated_margin", "predi
 #: bins of the true d_min (mm) for the binned regression error
 BINS_MM = ((-np.inf, 0.0), (0.0, 5.0), (5.0, 15.0), (15.0, 50.0))
 
-#: the paper's figures (Tables III and IV)
-PAPER = {
-    "self": {"accuracy": 0.965, "fp": 0.0261, "fn": 0.0412, "mae_mm": 0.63, "std_mm": 0.94, "fp_3mm": 0.0022, "fp_5mm": 0.00029},
-    "object.palm": {"accuracy": 0.980, "fp": 0.0023, "fn": 0.023, "mae_mm": 0.74, "std_mm": 0.63, "fp_5mm": 0.0},
-    "object.index": {"accuracy": 0.964, "fp": 0.029, "fn": 0.037, "mae_mm": 0.86, "std_mm": 0.75, "fp_5mm": 2.8e-8},
-    "object.thumb": {"accuracy": 0.954, "fp": 0.029, "fn": 0.053, "mae_mm": 1.02, "std_mm": 0.97, "fp_5mm": 8.9e-8},
-}
-# (Table IV prints FP at 5 mm as 2.8e-6 and 8.9e-6 in percent; stored here as fractions.) The paper's FP
-# and FN are rates within each class; its self test set is balanced, so its accuracy is the balanced one.
-PAPER["self"]["balanced_accuracy"] = PAPER["self"]["accuracy"]
+#: the paper's Tables III and IV (:data:`ompl_handnet.paper.MODEL`)
+PAPER = MODEL
 
 
 def predict_component(model: DistanceModel, component: str, inputs: np.ndarray, batch: int = 65536) -> np.ndarray:

@@ -94,7 +94,7 @@ def _ground_truth(hand: str):
 
 
 def make_setup(hand: Hand, start, goal, scene: Scene, d_safe: float, joints=None, model=None, resolution: float = 0.03,
-               checker: str = "learned", groundtruth=None):
+               *, checker: str = "learned", groundtruth=None):
     """``(ss, space, chk)``: an ``og.SimpleSetup`` over ``joints`` (the others fixed at ``start``) with our
     checker (``"learned"``: the model; ``"exact"``: the ground truth; ``"refined"``: the model, exact within
     3 mm of ``d_safe`` (:class:`~.validity.RefinedValidityChecker`); ``"spheres:coarse"`` /

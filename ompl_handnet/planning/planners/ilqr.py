@@ -71,68 +71,81 @@ class ILQR(HandPlanner):
                 + self._barrier(Q)[0].sum())
 
     def _solve(self, q_start, q_goal, tol, ptc):
-        dim, T, dt = self.space.dim, self.settings.horizon, self.settings.step_time
+        st = self.settings
+        dim, T, dt = self.space.dim, st.horizon, st.step_time
         run, term = self._functions(dim)
-        lo, hi = self.space.lower, self.space.upper
         U = np.tile((q_goal - q_start) / (T * dt), (T, 1))  # straight line at constant speed
         Q = q_start + np.r_[np.zeros((1, dim)), np.cumsum(U * dt, axis=0)]
         J = self._cost(Q, U, q_goal)
         mu = 1e-3
-        for it in range(self.settings.max_iterations):
+        for it in range(st.max_iterations):
             if ptc():
                 break
-            _, lq, lu, lqq, luu, luq, fq, fu = (np.asarray(a) for a in run(Q[:-1].T, U.T, np.tile(q_goal, (T, 1)).T))
-            # mapped outputs are concatenated along columns: reshape to per-step arrays
-            lq, lu = lq.T, lu.T
-            lqq, luu, luq = (np.stack(np.split(m, T, axis=1)) for m in (lqq, luu, luq))
-            fq, fu = (np.stack(np.split(m, T, axis=1)) for m in (fq, fu))
-            _, bg, bh = self._barrier(Q)
-            _, vq, vqq = term(Q[-1], q_goal)
-            Vq, Vqq = np.asarray(vq).ravel() + bg[-1], np.asarray(vqq) + bh[-1]
-            k, K = np.zeros((T, dim)), np.zeros((T, dim, dim))
-            ok = True
-            for t in range(T - 1, -1, -1):  # Riccati recursion: sequential by nature
-                Qx = lq[t] + bg[t] + fq[t].T @ Vq
-                Qu = lu[t] + fu[t].T @ Vq
-                Qxx = lqq[t] + bh[t] + fq[t].T @ Vqq @ fq[t]
-                Quu = luu[t] + fu[t].T @ (Vqq + mu * np.eye(dim)) @ fu[t]
-                Qux = luq[t] + fu[t].T @ (Vqq + mu * np.eye(dim)) @ fq[t]
-                try:
-                    L = np.linalg.cholesky(Quu)
-                except np.linalg.LinAlgError:
-                    ok = False
-                    break
-                k[t] = -np.linalg.solve(L.T, np.linalg.solve(L, Qu))
-                K[t] = -np.linalg.solve(L.T, np.linalg.solve(L, Qux))
-                Vq = Qx + K[t].T @ Quu @ k[t] + K[t].T @ Qu + Qux.T @ k[t]
-                Vqq = Qxx + K[t].T @ Quu @ K[t] + K[t].T @ Qux + Qux.T @ K[t]
-                Vqq = 0.5 * (Vqq + Vqq.T)
-            if not ok:
+            gains = self._backward(run, term, Q, U, q_goal, mu)
+            if gains is None:  # Quu not positive definite: regularise more
                 mu *= 10
                 continue
-            improved = False
-            for alpha in (1.0, 0.5, 0.25, 0.1, 0.03):
-                Qn, Un = np.empty_like(Q), np.empty_like(U)
-                Qn[0] = q_start
-                for t in range(T):
-                    Un[t] = U[t] + alpha * k[t] + K[t] @ (Qn[t] - Q[t])
-                    Qn[t + 1] = np.clip(Qn[t] + dt * Un[t], lo, hi)
-                Jn = self._cost(Qn, Un, q_goal)
-                if Jn < J:
-                    improved = True
-                    break
+            step = self._line_search(Q, U, J, *gains, q_start, q_goal)
             self.counters["iterations"] = it + 1
-            if not improved:
+            if step is None:
                 mu *= 10
                 if mu > 1e8:
                     break
                 continue
+            Qn, Un, Jn = step
             converged = J - Jn < 1e-6 * max(J, 1.0)
             Q, U, J, mu = Qn, Un, Jn, max(mu / 3, 1e-6)
             if converged:
                 break
         self.counters["nodes"] = len(Q)
         self.counters["cost"] = float(J)
-        if np.linalg.norm(Q[-1] - q_goal) <= self.settings.goal_tolerance:
+        if np.linalg.norm(Q[-1] - q_goal) <= st.goal_tolerance:
             return np.r_[Q, q_goal[None]], True
         return Q, False
+
+    def _backward(self, run, term, Q: np.ndarray, U: np.ndarray, q_goal: np.ndarray, mu: float):
+        """The backward pass (Riccati recursion with Levenberg-Marquardt ``mu``) around ``(Q, U)``:
+        feedforward ``k`` ``(T, dim)`` and feedback ``K`` ``(T, dim, dim)``, or None where ``Quu`` is
+        not positive definite."""
+        T, dim = U.shape
+        _, lq, lu, lqq, luu, luq, fq, fu = (np.asarray(a) for a in run(Q[:-1].T, U.T, np.tile(q_goal, (T, 1)).T))
+        # mapped outputs are concatenated along columns: reshape to per-step arrays
+        lq, lu = lq.T, lu.T
+        lqq, luu, luq = (np.stack(np.split(m, T, axis=1)) for m in (lqq, luu, luq))
+        fq, fu = (np.stack(np.split(m, T, axis=1)) for m in (fq, fu))
+        _, bg, bh = self._barrier(Q)
+        _, vq, vqq = term(Q[-1], q_goal)
+        Vq, Vqq = np.asarray(vq).ravel() + bg[-1], np.asarray(vqq) + bh[-1]
+        k, K = np.zeros((T, dim)), np.zeros((T, dim, dim))
+        for t in range(T - 1, -1, -1):  # sequential by nature
+            Qx = lq[t] + bg[t] + fq[t].T @ Vq
+            Qu = lu[t] + fu[t].T @ Vq
+            Qxx = lqq[t] + bh[t] + fq[t].T @ Vqq @ fq[t]
+            Quu = luu[t] + fu[t].T @ (Vqq + mu * np.eye(dim)) @ fu[t]
+            Qux = luq[t] + fu[t].T @ (Vqq + mu * np.eye(dim)) @ fq[t]
+            try:
+                L = np.linalg.cholesky(Quu)
+            except np.linalg.LinAlgError:
+                return None
+            k[t] = -np.linalg.solve(L.T, np.linalg.solve(L, Qu))
+            K[t] = -np.linalg.solve(L.T, np.linalg.solve(L, Qux))
+            Vq = Qx + K[t].T @ Quu @ k[t] + K[t].T @ Qu + Qux.T @ k[t]
+            Vqq = Qxx + K[t].T @ Quu @ K[t] + K[t].T @ Qux + Qux.T @ K[t]
+            Vqq = 0.5 * (Vqq + Vqq.T)
+        return k, K
+
+    def _line_search(self, Q, U, J: float, k, K, q_start, q_goal):
+        """The forward pass with step sizes 1, 0.5, 0.25, 0.1, 0.03: the first rollout ``(Q, U, cost)``
+        that lowers the cost ``J``, or None."""
+        T, dt = len(U), self.settings.step_time
+        lo, hi = self.space.lower, self.space.upper
+        for alpha in (1.0, 0.5, 0.25, 0.1, 0.03):
+            Qn, Un = np.empty_like(Q), np.empty_like(U)
+            Qn[0] = q_start
+            for t in range(T):
+                Un[t] = U[t] + alpha * k[t] + K[t] @ (Qn[t] - Q[t])
+                Qn[t + 1] = np.clip(Qn[t] + dt * Un[t], lo, hi)
+            Jn = self._cost(Qn, Un, q_goal)
+            if Jn < J:
+                return Qn, Un, Jn
+        return None
