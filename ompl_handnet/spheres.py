@@ -413,27 +413,15 @@ class SphereModel:
 
     def __init__(self, hand: Hand | str = "allegro_left", spheres: str | Path = "coarse",
                  geometry: HandGeometry | None = None):
-        from .bounds import BodySpheres
-
         hand = hand if isinstance(hand, Hand) else Hand.load(hand)
         geometry = geometry if geometry is not None else HandGeometry(hand)
         if geometry.hand.name != hand.name:
             raise ValueError(f"the geometry is for hand {geometry.hand.name!r}, not {hand.name!r}")
         path = sphere_file(hand, spheres) if str(spheres) in FLAVOURS else Path(spheres)
-        if str(spheres) in FLAVOURS and not path.is_file():
-            raise ValueError(f"no {spheres} sphere model for {hand.name}: {path} is missing "
-                             f"(make it with `ompl-handnet spheres fit {hand.name} --flavour {spheres}`)")
-        d = load_spheres(path)
-        if d["hand"] != hand.name:
-            raise ValueError(f"{path}: spheres for hand {d['hand']!r}, not {hand.name!r}")
-        if d["hulls_hash"] != hulls_hash(geometry):
-            msg = f"{path}: fitted to other hulls than {hand.name}'s (refit: ompl-handnet spheres fit {hand.name})"
-            if d["covering"]:
-                raise ValueError(msg + "; a covering of other hulls is not sound")
-            log.warning(msg)
+        d = self._read(hand, geometry, path, spheres)
         self.hand, self.geometry, self.path = hand, geometry, path
         self.flavour, self.covering = str(d["flavour"]), bool(d["covering"])
-        members: dict[str, list[int]] = {}
+        members: dict[str, list[int]] = {}  # body or link name -> its bodies
         for i, b in enumerate(geometry.bodies):
             for key in {b.name, b.link}:
                 members.setdefault(key, []).append(i)
@@ -450,8 +438,33 @@ class SphereModel:
         self.radius = np.array([s[4] for s in rows], dtype=np.float64)
         self.n_spheres = len(rows)
         first = [members[s[0]][0] for s in rows]
-        # units: the spheres of one label (a body, or a link's bodies), with a bounding sphere each
-        # (clusters of about ``unit_size`` spheres of one label: small bounding spheres prune well)
+        unit, labels = self._units()
+        self._init_poser(unit, first)
+        self._init_pairs(unit, labels, members)
+        self.n_groups = len(hand.groups)
+        self._group_start = np.flatnonzero(np.r_[True, np.diff(self.group) != 0])
+        if len(self._group_start) != self.n_groups:
+            raise ValueError(f"{path}: every group needs at least one sphere")
+
+    @staticmethod
+    def _read(hand: Hand, geometry: HandGeometry, path: Path, spheres) -> dict:
+        """The sphere file, checked against the hand and its hulls."""
+        if str(spheres) in FLAVOURS and not path.is_file():
+            raise ValueError(f"no {spheres} sphere model for {hand.name}: {path} is missing "
+                             f"(make it with `ompl-handnet spheres fit {hand.name} --flavour {spheres}`)")
+        d = load_spheres(path)
+        if d["hand"] != hand.name:
+            raise ValueError(f"{path}: spheres for hand {d['hand']!r}, not {hand.name!r}")
+        if d["hulls_hash"] != hulls_hash(geometry):
+            msg = f"{path}: fitted to other hulls than {hand.name}'s (refit: ompl-handnet spheres fit {hand.name})"
+            if d["covering"]:
+                raise ValueError(msg + "; a covering of other hulls is not sound")
+            log.warning(msg)
+        return d
+
+    def _units(self) -> tuple[np.ndarray, list[str]]:
+        """Pruning units: the spheres of one label (a body, or a link's bodies) in clusters of about
+        ``unit_size`` (small bounding spheres prune well) -> each sphere's unit and each unit's label."""
         names = list(dict.fromkeys(self.body))
         unit = np.zeros(self.n_spheres, int)
         labels = []
@@ -463,7 +476,14 @@ class SphereModel:
                 if np.any(lab == j):
                     unit[idx[lab == j]] = len(labels)
                     labels.append(name)
-        U = len(labels)
+        return unit, labels
+
+    def _init_poser(self, unit: np.ndarray, first: list[int]) -> None:
+        """Each unit's bounding sphere and representative, and one batched FK (BodySpheres) that
+        poses the spheres and the unit centres together."""
+        from .bounds import BodySpheres
+
+        U = int(unit.max()) + 1
         cu = np.stack([self.local_center[unit == u].mean(0) for u in range(U)])
         Ru = np.array([(np.linalg.norm(self.local_center[unit == u] - cu[u], axis=1) + self.radius[unit == u]).max()
                        for u in range(U)])
@@ -472,25 +492,29 @@ class SphereModel:
         ufirst = np.array([first[np.flatnonzero(unit == u)[0]] for u in range(U)])
         ugroup = np.array([self.group[unit == u][0] for u in range(U)])
         # one FK for spheres and unit centres (BodySpheres wants its bodies in group order)
-        kind = np.r_[np.zeros(self.n_spheres, int), np.ones(U, int)]
         grp = np.r_[self.group, ugroup]
         order = np.argsort(grp, kind="stable")
         centres = np.r_[self.local_center, cu][order]
         radii = np.r_[self.radius, Ru][order]
         bodies = np.r_[first, ufirst][order]
+        geometry = self.geometry
         fake = SimpleNamespace(  # one "body" per sphere, carried by its link's joint: BodySpheres' FK
-            hand=hand, bodies=[SimpleNamespace(center=c, radius=r) for c, r in zip(centres, radii)],
+            hand=self.hand, bodies=[SimpleNamespace(center=c, radius=r) for c, r in zip(centres, radii)],
             body_placement=geometry.body_placement[bodies], body_group=grp[order], body_joint=geometry.body_joint[bodies])
         self._poser = BodySpheres(fake)
         where = np.empty(len(order), int)
         where[order] = np.arange(len(order))
         self._at_sphere, self._at_unit = where[: self.n_spheres], where[self.n_spheres :]
         self._unit_radius, self._rep = Ru, rep
-        # self pairs: spheres whose bodies form a checked body pair, grouped by unit pair, by column
+
+    def _init_pairs(self, unit: np.ndarray, labels: list[str], members: dict[str, list[int]]) -> None:
+        """The self-collision sphere pairs: spheres whose bodies form a checked body pair, grouped by
+        unit pair, the unit pairs by distance column (set-up only)."""
+        geometry, U = self.geometry, len(labels)
         checked = {(int(a), int(b)): int(c) for (a, b), c in zip(geometry.self_pairs, geometry.self_pair_column)}
         checked.update({(b, a): c for (a, b), c in list(checked.items())})
         upairs, si, sj, start, count = [], [], [], [], []
-        for u in range(U):  # set-up only
+        for u in range(U):
             for v in range(u + 1, U):
                 cs = {checked[(a, b)] for a in members[labels[u]] for b in members[labels[v]] if (a, b) in checked}
                 if cs:
@@ -512,10 +536,6 @@ class SphereModel:
                                      for a, e in zip(self._u[3], cend)])
         self._pairs = _Pairs(si, sj, self.radius[si] + self.radius[sj])
         self.pairs = len(si)
-        self.n_groups = len(hand.groups)
-        self._group_start = np.flatnonzero(np.r_[True, np.diff(self.group) != 0])
-        if len(self._group_start) != self.n_groups:
-            raise ValueError(f"{path}: every group needs at least one sphere")
 
     def __repr__(self) -> str:
         return f"SphereModel({self.hand.name!r}, {self.flavour!r}, spheres={self.n_spheres}, pairs={self.pairs})"
