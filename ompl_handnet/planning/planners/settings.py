@@ -13,6 +13,7 @@ a parameter also reads and writes as the planner's attribute (``planner.seed = 3
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
@@ -36,9 +37,10 @@ class PlannerSettings:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def names(cls) -> list[str]:
+    @functools.cache  # per class: planners look names up on every attribute they set
+    def names(cls) -> tuple[str, ...]:
         """The parameters' names, in declaration order."""
-        return [f.name for f in dataclasses.fields(cls)]
+        return tuple(f.name for f in dataclasses.fields(cls))
 
     @classmethod
     def defaults(cls) -> dict[str, Any]:
