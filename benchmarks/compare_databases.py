@@ -3,9 +3,10 @@
     python benchmarks/compare_databases.py OLD.db NEW.db
 
 Per experiment and planner: the verified success rate, the median solution length over verified
-runs, how many runs have the same length in both (run by run, to 1e-6 rad: a seeded planner that
-solves before the time limit repeats its path), and the median time; for dynamic scenes the
-replanning table's steps with a path and valid commands per planner. Planners that use their whole
+runs, how many runs have the same length in both (run by run: a seeded planner that solves before the
+time limit repeats its path), and the median time; for dynamic scenes the
+replanning table's steps with a path and valid commands per planner. Lengths count as the same
+within :data:`SAME` (the 6 significant digits OMPL's log keeps, one unit in the last). Planners that use their whole
 time (OMPL's RRTstar, PRMstar) do not repeat run by run; the others do unless a run hit the limit.
 """
 from __future__ import annotations
@@ -14,6 +15,11 @@ import argparse
 import sqlite3
 
 import numpy as np
+
+
+#: relative difference of two lengths counted as the same: the databases keep 6 significant digits
+#: (OMPL's log), so one unit in the last of them
+SAME = 1e-5
 
 
 def runs(db: str) -> dict[tuple[str, str], list[tuple]]:
@@ -41,14 +47,21 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("old")
     ap.add_argument("new")
+    ap.add_argument("--by-planner", action="store_true",
+                    help="one row per planner over all experiments (a suite: one experiment per problem)")
     a = ap.parse_args(argv)
     old, new = runs(a.old), runs(a.new)
+    if a.by_planner:  # pool the experiments (in the old database's order, run order kept within each)
+        keys = list(old)
+        pooled = lambda d, p: [r for k in keys if k[1] == p for r in d.get(k, [])]
+        names = list(dict.fromkeys(p for _, p in keys))
+        old, new = ({("all", p): pooled(d, p) for p in names} for d in (old, new))
     med = lambda xs: f"{np.median(xs):.3f}" if len(xs) else "–"
     print("| experiment | planner | success | median length (rad) | same length, run by run | median time (s) |")
     print("|---|---|---|---|---|---|")
     for key, A in old.items():
         B = new.get(key, [])
-        same = sum(1 for x, y in zip(A, B) if x[0] and y[0] and abs(x[1] - y[1]) < 1e-6)
+        same = sum(1 for x, y in zip(A, B) if x[0] and y[0] and abs(x[1] - y[1]) <= SAME * abs(x[1]))
         both = sum(1 for x, y in zip(A, B) if x[0] and y[0])
         print(f"| {key[0]} | {key[1].removeprefix('geometric_')} | {np.mean([x[0] for x in A]):.2f} -> "
               f"{np.mean([y[0] for y in B]) if B else float('nan'):.2f} | {med([x[1] for x in A if x[0]])} -> "
