@@ -8,9 +8,9 @@ decides, see ``--steps``). Each answer is printed as its length and a SHA-256 of
 to 1e-6 rad, one JSON line per case; two runs (before and after a change) are compared with
 ``diff``:
 
-    python benchmarks/fingerprint.py > /tmp/before.jsonl   # on the old commit
-    python benchmarks/fingerprint.py > /tmp/after.jsonl
-    diff /tmp/before.jsonl /tmp/after.jsonl && echo same
+    python benchmarks/fingerprint.py > before.jsonl   # on the old commit
+    python benchmarks/fingerprint.py > after.jsonl
+    diff before.jsonl after.jsonl && echo same
 
 Times are not part of a fingerprint. Rounding to 1e-6: DynamicPRMstar checks its samples in chunks
 sized by the measured speed, and the model's float32 products round in the last bits by batch

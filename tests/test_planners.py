@@ -78,7 +78,7 @@ def test_dsrrtstar_polls_the_termination_condition_inside_an_iteration(hand, mod
     p._insert(Qn, np.atleast_1d(dn), np.atleast_2d(gn), np.array([0]))
     assert len(calls) == 1 and calls[0] <= 2  # the first round only (the two cheapest parents), no rewiring
     steps = p.counters.get("ds_steps", 0)
-    assert p._ds_check(np.arange(min(5, len(p.nodes))), p.q_goal) is None
+    assert p.ds_check(np.arange(min(5, len(p.nodes))), p.q_goal) is None
     assert p.counters.get("ds_steps", 0) == steps  # no DS step once the time is up
 
 

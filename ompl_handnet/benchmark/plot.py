@@ -18,7 +18,6 @@ __all__ = ["PAPER", "check_database", "load_runs", "plot_database"]
 
 #: the paper's Tables VI and VII (:data:`ompl_handnet.paper.PLANNING`)
 PAPER = PLANNING
-PAPER_LATENCY_S = LATENCY_S
 
 
 _SQLITE_HEADER = b"SQLite format 3\0"
@@ -177,7 +176,7 @@ def replanning_markdown(db) -> str:
             hit = f"{int(np.sum(d['executed_exact_distance'] <= 0))}" if "executed_exact_distance" in d else "–"
             lines.append(f"| {name} | {len(d['step'])} | {np.nanmean(d['feasible']):.2f} | {ms(lat, np.median)} | "
                          f"{ms(lat, lambda a: np.percentile(a, 90))} | {ms(calls, np.median)} | {ms(calls, np.max)} | "
-                         f"{free} | {valid} | {hit} | {_goal_reached(d)} | ≤ {1e3 * PAPER_LATENCY_S:.0f} ms |")
+                         f"{free} | {valid} | {hit} | {_goal_reached(d)} | ≤ {1e3 * LATENCY_S:.0f} ms |")
         lines.append("")
     return "\n".join(lines)
 
@@ -239,7 +238,7 @@ def plot_database(db, out) -> list[Path]:
         names = list(rep)
         with_path = [1e3 * rep[n]["latency"][np.isfinite(rep[n]["latency"]) & (rep[n]["feasible"] == 1)] for n in names]
         ax[0].boxplot([a if len(a) else [np.nan] for a in with_path], tick_labels=names)
-        ax[0].axhline(1e3 * PAPER_LATENCY_S, color="tab:red", ls="--", label="paper: 30 ms")
+        ax[0].axhline(1e3 * LATENCY_S, color="tab:red", ls="--", label="paper: 30 ms")
         ax[0].set_ylabel("latency, steps with a new path (ms)")
         ax[0].set_yscale("log")
         ax[0].legend()

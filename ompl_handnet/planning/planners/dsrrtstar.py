@@ -136,8 +136,6 @@ class DSRRTstar(VariableStepRRTstar):
             self.curves[int(best)] = best_path
         return None if best is None else (best, best_path)
 
-    _ds_check = ds_check  # the name the tests of the polling behaviour use
-
     def solution_check(self, new_idx: np.ndarray, q_goal: np.ndarray, tol: float, rng):
         """Algorithm 2, with probability ``ds_probability`` per iteration, on every node added since
         the last check. (Earlier DS candidates are not re-integrated here: in a static scene their DS
@@ -151,12 +149,8 @@ class DSRRTstar(VariableStepRRTstar):
     def _solve(self, q_start, q_goal, tol, ptc):
         self.executor = None
         path, exact = super()._solve(q_start, q_goal, tol, ptc)
-        self.executor = TreeExecutor(self, self._last_hit if exact else None)
+        self.executor = TreeExecutor(self, self.hit)
         return path, exact
-
-    def _solution_path(self, hit) -> np.ndarray:
-        self._last_hit = hit
-        return super()._solution_path(hit)
 
     # -------------------------------------------------------------- online (the OnlinePlanner protocol)
     def _require_executor(self) -> "TreeExecutor":

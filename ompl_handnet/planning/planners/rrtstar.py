@@ -69,8 +69,10 @@ class VariableStepRRTstar(HandPlanner):
     def clear(self):
         super().clear()
         self.tree = None
+        self.hit = None
 
     tree: Tree | None = None
+    hit: tuple | None = None  #: the last solve's solution as (tree node, curve to the goal), or None
 
     @property
     def nodes(self) -> np.ndarray | None:
@@ -221,6 +223,7 @@ class VariableStepRRTstar(HandPlanner):
         return self.settings.batch or next(n for dim, n in self.AUTO_BATCH if self.space.dim <= dim)
 
     def _solve(self, q_start, q_goal, tol, ptc):
+        self.hit = None  # the solution's (node, curve), once found
         self._batch = self._resolve_batch()
         self._rng = np.random.default_rng(self.settings.seed)
         self.q_goal, self.tol = q_goal.copy(), tol
@@ -234,6 +237,7 @@ class VariableStepRRTstar(HandPlanner):
                 self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
             hit = self.iterate(self._rng, q_goal, tol)
             if hit is not None:
+                self.hit = hit
                 return self._solution_path(hit), True
         # no solution: the node closest to the goal, as an approximate path
         best = int(np.argmin(np.linalg.norm(self.tree.q - q_goal, axis=1)))
