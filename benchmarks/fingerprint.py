@@ -14,7 +14,9 @@ to 1e-6 rad, one JSON line per case; two runs (before and after a change) are co
 
 Times are not part of a fingerprint. Rounding to 1e-6: DynamicPRMstar checks its samples in chunks
 sized by the measured speed, and the model's float32 products round in the last bits by batch
-size, so one commit run twice moved a roadmap path by 3e-9 rad (8d_regrasp, seed 2). About 6 minutes
+size, so one commit run twice moved a roadmap path by 3e-9 rad (8d_regrasp, seed 2); run beside
+other work, two of DynamicPRMstar's 10 digests changed that way across a rounding boundary. Run it
+on a quiet machine. About 6 minutes
 here (2 cores, ``--seeds 2``).
 """
 from __future__ import annotations
