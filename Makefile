@@ -30,7 +30,8 @@ bench: $(STAMP)
 clean:
 	rm -rf $(VENV) build *.egg-info demo_out sim_out
 
-# Reproduce the shipped weights (about 45 min on 2 cores; data goes to the cache folder, see docs/models.md).
+# Reproduce the shipped weights (about 70 min on 2 cores, the sum of the steps timed in docs/models.md;
+# data goes to the cache folder).
 # The datasets on a Ray cluster: make weights BACKEND=ray [ADDRESS=host:6379] (docs/scale.md)
 OH := $(VENV)/bin/ompl-handnet
 BACKEND ?= local
@@ -44,7 +45,7 @@ weights: $(STAMP)
 	  $(OH) dataset object --model $$m --n 1000000 --seed 0 $(ON) && \
 	  $(OH) dataset object --model $$m --n 200000 --seed 1 $(ON) || exit 1; \
 	done
-	$(OH) train self --data self-n2000000-s0 --epochs 150
+	$(OH) train self --data self-n2000000-s0 --epochs 45
 	$(OH) train object --model index --data object-index-n1000000-s0 --hidden 320 160 80 --epochs 200
 	for m in thumb palm; do \
 	  $(OH) train object --model $$m --data object-$$m-n1000000-s0 --hidden 256 128 64 --epochs 100 || exit 1; \

@@ -222,7 +222,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if kind != args.kind or (kind == "object" and data.metadata["spec"]["model"] != args.model):
         raise ValueError(f"dataset {args.data} is a {kind} dataset of model {data.metadata['spec'].get('model')}, "
                          f"not {args.kind} {args.model or ''}")
-    cfg = TrainConfig(hidden=args.hidden or ([350, 175, 90] if kind == "self" else [250, 130, 50]),
+    arch = args.architecture or ("pairs" if kind == "self" else "mlp")
+    if kind == "object" and arch != "mlp":
+        raise ValueError("--architecture pairs is for self-collision networks (object networks are MLPs)")
+    default_hidden = {"pairs": [96, 64, 32], "mlp": [350, 175, 90] if kind == "self" else [250, 130, 50]}[arch]
+    cfg = TrainConfig(hidden=args.hidden or default_hidden, architecture=arch,
                       epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                       loss_weights=tuple(args.w), seed=args.seed, max_samples=args.max_samples, device=args.device)
     name = component_name(kind, args.model)
@@ -273,7 +277,12 @@ def _cmd_export(args: argparse.Namespace) -> int:
     from .learn.components import assemble
 
     hand = Hand.load(args.hand)
-    model = assemble(hand, _models_folder(args.models, hand.name))
+    base = None
+    if args.base:
+        from .learn.model import DistanceModel
+
+        base = DistanceModel.load(args.base, hand=hand)
+    model = assemble(hand, _models_folder(args.models, hand.name), base)
     path = model.save(args.weights)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
     return 0
@@ -300,12 +309,14 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from .learn.evaluate import PAPER, evaluate_component, evaluation_markdown
     from .learn.figures import FIST, cspace_slice
     from .learn.model import DistanceModel
+    from .learn.networks import architecture
 
     model = DistanceModel.load(args.weights, precision=args.precision)
     hand = model.hand
     data = {"self": args.self_data}
     if args.self_uniform_data:
         data["self@uniform"] = args.self_uniform_data
+    self_sets = dict(data)
     for item in args.object_data or []:
         if "=" not in item:
             raise ValueError(f"--object-data takes MODEL=DATASET, got {item!r}")
@@ -334,7 +345,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                                                 f"{hand.joint_names[joints[0]]} / {hand.joint_names[joints[1]]}")
             figures[label]["file"] = str(f.relative_to(out))
     report = {"weights": str(args.weights), "hand": hand.name, "precision": args.precision, "results": results, "paper": PAPER,
-              "safety_margin": margin, "cspace_slices": figures}
+              "safety_margin": margin, "cspace_slices": figures, "self_architecture": architecture(model.networks["self"])}
+    if args.baseline:  # another file's self network on the same self-collision sets: a reported baseline row
+        other = DistanceModel.load(args.baseline, hand=hand, precision=args.precision)
+        report["baseline"] = {"weights": Path(args.baseline).name, "self": architecture(other.networks["self"]),
+                              "results": {c: evaluate_component(other, "self", load(_dataset_folder(data_name, hand.name), hand))
+                                          for c, data_name in self_sets.items()}}
     (out / f"{args.name}.json").write_text(json.dumps(report, indent=1))
     (out / f"{args.name}.md").write_text(evaluation_markdown(report))
     print(evaluation_markdown(report))
@@ -531,7 +547,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--data", required=True, help="dataset folder or name (e.g. self-n2000000-s0)")
     tr.add_argument("--model", help="object model (palm, thumb, index)")
     tr.add_argument("--hand", default="allegro_left")
-    tr.add_argument("--hidden", type=_POS_INT, nargs="+", help="hidden widths (default: self 350 175 90, object 250 130 50)")
+    tr.add_argument("--architecture", choices=["pairs", "mlp"],
+                    help="self: pairs (one network per group pair on its joints, the shipped model; the default) "
+                         "or mlp (one network, the paper's)")
+    tr.add_argument("--hidden", type=_POS_INT, nargs="+",
+                    help="hidden widths (default: self pairs 96 64 32, self mlp 350 175 90, object 250 130 50)")
     tr.add_argument("--epochs", type=_POS_INT, default=100)
     tr.add_argument("--batch-size", type=_POS_INT, default=4096)
     tr.add_argument("--lr", type=_finite(0.0, strict=True), default=2e-3, help="peak learning rate (one-cycle schedule)")
@@ -549,6 +569,8 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--hand", default="allegro_left")
     ex.add_argument("--models", help="model folder (default: the cache's models/<hand>/)")
     ex.add_argument("--weights", type=_out_file, required=True, help="output .safetensors file")
+    ex.add_argument("--base", help="weights file (or shipped name) whose networks fill in the components the "
+                                   "model folder lacks (retrain one, keep the others)")
     ex.set_defaults(func=_cmd_export)
 
     mi = sub.add_parser("mirror", help="a mirror-image hand's weights from the other hand's (no training)",
@@ -569,6 +591,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--name", default="model_evaluation", help="report file name without suffix (default: model_evaluation)")
     ev.add_argument("--figures", action="store_true", help="also draw the C-space slices")
     ev.add_argument("--store", action="store_true", help="store the figures and safety margin in the weights file")
+    ev.add_argument("--baseline", help="another weights file whose self network is evaluated on the same self sets "
+                                       "and reported as a baseline row (e.g. the paper's single network)")
     ev.add_argument("--precision", default="float32", choices=["float32", "bfloat16"],
                     help="evaluate the model as run in this precision")
     ev.set_defaults(func=_cmd_evaluate)

@@ -88,3 +88,52 @@ def test_evaluation_table_states_the_definitions(gt):
     text = evaluation_markdown({"hand": "allegro_left", "results": {"self@uniform": r}, "paper": PAPER,
                                 "safety_margin": r["margin_fp_1e-4"]})
     assert "within its class" in text and "| self (ours) | uniform | 64 |" in text
+
+
+@pytest.mark.parametrize("architecture", ["pairs", "mlp"])
+def test_train_a_self_network_and_export_it_beside_the_shipped_ones(gt, tmp_path, architecture):
+    """train_net writes a component of either architecture; assemble fills the missing ones from a base."""
+    from ompl_handnet.data import Dataset
+    from ompl_handnet.learn.components import assemble
+    from ompl_handnet.learn.model import DistanceModel
+    from ompl_handnet.learn.networks import PairNet
+    from ompl_handnet.learn.train import TrainConfig, train_net
+
+    base = DistanceModel.load("allegro_left")
+    hand = base.hand
+    q = hand.sample(256, np.random.default_rng(1))
+    meta = {"spec": {"kind": "self", "balance": None}, "geometry_hash": base.metadata["geometry_hash"]}
+    cfg = TrainConfig(hidden=[8, 8], epochs=1, batch_size=64, architecture=architecture)
+    net, report = train_net(Dataset(q, gt.self_distances(q), meta), cfg, hand, tmp_path, "self", progress=False)
+    assert isinstance(net, PairNet) == (architecture == "pairs")
+    if architecture == "pairs":  # each pair's network sees exactly its two groups' joints
+        assert net.pair_joints == [list(np.r_[hand.group_joints[a], hand.group_joints[b]]) for a, b in hand.group_pairs]
+    model = assemble(hand, tmp_path, base)
+    assert type(model.networks["self"]) is type(net)
+    assert model.networks["object.thumb"] is base.networks["object.thumb"]
+    assert model.metadata["training"]["object.thumb"] == base.metadata["training"]["object.thumb"]
+    assert model.metadata["training"]["self"]["config"]["architecture"] == architecture
+    with pytest.raises(ValueError, match="component 'object.palm'"):
+        assemble(hand, tmp_path)  # no base: every component must be in the folder
+    with pytest.raises(ValueError, match="'pairs' architecture is for self-collision"):
+        train_net(Dataset(q[:, :7], np.zeros((256, 5)), {"spec": {"kind": "object"}, "group": "thumb"}),
+                  TrainConfig(architecture="pairs"), hand, progress=False)
+
+
+def test_evaluation_table_reports_a_baseline_self_network():
+    """``evaluate --baseline``: the other file's self rows follow the model's, named by architecture."""
+    from ompl_handnet.learn.evaluate import PAPER, evaluation_markdown
+
+    r = {"n": 10, "collision_fraction": 0.5, "balanced_accuracy": 0.99, "accuracy": 0.99, "fp": 0.01, "fn": 0.01,
+         "fp_3mm": 0.0, "fn_3mm": 0.1, "fp_5mm": 0.0, "fn_5mm": 0.2, "margin_fp_1e-4": 0.002, "min_mae_mm": 0.4,
+         "min_std_mm": 0.5, "mae_mm": 0.3, "std_mm": 0.4, "min_error_bins": [],
+         "dataset": {"kind": "self", "balance": 0.5}}
+    pairs = {"d_in": 16, "d_out": 10, "hidden": [96, 64, 32], "kind": "pairs", "pair_joints": [[0]] * 10}
+    mlp = {"d_in": 16, "d_out": 10, "hidden": [350, 175, 90]}
+    text = evaluation_markdown({"hand": "allegro_left", "results": {"self": r, "object.palm": r}, "paper": PAPER,
+                                "safety_margin": 0.002, "self_architecture": pairs,
+                                "baseline": {"weights": "old.safetensors", "self": mlp, "results": {"self": r}}})
+    rows = [line.split(" | ")[0] for line in text.splitlines() if line.startswith("| self") or line.startswith("| object")]
+    assert rows[:4] == ["| self, one network per group pair (10 x 96-64-32) (ours)", "| self (paper)",
+                        "| self, one network (350-175-90, the paper's architecture) (baseline: old.safetensors)",
+                        "| object.palm (ours)"]

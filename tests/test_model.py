@@ -84,7 +84,7 @@ def test_metadata(model):
     m = model.metadata
     assert m["hand"] == "allegro_left" and len(m["geometry_hash"]) == 64
     assert set(m["nets"]) == {"self", "object.palm", "object.thumb", "object.index"}
-    assert m["nets"]["self"]["hidden"] == [350, 175, 90]
+    assert m["nets"]["self"]["kind"] == "pairs" and m["nets"]["self"]["hidden"] == [96, 64, 32]
     assert "training" in m and all(v.get("command") for v in m["training"].values())
     assert model.safety_margin is not None and 0 <= model.safety_margin < 0.02
     assert shipped_weights("allegro_left").stat().st_size < 5e6
@@ -229,3 +229,44 @@ def test_a_hand_the_bounds_cannot_pose_loads_without_pruning(model, rng, monkeyp
     Q = m.hand.sample(5, rng)
     X = points_near_hand(rng, 3)
     np.testing.assert_allclose(m.min_distance(Q, X), model.min_distance(Q, X), atol=1e-6)
+
+
+@pytest.mark.parametrize("kind", ["pairs", "mlp"])
+def test_both_self_architectures_agree_on_every_path_and_round_trip(model, rng, tmp_path, kind):
+    """A PairNet (one network per group pair) and the paper's single MLP as the self network: the
+    compiled call and torch agree on values and gradients, and the weights file rebuilds it."""
+    from ompl_handnet.learn.networks import DistanceNet, PairNet
+
+    hand = model.hand
+    torch.manual_seed(3)
+    up, low = np.full(10, 0.05), np.full(10, 0.01)
+    if kind == "pairs":
+        joints = [np.r_[hand.group_joints[a], hand.group_joints[b]] for a, b in hand.group_pairs]
+        net = PairNet(hand.lower, hand.upper, up, low, joints, [24, 16])
+    else:
+        net = DistanceNet(hand.lower, hand.upper, up, low, [24, 16])
+    objects = {k.split(".", 1)[1]: v for k, v in model.networks.items() if k.startswith("object.")}
+    m = DistanceModel(hand, net, objects, spheres=model.spheres)
+    Q = hand.sample(40, rng)
+    X = points_near_hand(rng, 8)
+    for args in [(Q,), (Q, X)]:
+        fast = m.min_distance(*args, grad=True, precision="float32")
+        m.compiled_max_rows = 0
+        try:
+            slow = m.min_distance(*args, grad=True, precision="float32")
+        finally:
+            del m.compiled_max_rows
+        for a, b in zip(fast, slow):
+            if a is not None:
+                np.testing.assert_allclose(a, b, atol=1e-6)
+    # the gradient of the self distance is nonzero only on the joints of the pair that attains it
+    d_pairs = m.self_distances(Q)
+    _, gq, _ = m.min_distance(Q, grad=True)
+    if kind == "pairs":
+        for b, p in enumerate(d_pairs.argmin(1)):
+            a, c = hand.group_pairs[p]
+            outside = np.setdiff1d(np.arange(16), np.r_[hand.group_joints[a], hand.group_joints[c]])
+            assert np.all(gq[b, outside] == 0)
+    back = DistanceModel.load(m.save(tmp_path / "w.safetensors"))
+    assert type(back.networks["self"]) is type(net)
+    np.testing.assert_array_equal(back.self_distances(Q), d_pairs)

@@ -1,7 +1,8 @@
 """Replanning latency on dynamic scenes: scene update -> new valid path, per planner and step.
 
 For each online planner (DSRRTstar, DynamicPRMstar) and run: solve the scene at step 0 (the run's
-seed, the benchmark's time limit), then for every step k move the obstacles to ``scene_at(k)`` and
+seed, the benchmark's time limit; a solve that finds no path still leaves the tree or roadmap the
+online loop works on), then for every step k move the obstacles to ``scene_at(k)`` and
 time the planner's online call ``step(q, scene)`` (both planners: scene update, plan re-validation
 or replanning, the next command; without a path an evasive command). The robot then moves to the
 commanded state. Every step records whether the command was valid (the checker) and the exact d_min
@@ -66,10 +67,13 @@ def replanning_benchmark(db, cfg, problem, *, hand, model, gt, entries, runs: in
             ss, space, chk = make_setup(hand, problem.start, problem.goal, problem.scene, problem.d_safe, problem.joints,
                                         model, cfg.resolution)
             planner = e.make(ss.getSpaceInformation(), cfg.seed + r)
-            if not _solve_initial(planner, ss, limit):
+            solved = _solve_initial(planner, ss, limit)
+            if not solved and getattr(planner, "executor", True) is None:  # no tree or roadmap to go on with
                 bar.update(steps)
                 rows += [(exp_id, e.label, r, k, None, 0, None, 0, None, None, 0, None) for k in range(1, steps + 1)]
                 continue
+            # without an initial path the loop goes on as a user's would: each step replans from what
+            # the solve built and, while there is no path, commands an evasive (safe) state
             q = space.from_full(problem.start)
             goal = space.from_full(problem.goal)
             scene = Scene(problem.scene.points, problem.scene.radii, t=0.0)  # one cloud, moved: velocity estimate

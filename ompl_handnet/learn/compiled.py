@@ -31,7 +31,8 @@ _FASTMATH = {"contract", "reassoc", "nsz", "arcp"}  # vectorised dot products (n
 
 # the packed arrays, in this order (name, dtype); :func:`_unpack` reads them back in the same order
 _F32 = ("weights", "in_center", "in_scale", "out_up", "out_low", "group_R", "group_p")
-_I64 = ("layers", "nets", "group_net", "group_joints", "group_nj", "parent", "q_index", "body_joint", "body_group")
+_I64 = ("layers", "nets", "self_plan", "self_joints", "group_net", "group_joints", "group_nj", "parent", "q_index",
+        "body_joint", "body_group")
 _F64 = ("R0", "p0", "axis", "body_center", "body_radius", "lower", "upper")
 
 
@@ -39,9 +40,12 @@ class PackedField(NamedTuple):
     """A :class:`DistanceModel`'s networks, object plan, sphere bounds and limits as three flat arrays
     (one compiled call unboxes few arguments: ~0.3 µs each) and a header of their offsets.
 
-    Networks: net 0 is the self network; ``layers[l] = (weight offset, bias offset, n_in, n_out)``
-    with weights ``(n_in, n_out)`` row-major; ``nets[k] = (first layer, n_layers, offset of its input
-    normalisation, offset of its output scales)``. Groups: ``group_net[g]`` (its object network),
+    Networks: nets ``0 .. S-1`` compute the self distances (one for a :class:`DistanceNet`, one per
+    group pair for a :class:`PairNet`): ``self_plan[s] = (offset in self_joints, n_joints, first
+    column, n_columns)``, its input the joints ``self_joints[o : o + n_joints]``; the object networks
+    follow. ``layers[l] = (weight offset, bias offset, n_in, n_out)`` with weights ``(n_in, n_out)``
+    row-major; ``nets[k] = (first layer, n_layers, offset of its input normalisation, offset of its
+    output scales)``. Groups: ``group_net[g]`` (its object network),
     ``group_joints[g, :group_nj[g]]`` (canonical joint indices of its network input), ``group_R``,
     ``group_p`` (its base frame). The tree and spheres: :class:`~ompl_handnet.bounds.SphereKinematics`.
     """
@@ -55,39 +59,40 @@ class PackedField(NamedTuple):
 
 
 def pack_field(nets: dict, object_plan: list, groups: list[str], kinematics, lower, upper) -> PackedField:
-    """Pack float32 copies of ``nets`` (``"self"`` and ``"object.<model>"`` :class:`DistanceNet`),
+    """Pack float32 copies of ``nets`` (``"self"``: a :class:`PairNet` or :class:`DistanceNet`,
+    ``"object.<model>"``: :class:`DistanceNet`),
     the model's object plan ``(model, group indices, joints (G, J) or None, R (G,3,3), p (G,3))``,
     :class:`~ompl_handnet.bounds.SphereKinematics` (or None: no pruning) and the limits (rad) the
     queries are checked against into a :class:`PackedField`."""
-    import torch
-
     dof = len(lower)
-    order = ["self"] + [f"object.{m}" for m, *_ in object_plan]
+    self_parts = _self_parts(nets["self"])
+    parts = [part for _, part in self_parts] + [_mlp_parts(nets[f"object.{m}"]) for m, *_ in object_plan]
     weights, layers, net_rows, ins_c, ins_s, outs_u, outs_l = [], [], [], [], [], [], []
     w_off = io_in = io_out = 0
     widths = [dof]
-    f32 = lambda t: t.detach().cpu().numpy().astype(np.float32).ravel()
-    for name in order:
-        net = nets[name]
-        lin = [m for m in net.mlp if isinstance(m, torch.nn.Linear)]
+    for lin, c_in, s_in, up, low in parts:
         net_rows.append((len(layers), len(lin), io_in, io_out))
-        for m in lin:
-            W, b = f32(m.weight.T.contiguous()), f32(m.bias)
-            layers.append((w_off, w_off + W.size, m.in_features, m.out_features))
-            weights += [W, b]
+        for W, b in lin:
+            layers.append((w_off, w_off + W.size, W.shape[0], W.shape[1]))
+            weights += [W.ravel(), b]
             w_off += W.size + b.size
-            widths += [m.in_features, m.out_features]
-        ins_c.append(f32(net.in_center)), ins_s.append(f32(net.in_scale))
-        outs_u.append(f32(net.out_up)), outs_l.append(f32(net.out_low))
-        io_in += net.d_in
-        io_out += net.d_out
+            widths += list(W.shape)
+        ins_c.append(c_in), ins_s.append(s_in), outs_u.append(up), outs_l.append(low)
+        io_in += len(c_in)
+        io_out += len(up)
+    self_plan, self_joints, col = [], [], 0
+    for joints, (lin, *_) in self_parts:
+        self_plan.append((len(self_joints), len(joints), col, lin[-1][0].shape[1]))
+        self_joints += list(joints)
+        col += lin[-1][0].shape[1]
+    S = len(self_parts)
     G = len(groups)
     width = max([1] + [J.shape[1] for _, _, J, _, _ in object_plan if J is not None])  # joints per group input
     group_net, group_joints, group_nj = np.zeros(G, np.int64), np.zeros((G, width), np.int64), np.zeros(G, np.int64)
     group_R, group_p = np.zeros((G, 3, 3), np.float32), np.zeros((G, 3), np.float32)
     for k, (_, group_idx, J, R, p) in enumerate(object_plan):
         for i, g in enumerate(group_idx):
-            group_net[g] = k + 1
+            group_net[g] = k + S
             if J is not None:
                 group_nj[g] = J.shape[1]
                 group_joints[g, : J.shape[1]] = J[i]
@@ -100,7 +105,8 @@ def pack_field(nets: dict, object_plan: list, groups: list[str], kinematics, low
         kin = kinematics._asdict()
     arrays = dict(weights=np.concatenate(weights), in_center=np.concatenate(ins_c), in_scale=np.concatenate(ins_s),
                   out_up=np.concatenate(outs_u), out_low=np.concatenate(outs_l), group_R=group_R, group_p=group_p,
-                  layers=np.array(layers), nets=np.array(net_rows), group_net=group_net, group_joints=group_joints,
+                  layers=np.array(layers), nets=np.array(net_rows), self_plan=np.array(self_plan),
+                  self_joints=np.array(self_joints), group_net=group_net, group_joints=group_joints,
                   group_nj=group_nj, parent=kin["parent"], q_index=kin["q_index"], body_joint=kin["body_joint"],
                   body_group=kin["body_group"], R0=kin["R0"], p0=kin["p0"], axis=kin["axis"],
                   body_center=kin["center"], body_radius=kin["radius"], lower=np.asarray(lower), upper=np.asarray(upper))
@@ -114,6 +120,30 @@ def pack_field(nets: dict, object_plan: list, groups: list[str], kinematics, low
             off += part.size
         packed.append(np.concatenate(parts))
     return PackedField(*packed, np.array(header, np.int64), dof, len(kin["body_joint"]))
+
+
+def _f32(t) -> np.ndarray:
+    return t.detach().cpu().numpy().astype(np.float32)
+
+
+def _mlp_parts(net):
+    """A :class:`DistanceNet` as ``([(W (n_in, n_out), b)...], in_center, in_scale, out_up, out_low)``."""
+    import torch
+
+    lin = [(_f32(m.weight.T), _f32(m.bias)) for m in net.mlp if isinstance(m, torch.nn.Linear)]
+    return lin, _f32(net.in_center), _f32(net.in_scale), _f32(net.out_up), _f32(net.out_low)
+
+
+def _self_parts(net) -> list:
+    """The self network as the packed networks that compute it, each with its input joints: itself on
+    every joint, or a :class:`PairNet`'s pairs on theirs."""
+    from .networks import PairNet
+
+    if not isinstance(net, PairNet):
+        return [(list(range(net.d_in)), _mlp_parts(net))]
+    c, k, up, low = _f32(net.in_center), _f32(net.in_scale), _f32(net.out_up), _f32(net.out_low)
+    return [(j, ([(_f32(W), _f32(b)) for W, b in net.pair_layers(p)], c[j], k[j], up[p : p + 1], low[p : p + 1]))
+            for p, j in enumerate(net.pair_joints)]
 
 
 #: what :func:`field_min_distance` reports instead of computing (the caller's checks name the culprit)
@@ -175,6 +205,9 @@ def _unpack(f32, i64, f64, h):
     o += 14
     layers = i64[h[o] : h[o] + h[o + 1]].reshape((h[o + 1] // 4, 4))
     nets = i64[h[o + 2] : h[o + 2] + h[o + 3]].reshape((h[o + 3] // 4, 4))
+    self_plan = i64[h[o + 4] : h[o + 4] + h[o + 5]].reshape((h[o + 5] // 4, 4))
+    self_joints = i64[h[o + 6] : h[o + 6] + h[o + 7]]
+    o += 4
     group_net = i64[h[o + 4] : h[o + 4] + h[o + 5]]
     group_joints = i64[h[o + 6] : h[o + 6] + h[o + 7]].reshape((G, h[o + 7] // G))
     group_nj = i64[h[o + 8] : h[o + 8] + h[o + 9]]
@@ -191,9 +224,9 @@ def _unpack(f32, i64, f64, h):
     body_radius = f64[h[o + 8] : h[o + 8] + h[o + 9]]
     lower = f64[h[o + 10] : h[o + 10] + h[o + 11]]
     upper = f64[h[o + 12] : h[o + 12] + h[o + 13]]
-    return (weights, in_center, in_scale, out_up, out_low, group_R, group_p, layers, nets, group_net, group_joints,
-            group_nj, parent, q_index, body_joint, body_group, R0, p0, axis, body_center, body_radius, lower, upper,
-            dof, h[1])
+    return (weights, in_center, in_scale, out_up, out_low, group_R, group_p, layers, nets, self_plan, self_joints,
+            group_net, group_joints, group_nj, parent, q_index, body_joint, body_group, R0, p0, axis, body_center,
+            body_radius, lower, upper, dof, h[1])
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, nogil=True)
@@ -210,7 +243,7 @@ def _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, k, x, 
     for l in range(n_layers):
         w0, b0, a, o = layers[first + l, 0], layers[first + l, 1], layers[first + l, 2], layers[first + l, 3]
         out = buf[off : off + R * o].reshape((R, o))
-        np.dot(h, weights[w0 : w0 + a * o].reshape((a, o)), out)
+        _dot(h, weights[w0 : w0 + a * o].reshape((a, o)), out)
         bias = weights[b0 : b0 + o]
         relu = l < n_layers - 1
         for r in range(R):
@@ -226,10 +259,53 @@ def _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, k, x, 
             y[r, j] = v * out_up[io_out + j] if v >= 0.0 else v * out_low[io_out + j]
 
 
+#: up to this many rows a layer's product is an inline loop: a BLAS call costs ~1 µs, which for one
+#: state's small pair networks (40 products) is more than their arithmetic
+_INLINE_ROWS = 8
+
+
 @numba.njit(cache=True, fastmath=_FASTMATH, nogil=True)
-def _backward(weights, layers, nets, in_scale, out_up, out_low, k, col, buf, R):
-    """∂d[r, col[r]]/∂x ``(R, d_in)`` (raw inputs) of net ``k``, from the activations :func:`_forward`
-    left in ``buf`` for the same ``R`` rows: back-propagated by hand through the ReLU masks."""
+def _dot(h, W, out):
+    """out = h @ W (float32): BLAS for batches, an inline loop (vectorised over W's rows) for a few rows."""
+    R, a = h.shape
+    if R > _INLINE_ROWS:
+        np.dot(h, W, out)
+        return
+    o = W.shape[1]
+    for r in range(R):
+        row = out[r]
+        for j in range(o):
+            row[j] = np.float32(0.0)
+        for i in range(a):
+            v = h[r, i]
+            if v != 0.0:  # ReLU zeros: skip their row of W
+                w = W[i]
+                for j in range(o):
+                    row[j] += v * w[j]
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, nogil=True)
+def _dot_t(g, W):
+    """g @ W.T (float32), ``(n, o) x (a, o) -> (n, a)``: BLAS for batches, inline for a few rows."""
+    if g.shape[0] > _INLINE_ROWS:
+        return np.dot(g, W.T)
+    n, a = g.shape[0], W.shape[0]
+    out = np.empty((n, a), np.float32)
+    for r in range(n):
+        gr = g[r]
+        for i in range(a):
+            w = W[i]
+            acc = np.float32(0.0)
+            for j in range(len(gr)):
+                acc += gr[j] * w[j]
+            out[r, i] = acc
+    return out
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, nogil=True)
+def _backward(weights, layers, nets, in_scale, out_up, out_low, k, rows, col, buf, R):
+    """∂d[rows[i], col[i]]/∂x ``(len(rows), d_in)`` (raw inputs) of net ``k``, from the activations
+    :func:`_forward` left in ``buf`` for its ``R`` rows: back-propagated by hand through the ReLU masks."""
     first, n_layers, io_in, io_out = nets[k, 0], nets[k, 1], nets[k, 2], nets[k, 3]
     offs = np.empty(n_layers + 1, np.int64)  # where each layer's output starts in buf
     offs[0] = R * layers[first, 2]
@@ -239,22 +315,23 @@ def _backward(weights, layers, nets, in_scale, out_up, out_low, k, col, buf, R):
     n_h, n_out = last[2], last[3]
     W = weights[last[0] : last[0] + n_h * n_out].reshape((n_h, n_out))
     y = buf[offs[n_layers - 1] : offs[n_layers]].reshape((R, n_out))
-    g = np.empty((R, n_h), np.float32)
-    for r in range(R):
+    n = len(rows)
+    g = np.empty((n, n_h), np.float32)
+    for r in range(n):
         c = col[r]
-        s = out_up[io_out + c] if y[r, c] >= 0.0 else out_low[io_out + c]
+        s = out_up[io_out + c] if y[rows[r], c] >= 0.0 else out_low[io_out + c]
         for i in range(n_h):
             g[r, i] = W[i, c] * s
     for l in range(n_layers - 2, -1, -1):
         a, o = layers[first + l, 2], layers[first + l, 3]
         act = buf[offs[l] : offs[l] + R * o].reshape((R, o))  # this layer's ReLU output
-        for r in range(R):
+        for r in range(n):
             for j in range(o):
-                if act[r, j] <= 0.0:
+                if act[rows[r], j] <= 0.0:
                     g[r, j] = np.float32(0.0)
         w0 = layers[first + l, 0]
-        g = np.dot(g, weights[w0 : w0 + a * o].reshape((a, o)).T)
-    for r in range(R):
+        g = _dot_t(g, weights[w0 : w0 + a * o].reshape((a, o)))
+    for r in range(n):
         for i in range(g.shape[1]):
             g[r, i] *= in_scale[io_in + i]
     return g
@@ -387,7 +464,7 @@ def _eval_rows(weights, layers, nets, in_center, in_scale, out_up, out_low, grou
     """The point rows ``sel`` ``(B, N, G)``: their group networks' smallest output minus the radius
     into ``dp``, each object network once on all of its selected rows."""
     B, N, G = sel.shape
-    for k in range(1, len(nets)):
+    for k in np.unique(group_net):
         R = 0
         for b in range(B):
             for n in range(N):
@@ -444,9 +521,9 @@ def _check_inputs(Q64, X, radii, has_radii, lower, upper, tol):
 
 @numba.njit(cache=True, nogil=True)
 def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol, d_out, gq_out, gx_out):
-    (weights, in_center, in_scale, out_up, out_low, group_R, group_p, layers, nets, group_net, group_joints,
-     group_nj, parent, q_index, body_joint, body_group, R0, p0, axis, body_center, body_radius, lower, upper,
-     _, max_width) = _unpack(f32, i64, f64, header)
+    (weights, in_center, in_scale, out_up, out_low, group_R, group_p, layers, nets, self_plan, self_joints,
+     group_net, group_joints, group_nj, parent, q_index, body_joint, body_group, R0, p0, axis, body_center,
+     body_radius, lower, upper, _, max_width) = _unpack(f32, i64, f64, header)
     status = _check_inputs(Q64, X, radii_in, has_radii, lower, upper, tol)
     if status:
         return status
@@ -456,21 +533,52 @@ def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol,
     radii = radii_in if has_radii else np.zeros(N)
     G = len(group_net)
     K = len(nets)
-    # the self network on every state at once
-    ys = np.empty((B, layers[nets[0, 0] + nets[0, 1] - 1, 3]), np.float32)
-    buf = np.empty(_buffer_size(layers, nets, 0, B), np.float32)
-    _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, 0, Q, buf, ys)
+    # the self networks (one, or one per group pair) on every state at once; their activations stay
+    # in buf (net s from buf_at[s]) for the gradient
+    S = len(self_plan)
+    C = self_plan[S - 1, 2] + self_plan[S - 1, 3]
+    ys = np.empty((B, C), np.float32)
+    buf_at = np.zeros(S + 1, np.int64)
+    for s in range(S):
+        buf_at[s + 1] = buf_at[s] + _buffer_size(layers, nets, s, B)
+    buf = np.empty(buf_at[S], np.float32)
+    for s in range(S):
+        j0, nj, c0, nc = self_plan[s, 0], self_plan[s, 1], self_plan[s, 2], self_plan[s, 3]
+        inp = np.empty((B, nj), np.float32)
+        for b in range(B):
+            for i in range(nj):
+                inp[b, i] = Q[b, self_joints[j0 + i]]
+        y = np.empty((B, nc), np.float32)
+        _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, s, inp, buf[buf_at[s] : buf_at[s + 1]], y)
+        for b in range(B):
+            for c in range(nc):
+                ys[b, c0 + c] = y[b, c]
     col = np.empty(B, np.int64)
     _row_argmin(ys, col)
     d_self = np.empty(B, np.float32)
     for b in range(B):
         d_self[b] = ys[b, col[b]]
         d_out[b] = d_self[b]
-    if grad:
-        gs = _backward(weights, layers, nets, in_scale, out_up, out_low, 0, col, buf, B)
-        for b in range(B):
-            for i in range(dof):
-                gq_out[b, i] = gs[b, i]
+    if grad:  # each state through the network of its smallest column only
+        for s in range(S):
+            j0, nj, c0, nc = self_plan[s, 0], self_plan[s, 1], self_plan[s, 2], self_plan[s, 3]
+            n = 0
+            for b in range(B):
+                if c0 <= col[b] < c0 + nc:
+                    n += 1
+            if n == 0:
+                continue
+            rows, cs = np.empty(n, np.int64), np.empty(n, np.int64)
+            n = 0
+            for b in range(B):
+                if c0 <= col[b] < c0 + nc:
+                    rows[n], cs[n] = b, col[b] - c0
+                    n += 1
+            gs = _backward(weights, layers, nets, in_scale, out_up, out_low, s, rows, cs,
+                           buf[buf_at[s] : buf_at[s + 1]], B)
+            for r in range(n):
+                for i in range(nj):
+                    gq_out[rows[r], self_joints[j0 + i]] = gs[r, i]
     if N == 0:
         return 0
     # point rows (state, point, group) are evaluated where their exact sphere bound is below the
@@ -509,7 +617,7 @@ def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol,
             win_n[b], win_g[b] = bn, bg
     if not grad:
         return 0
-    for k in range(1, K):  # gradients of the winning point rows, per network
+    for k in range(S, K):  # gradients of the winning point rows, per network
         R = 0
         for b in range(B):
             if win_n[b] >= 0 and group_net[win_g[b]] == k:
@@ -531,7 +639,7 @@ def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol,
         _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, k, inp, kbuf, y)
         colk = np.empty(R, np.int64)
         _row_argmin(y, colk)
-        gi = _backward(weights, layers, nets, in_scale, out_up, out_low, k, colk, kbuf, R)
+        gi = _backward(weights, layers, nets, in_scale, out_up, out_low, k, np.arange(R), colk, kbuf, R)
         for r in range(R):
             b, gg, n = who[r], win_g[who[r]], win_n[who[r]]
             nj = group_nj[gg]

@@ -83,6 +83,29 @@ def _set_name(r: dict) -> str:
     return "uniform in the hulls"
 
 
+def _rows(report: dict):
+    """``(paper key, result, row label)`` per table row: the model's results and, after its last self
+    row, the baseline's (``--baseline``). The paper key names the paper row that follows ("": none)."""
+    base, self_arch = report.get("baseline"), report.get("self_architecture")
+    items = list(report["results"].items())
+    last_self = max((i for i, (c, _) in enumerate(items) if c.split("@")[0] == "self"), default=None)
+    for i, (comp, r) in enumerate(items):
+        name = comp.split("@")[0]
+        label = f"self, {_describe(self_arch)} (ours)" if name == "self" and base and self_arch else f"{name} (ours)"
+        yield ("" if "@" in comp else name), r, label
+        if base and i == last_self:
+            for br in base["results"].values():
+                yield "", br, f"self, {_describe(base['self'])} (baseline: {base['weights']})"
+
+
+def _describe(arch: dict) -> str:
+    """A network architecture in words (from :func:`~.networks.architecture`)."""
+    widths = "-".join(map(str, arch["hidden"]))
+    if arch.get("kind") == "pairs":
+        return f"one network per group pair ({len(arch['pair_joints'])} x {widths})"
+    return f"one network ({widths}, the paper's architecture)" if arch["hidden"] == [350, 175, 90] else f"one network ({widths})"
+
+
 def evaluation_markdown(report: dict) -> str:
     """docs/model_evaluation.md from an evaluation report (``ompl-handnet evaluate``)."""
     pct = lambda v: "-" if v is None else f"{100 * v:.3g} %"
@@ -98,15 +121,14 @@ def evaluation_markdown(report: dict) -> str:
              "| model | test set | samples | colliding | balanced accuracy | accuracy | FP rate | FN rate | "
              "FP rate, 3 mm margin | FN rate, 3 mm | FP rate, 5 mm margin | FN rate, 5 mm | margin for FP rate <= 0.01 % |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for comp, r in report["results"].items():
-        name = comp.split("@")[0]
-        lines.append(f"| {name} (ours) | {_set_name(r)} | {r['n']:,} | {pct(r['collision_fraction'])} | "
+    for comp, r, name in _rows(report):
+        lines.append(f"| {name} | {_set_name(r)} | {r['n']:,} | {pct(r['collision_fraction'])} | "
                      f"{pct(r.get('balanced_accuracy'))} | {pct(r['accuracy'])} | {pct(r['fp'])} | {pct(r['fn'])} | "
                      f"{pct(r['fp_3mm'])} | {pct(r.get('fn_3mm'))} | {pct(r['fp_5mm'])} | {pct(r.get('fn_5mm'))} | "
                      f"{r['margin_fp_1e-4'] * 1e3:.2f} mm |")
         p = report["paper"].get(comp)
         if p:
-            lines.append(f"| {name} (paper) | {'balanced' if name == 'self' else '-'} | | | "
+            lines.append(f"| {comp} (paper) | {'balanced' if comp == 'self' else '-'} | | | "
                          f"{pct(p.get('balanced_accuracy'))} | {pct(p['accuracy'])} | {pct(p['fp'])} | {pct(p['fn'])} | "
                          f"{pct(p.get('fp_3mm'))} | - | {pct(p.get('fp_5mm'))} | - | - |")
     lines += ["", "Regression, |predicted - true| in mm, mean (std): of **d_min** (the minimum over the outputs, what "
@@ -114,15 +136,14 @@ def evaluation_markdown(report: dict) -> str:
               "| model | test set | d_min error | every output | " + " | ".join(
                   f"true d_min {'< 0' if not np.isfinite(lo) else f'{lo:g}-{hi:g}'} mm" for lo, hi in BINS_MM) + " |",
               "|---|---|---|---|" + "---|" * len(BINS_MM)]
-    for comp, r in report["results"].items():
-        name = comp.split("@")[0]
+    for comp, r, name in _rows(report):
         bins = r.get("min_error_bins") or []
         cells = [f"{mm(b['mae_mm'])} ({b['n']:,})" for b in bins] or ["-"] * len(BINS_MM)
-        lines.append(f"| {name} (ours) | {_set_name(r)} | {r['min_mae_mm']:.2f} ({r.get('min_std_mm', float('nan')):.2f}) | "
+        lines.append(f"| {name} | {_set_name(r)} | {r['min_mae_mm']:.2f} ({r.get('min_std_mm', float('nan')):.2f}) | "
                      f"{r['mae_mm']:.2f} ({r['std_mm']:.2f}) | " + " | ".join(cells) + " |")
         p = report["paper"].get(comp)
         if p:
-            lines.append(f"| {name} (paper) | | - | {p['mae_mm']:.2f} ({p['std_mm']:.2f}) | " + " | ".join(["-"] * len(BINS_MM)) + " |")
+            lines.append(f"| {comp} (paper) | | - | {p['mae_mm']:.2f} ({p['std_mm']:.2f}) | " + " | ".join(["-"] * len(BINS_MM)) + " |")
     lines += ["", "The paper's regression error is over its network's outputs (its Table III/IV column).", "",
               f"Calibrated safety margin (largest over the models): **{report['safety_margin'] * 1e3:.2f} mm**.", ""]
     for label, f in report.get("cspace_slices", {}).items():

@@ -11,30 +11,15 @@ unchanged), and costs the same per query. Its accuracy against B's own ground tr
 """
 from __future__ import annotations
 
-import copy
 import hashlib
 
 import numpy as np
-import torch
 
 from ..hand import Hand
 from ..mirror import Mirror
 from .model import DistanceModel
-from .networks import DistanceNet
 
 __all__ = ["mirror_model", "input_signs"]
-
-
-def _flip_inputs(net: DistanceNet, signs: np.ndarray) -> DistanceNet:
-    """``net`` composed with ``x -> signs * x`` on its raw inputs: a copy with the first layer's columns
-    and the input centre flipped (``(s x - c) * k = s (x - s c) * k``; the scale ``k`` is unchanged)."""
-    s = torch.as_tensor(signs, dtype=net.in_center.dtype)
-    out = copy.deepcopy(net)
-    with torch.no_grad():
-        out.in_center.mul_(s)
-        first = next(m for m in out.mlp if isinstance(m, torch.nn.Linear))
-        first.weight.mul_(s.to(first.weight.dtype))
-    return out
 
 
 def input_signs(mirror: Mirror, hand: Hand) -> dict[str, np.ndarray]:
@@ -74,7 +59,7 @@ def mirror_model(model: DistanceModel, hand: Hand | str) -> DistanceModel:
     if set(model.hand.spec.object_models) != set(hand.spec.object_models):
         raise ValueError(f"{hand.name} and {model.hand.name} have different object models")
     signs = input_signs(mirror, hand)
-    nets = {k: _flip_inputs(n, signs[k]) for k, n in model.networks.items()}
+    nets = {k: n.flip_inputs(signs[k]) for k, n in model.networks.items()}
     meta = {k: v for k, v in model.metadata.items() if k not in ("evaluation", "safety_margin")}  # the other hand's figures
     record = {"hand": model.hand.name, "axis": hand.spec.mirror.axis, "negated": list(hand.spec.mirror.negate)}
     if model.path is not None:  # the file it came from, by name and content

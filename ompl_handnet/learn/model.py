@@ -23,7 +23,7 @@ import torch
 
 from ..hand import Hand
 from ..validation import as_float_array, as_radii, check_within_limits
-from .networks import DistanceNet
+from .networks import DistanceNet, PairNet, architecture, network_from_architecture
 
 __all__ = ["DistanceModel", "shipped_weights", "check_precision"]
 
@@ -101,7 +101,7 @@ class DistanceModel:
     Parameters
     ----------
     hand : Hand
-    self_net : DistanceNet, 16 -> 10 (columns = ``hand.group_pairs``)
+    self_net : PairNet or DistanceNet, 16 -> 10 (columns = ``hand.group_pairs``)
     object_nets : dict model name -> DistanceNet (``[q_group, x] -> body distances``; palm: ``x``)
     metadata : dict stored with the weights
     device : torch device for numpy inputs (default: CUDA if available, else CPU)
@@ -124,7 +124,7 @@ class DistanceModel:
         state (docs/models.md).
     """
 
-    def __init__(self, hand: Hand, self_net: DistanceNet, object_nets: dict[str, DistanceNet],
+    def __init__(self, hand: Hand, self_net: PairNet | DistanceNet, object_nets: dict[str, DistanceNet],
                  metadata: dict | None = None, device: str | torch.device | None = None,
                  dtype: torch.dtype = torch.float32, precision: str = "auto", spheres=None, prune: bool = True):
         from .threads import ensure_limited
@@ -199,8 +199,7 @@ class DistanceModel:
         for key, arch in meta["nets"].items():
             state = {k[len(key) + 1:]: v for k, v in tensors.items() if k.startswith(key + ".")}
             try:
-                net = DistanceNet(np.zeros(arch["d_in"]), np.ones(arch["d_in"]), np.ones(arch["d_out"]),
-                                  np.ones(arch["d_out"]), arch["hidden"])
+                net = network_from_architecture(arch)
                 net.load_state_dict(state)
             except (KeyError, TypeError, ValueError, RuntimeError) as e:  # torch names missing/unexpected tensors
                 raise ValueError(f"{p}: network {key!r} does not match its metadata: {e}") from e
@@ -224,7 +223,7 @@ class DistanceModel:
         meta = {**self.metadata, **(metadata or {})}
         meta["hand"] = self.hand.name
         meta["geometry_hash"] = HandGeometry(self.hand).hash
-        meta["nets"] = {k: {"d_in": n.d_in, "d_out": n.d_out, "hidden": n.hidden} for k, n in self._nets.items()}
+        meta["nets"] = {k: architecture(n) for k, n in self._nets.items()}
         meta["bounds"] = {k: {"in_center": n.in_center.tolist(), "in_scale": n.in_scale.tolist(),
                               "out_up": n.out_up.tolist(), "out_low": n.out_low.tolist()}
                           for k, n in self._nets.items()}

@@ -18,7 +18,7 @@ import torch
 from ..data import Dataset
 from ..hand import Hand
 from .loss import weight_table, weighted_loss
-from .networks import DistanceNet, output_bounds
+from .networks import DistanceNet, PairNet, architecture, output_bounds
 
 __all__ = ["TrainConfig", "train_net", "classification_metrics", "default_device"]
 
@@ -28,6 +28,8 @@ class TrainConfig:
     """Training settings (defaults: the paper's self-collision net and loss weights)."""
 
     hidden: list[int] = field(default_factory=lambda: [350, 175, 90])
+    #: self networks: "mlp" (one network, the paper's) or "pairs" (:class:`PairNet`: one per group pair)
+    architecture: str = "mlp"
     epochs: int = 100
     batch_size: int = 4096
     lr: float = 2e-3
@@ -90,8 +92,9 @@ def train_net(
     out_dir: str | Path | None = None,
     name: str = "net",
     progress: bool = True,
-) -> tuple[DistanceNet, dict]:
-    """Train a :class:`DistanceNet` on ``dataset``; returns the best net (by validation loss) and a report.
+) -> tuple[DistanceNet | PairNet, dict]:
+    """Train a :class:`DistanceNet` (``config.architecture="pairs"``: a :class:`PairNet`) on ``dataset``;
+    returns the best net (by validation loss) and a report.
 
     With ``out_dir``, writes ``<name>.pt`` (state dict of the best net), ``<name>_report.json`` and
     ``<name>_curves.png``.
@@ -114,7 +117,15 @@ def train_net(
 
     lo, hi = _input_bounds(hand, dataset)
     up, low = output_bounds(dataset.targets[tr_idx])
-    net = DistanceNet(lo, hi, up, low, config.hidden).to(device)
+    if config.architecture == "pairs":
+        if dataset.metadata["spec"]["kind"] != "self":
+            raise ValueError("the 'pairs' architecture is for self-collision data")
+        pair_joints = [np.r_[hand.group_joints[a], hand.group_joints[b]] for a, b in hand.group_pairs]
+        net = PairNet(lo, hi, up, low, pair_joints, config.hidden).to(device)
+    elif config.architecture == "mlp":
+        net = DistanceNet(lo, hi, up, low, config.hidden).to(device)
+    else:
+        raise ValueError(f"unknown architecture {config.architecture!r} (mlp or pairs)")
     table = weight_table(config.loss_weights).to(device)
     Ttr, Tva = net.normalise_targets(Ytr), net.normalise_targets(Yva)
     opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
@@ -158,6 +169,7 @@ def train_net(
     report = {
         "name": name,
         "config": asdict(config),
+        "architecture": architecture(net),
         "device": str(device),
         "dataset": {"metadata": dataset.metadata, "n_train": int(len(tr_idx)), "n_val": int(n_val)},
         "best_epoch": best[2],
