@@ -217,14 +217,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
         raise ValueError("train needs a kind (self or object), or --search")
     if args.kind == "object" and not args.model:
         raise ValueError("train object needs --model (e.g. index)")
+    if args.kind == "object" and args.architecture not in (None, "mlp"):
+        raise ValueError("--architecture pairs is for self-collision networks (object networks are MLPs)")
     data = load(_dataset_folder(args.data, args.hand), hand)
     kind = data.metadata["spec"]["kind"]
     if kind != args.kind or (kind == "object" and data.metadata["spec"]["model"] != args.model):
         raise ValueError(f"dataset {args.data} is a {kind} dataset of model {data.metadata['spec'].get('model')}, "
                          f"not {args.kind} {args.model or ''}")
     arch = args.architecture or ("pairs" if kind == "self" else "mlp")
-    if kind == "object" and arch != "mlp":
-        raise ValueError("--architecture pairs is for self-collision networks (object networks are MLPs)")
     default_hidden = {"pairs": [96, 64, 32], "mlp": [350, 175, 90] if kind == "self" else [250, 130, 50]}[arch]
     cfg = TrainConfig(hidden=args.hidden or default_hidden, architecture=arch,
                       epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
@@ -313,6 +313,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     model = DistanceModel.load(args.weights, precision=args.precision)
     hand = model.hand
+    other = DistanceModel.load(args.baseline, hand=hand, precision=args.precision) if args.baseline else None
     data = {"self": args.self_data}
     if args.self_uniform_data:
         data["self@uniform"] = args.self_uniform_data
@@ -346,8 +347,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             figures[label]["file"] = str(f.relative_to(out))
     report = {"weights": str(args.weights), "hand": hand.name, "precision": args.precision, "results": results, "paper": PAPER,
               "safety_margin": margin, "cspace_slices": figures, "self_architecture": architecture(model.networks["self"])}
-    if args.baseline:  # another file's self network on the same self-collision sets: a reported baseline row
-        other = DistanceModel.load(args.baseline, hand=hand, precision=args.precision)
+    if other is not None:  # another file's self network on the same self-collision sets: a reported baseline row
         report["baseline"] = {"weights": Path(args.baseline).name, "self": architecture(other.networks["self"]),
                               "results": {c: evaluate_component(other, "self", load(_dataset_folder(data_name, hand.name), hand))
                                           for c, data_name in self_sets.items()}}

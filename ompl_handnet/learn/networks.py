@@ -208,15 +208,19 @@ class PairNet(_Scaled):
         h = torch.cat([h, h.new_zeros(len(h), 1)], dim=1)[:, self.joints]  # (R, P, width)
         return h.permute(1, 0, 2).to(self.weights[0].dtype)
 
+    def _layers(self, x: torch.Tensor):
+        """Raw inputs ``(R, dof)`` -> normalised prediction ``(R, P)`` and each hidden layer's ReLU
+        output ``(P, R, width)`` (the masks :meth:`value_and_input_grad` goes back through)."""
+        h = self._pair_inputs(x)
+        acts = []
+        for W, b in zip(self.weights[:-1], self.biases[:-1]):
+            h = torch.baddbmm(b, h, W).clamp_min_(0.0)  # ReLU in place
+            acts.append(h)
+        return torch.baddbmm(self.biases[-1], h, self.weights[-1])[..., 0].T.to(x.dtype), acts
+
     def forward_normalised(self, x: torch.Tensor) -> torch.Tensor:
         """Raw inputs ``(R, dof)`` -> normalised prediction ``(R, P)`` (what the loss sees)."""
-        h = self._pair_inputs(x)
-        last = len(self.weights) - 1
-        for l, (W, b) in enumerate(zip(self.weights, self.biases)):
-            h = torch.baddbmm(b, h, W)
-            if l < last:
-                h = h.clamp_min_(0.0)
-        return h[..., 0].T.to(x.dtype)
+        return self._layers(x)[0]
 
     def with_layer_dtype(self, dtype: torch.dtype) -> "PairNet":
         """A copy whose layers are in ``dtype`` (normalisation buffers stay as they are)."""
@@ -233,15 +237,8 @@ class PairNet(_Scaled):
         ReLU masks of the same forward pass, each row through its column's network only."""
         if len(x) > self.chunk_rows:
             return self._chunked_grad(x, select)
-        h = self._pair_inputs(x)
-        acts = []
+        y, acts = self._layers(x)  # (R, P); the ReLU outputs double as the masks below
         last = len(self.weights) - 1
-        for l, (W, b) in enumerate(zip(self.weights, self.biases)):
-            h = torch.baddbmm(b, h, W)
-            if l < last:
-                h = h.clamp_min_(0.0)  # in place; its output doubles as the mask below
-                acts.append(h)
-        y = h[..., 0].T.to(x.dtype)  # (R, P)
         d = self.denormalise(y)
         k = d.argmin(dim=1) if select is None else select
         yk = y.gather(1, k[:, None])[:, 0]
