@@ -41,15 +41,14 @@ weights: $(STAMP)
 	$(OH) dataset self --n 2000000 --seed 0 $(ON)
 	$(OH) dataset self --n 200000 --seed 1 $(ON)
 	$(OH) dataset self --n 200000 --seed 2 --balance 0 $(ON)
-	for m in palm thumb index; do \
-	  $(OH) dataset object --model $$m --n 1000000 --seed 0 $(ON) && \
-	  $(OH) dataset object --model $$m --n 200000 --seed 1 $(ON) || exit 1; \
-	done
+	$(OH) dataset object --model palm --n 1000000 --seed 0 $(ON)
+	for m in thumb index; do $(OH) dataset object --model $$m --n 3000000 --seed 0 $(ON) || exit 1; done
+	for m in palm thumb index; do $(OH) dataset object --model $$m --n 200000 --seed 1 $(ON) || exit 1; done
 	$(OH) train self --data self-n2000000-s0 --epochs 45
-	$(OH) train object --model index --data object-index-n1000000-s0 --hidden 320 160 80 --epochs 200
-	for m in thumb palm; do \
-	  $(OH) train object --model $$m --data object-$$m-n1000000-s0 --hidden 256 128 64 --epochs 100 || exit 1; \
+	for m in thumb index; do \
+	  $(OH) train object --model $$m --data object-$$m-n3000000-s0 --hidden 320 160 80 --epochs 100 || exit 1; \
 	done
+	$(OH) train object --model palm --data object-palm-n1000000-s0 --hidden 256 128 64 --epochs 100
 	$(OH) export --weights ompl_handnet/weights/allegro_left.safetensors
 	$(OH) evaluate --weights ompl_handnet/weights/allegro_left.safetensors --self-data self-n200000-s1 \
 	  --self-uniform-data self-n200000-s2 \

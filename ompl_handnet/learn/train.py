@@ -198,11 +198,11 @@ def plot_curves(history: list[dict], path: Path, title: str = "") -> None:
     ax[0].set(xlabel="epoch", ylabel="weighted loss (normalised)", title="loss")
     ax[0].legend()
     ax[1].plot(ep, [100 * h["val_accuracy"] for h in history], label="accuracy")
-    ax[1].set(xlabel="epoch", ylabel="%", title="validation collision detection")
+    ax[1].set(xlabel="epoch", ylabel="accuracy, % of all samples", title="validation collision detection")
     ax2 = ax[1].twinx()
     ax2.plot(ep, [100 * h["val_fp"] for h in history], "r--", label="FP")
     ax2.plot(ep, [100 * h["val_fn"] for h in history], "g--", label="FN")
-    ax2.set_ylabel("FP, FN (% of samples)")
+    ax2.set_ylabel("FP, FN rate, % of their class")  # rates within each class, as the paper
     ax2.legend(loc="center right")
     ax[2].plot(ep, [h["val_mae_mm"] for h in history])
     ax[2].set(xlabel="epoch", ylabel="mm", title="validation mean |error|")
