@@ -30,7 +30,7 @@ bench: $(STAMP)
 clean:
 	rm -rf $(VENV) build *.egg-info demo_out sim_out
 
-# Reproduce the shipped weights (about 70 min on 2 cores, the sum of the steps timed in docs/models.md;
+# Reproduce the shipped weights (about 95 min on 2 cores, the sum of the steps timed in docs/models.md;
 # data goes to the cache folder).
 # The datasets on a Ray cluster: make weights BACKEND=ray [ADDRESS=host:6379] (docs/scale.md)
 OH := $(VENV)/bin/ompl-handnet
