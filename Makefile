@@ -30,7 +30,7 @@ bench: $(STAMP)
 clean:
 	rm -rf $(VENV) build *.egg-info demo_out sim_out
 
-# Reproduce the shipped weights (about 95 min on 2 cores, the sum of the steps timed in docs/models.md;
+# Reproduce the shipped weights (about 85 min on 2 cores, the sum of the steps timed in docs/models.md;
 # data goes to the cache folder).
 # The datasets on a Ray cluster: make weights BACKEND=ray [ADDRESS=host:6379] (docs/scale.md)
 OH := $(VENV)/bin/ompl-handnet
@@ -41,13 +41,12 @@ weights: $(STAMP)
 	$(OH) dataset self --n 2000000 --seed 0 $(ON)
 	$(OH) dataset self --n 200000 --seed 1 $(ON)
 	$(OH) dataset self --n 200000 --seed 2 --balance 0 $(ON)
-	$(OH) dataset object --model palm --n 1000000 --seed 0 $(ON)
-	for m in thumb index; do $(OH) dataset object --model $$m --n 3000000 --seed 0 $(ON) || exit 1; done
+	for m in palm index; do $(OH) dataset object --model $$m --n 1000000 --seed 0 $(ON) || exit 1; done
+	$(OH) dataset object --model thumb --n 3000000 --seed 0 $(ON)
 	for m in palm thumb index; do $(OH) dataset object --model $$m --n 200000 --seed 1 $(ON) || exit 1; done
 	$(OH) train self --data self-n2000000-s0 --epochs 45
-	for m in thumb index; do \
-	  $(OH) train object --model $$m --data object-$$m-n3000000-s0 --hidden 320 160 80 --epochs 100 || exit 1; \
-	done
+	$(OH) train object --model thumb --data object-thumb-n3000000-s0 --hidden 320 160 80 --epochs 100
+	$(OH) train object --model index --data object-index-n1000000-s0 --hidden 320 160 80 --epochs 200
 	$(OH) train object --model palm --data object-palm-n1000000-s0 --hidden 256 128 64 --epochs 100
 	$(OH) export --weights ompl_handnet/weights/allegro_left.safetensors
 	$(OH) evaluate --weights ompl_handnet/weights/allegro_left.safetensors --self-data self-n200000-s1 \

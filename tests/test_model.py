@@ -268,5 +268,6 @@ def test_both_self_architectures_agree_on_every_path_and_round_trip(model, rng, 
             outside = np.setdiff1d(np.arange(16), np.r_[hand.group_joints[a], hand.group_joints[c]])
             assert np.all(gq[b, outside] == 0)
     back = DistanceModel.load(m.save(tmp_path / "w.safetensors"))
+    assert (tmp_path / "w.safetensors").stat().st_mode & 0o777 == 0o644  # readable by all, as shipped
     assert type(back.networks["self"]) is type(net)
     np.testing.assert_array_equal(back.self_distances(Q), d_pairs)

@@ -232,6 +232,7 @@ class DistanceModel:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         save_file(tensors, str(path), metadata={_META_KEY: json.dumps(meta)})
+        path.chmod(0o644)  # safetensors creates the file owner-only; weights are shared data
         self.metadata = meta
         self.path = path
         return path
