@@ -1,8 +1,11 @@
-"""Exact lower bounds of the hand's point-to-group distances from bounding spheres: :class:`BodySpheres`.
+"""Exact lower bounds of the hand's point-to-group distances from bounding volumes: :class:`BodySpheres`.
 
-Every collision body of :class:`~ompl_handnet.geometry.HandGeometry` lies inside its bounding sphere,
-so ``|x - c_b(q)| - r_b - r_x`` never exceeds the true distance between body ``b`` and a sphere
-obstacle ``(x, r_x)``. Posing the sphere centres needs only the joint frames: a batched forward
+Every collision body of :class:`~ompl_handnet.geometry.HandGeometry` lies inside its bounding capsule
+(a segment ``[a_b, b_b]`` and a radius ``R_b``; :func:`bounding_capsule`, a sphere when no capsule is
+smaller), so ``dist(x, [a_b(q), b_b(q)]) - R_b - r_x`` never exceeds the true distance between body
+``b`` and a sphere obstacle ``(x, r_x)``. The Allegro's finger links are about twice as long as they
+are thick: their capsules' radii are 17 mm against bounding spheres of 31-38 mm, which halves the
+point rows the learned model must evaluate (docs/models.md, "Small batches"). Posing the sphere centres needs only the joint frames: a batched forward
 kinematics in numpy, about 30 µs for one configuration and 2 µs per configuration in batches (no
 Pinocchio loop over configurations). The learned model uses these bounds to skip network rows that
 cannot be a state's minimum (see :meth:`~ompl_handnet.learn.model.DistanceModel.min_distance`).
@@ -24,7 +27,8 @@ _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "Join
 class SphereKinematics(NamedTuple):
     """:meth:`BodySpheres.kinematics`: joint ``j``'s frame is its parent's times ``(R0[j], p0[j])`` times a
     rotation by ``q[q_index[j]]`` about the unit ``axis[j]`` (joint 0 is the fixed root, ``q_index`` -1);
-    body ``m``'s sphere has its centre ``center[m]`` in joint ``body_joint[m]``'s frame."""
+    body ``m``'s bounding sphere has its centre ``center[m]`` in joint ``body_joint[m]``'s frame, its
+    bounding capsule the segment ``segment[m]`` (two ends, same frame) and ``segment_radius[m]``."""
 
     parent: np.ndarray  # (nj,) int64
     R0: np.ndarray  # (nj, 3, 3)
@@ -35,18 +39,67 @@ class SphereKinematics(NamedTuple):
     center: np.ndarray  # (M, 3) m
     radius: np.ndarray  # (M,) m
     body_group: np.ndarray  # (M,) int64, bodies in group order
+    segment: np.ndarray  # (M, 2, 3) m
+    segment_radius: np.ndarray  # (M,) m
+
+
+def bounding_capsule(vertices: np.ndarray, center: np.ndarray, radius: float,
+                     candidates: int = 24) -> tuple[np.ndarray, float]:
+    """A capsule that contains every vertex (so their convex hull): the narrowest of the bounding
+    sphere ``(center, radius)`` and capsules along the vertices' three principal axes.
+
+    Along an axis, a radius ``R`` at least the vertices' largest distance from it fixes the shortest
+    segment that holds them all; ``candidates`` radii between that distance and the sphere's are
+    tried, and each capsule's radius is then the vertices' largest distance from its segment (which
+    makes containment exact whatever the rounding of the fit), plus 1 nm.
+
+    Returns
+    -------
+    ends : (2, 3) the segment's ends (m), equal for a sphere
+    radius : m
+    """
+    V = np.asarray(vertices, dtype=np.float64)
+    best = (np.stack([center, center]).astype(np.float64), float(radius))
+    if len(V) < 2:
+        return best
+    mean = V.mean(0)
+    for u in np.linalg.svd(V - mean, full_matrices=False)[2]:
+        t = (V - mean) @ u
+        rho = np.linalg.norm(V - mean - t[:, None] * u, axis=1)
+        for R in np.linspace(rho.max(), max(rho.max(), radius), candidates):
+            reach = np.sqrt(np.maximum(R * R - rho * rho, 0.0))
+            t0, t1 = (t + reach).min(), (t - reach).max()
+            if t0 > t1:  # a sphere on the axis holds them
+                t0 = t1 = 0.5 * (t0 + t1)
+            ends = np.stack([mean + t0 * u, mean + t1 * u])
+            Rc = float(_segment_distances(V, ends[0], ends[1]).max()) + 1e-9
+            if Rc < best[1]:
+                best = (ends, Rc)
+    return best
+
+
+def _segment_distances(V: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distances ``(V,)`` of the points ``V`` ``(V, 3)`` from the segment ``[a, b]`` (set-up only)."""
+    s = b - a
+    ss = float(s @ s)
+    t = np.clip((V - a) @ s / ss, 0.0, 1.0) if ss > 0 else np.zeros(len(V))
+    return np.linalg.norm(V - a - t[:, None] * s, axis=1)
 
 
 class BodySpheres:
-    """Bounding spheres of a hand's collision bodies and batched lower bounds of point distances.
+    """Bounding spheres and capsules of a hand's collision bodies, and batched lower bounds of point
+    distances from the capsules.
 
     Parameters
     ----------
-    geometry : HandGeometry
+    geometry : HandGeometry (or an object with its ``hand``, ``bodies`` (each with ``center``,
+        ``radius`` and optionally ``vertices``: without them a body's capsule is its sphere),
+        ``body_placement``, ``body_group`` and ``body_joint``)
 
     Attributes
     ----------
     radius : (M,) bounding-sphere radius of each body (m)
+    segment_radius : (M,) bounding-capsule radius of each body (m)
     body_group : (M,) group index of each body
     """
 
@@ -80,10 +133,15 @@ class BodySpheres:
 
         bodies = geometry.bodies
         P = geometry.body_placement  # body (link) frame in its joint's frame
-        centers = np.stack([b.center for b in bodies])
-        self._center = np.einsum("mij,mj->mi", P[:, :3, :3], centers) + P[:, :3, 3]  # in the joint frame
+        to_joint = lambda v: np.einsum("mij,m...j->m...i", P[:, :3, :3], v) + P[:, None, :3, 3] if v.ndim == 3 else \
+            np.einsum("mij,mj->mi", P[:, :3, :3], v) + P[:, :3, 3]
+        self._center = to_joint(np.stack([b.center for b in bodies]))  # in the joint frame
         self._axis, self._q_index, self._body_joint = a, q_index, np.asarray(geometry.body_joint, dtype=np.int64)
         self.radius = np.array([b.radius for b in bodies])
+        capsules = [bounding_capsule(b.vertices, b.center, b.radius) if getattr(b, "vertices", None) is not None
+                    else (np.stack([b.center, b.center]), float(b.radius)) for b in bodies]
+        self._segment = to_joint(np.stack([e for e, _ in capsules]))  # (M, 2, 3) in the joint frame
+        self.segment_radius = np.array([r for _, r in capsules])
         self.body_group = geometry.body_group
         if np.any(np.diff(self.body_group) < 0):
             raise ValueError("HandGeometry bodies must be in group order")
@@ -92,19 +150,27 @@ class BodySpheres:
         if len(self._group_start) != self.n_groups:
             raise ValueError("every group needs at least one collision body")
 
-        # Centres are carried from their joint's frame to the root, one tree level per step, every
-        # body below that level at once. Through joint j (placement R0, p0; axis a; angle t), by
+        # The posed points: the M sphere centres, then (when some body has a capsule) the M first and
+        # the M second segment ends, each carried by its body's joint.
+        M = len(bodies)
+        self._capsules = bool(np.any(self._segment[:, 0] != self._segment[:, 1]))
+        points = np.concatenate([self._center, self._segment[:, 0], self._segment[:, 1]]) if self._capsules \
+            else self._center
+        point_joint = np.tile(self._body_joint, len(points) // M)
+        # Points are carried from their joint's frame to the root, one tree level per step, every
+        # point below that level at once. Through joint j (placement R0, p0; axis a; angle t), by
         # Rodrigues:  v <- cos t (R0 - R0 a a^T) v + sin t R0 K v + R0 a a^T v + p0,
-        # the three matrices stacked into one (9, 3) block per body. The bodies are kept deepest
-        # first, so that the bodies a level moves are a leading slice (no gather, no scatter).
-        body_depth = depth[geometry.body_joint]
-        self._order = np.argsort(-body_depth, kind="stable")
+        # the three matrices stacked into one (9, 3) block per point. The points are kept deepest
+        # first, so that the points a level moves are a leading slice (no gather, no scatter).
+        point_depth = depth[point_joint]
+        self._points = points
+        self._order = np.argsort(-point_depth, kind="stable")
         self._unorder = np.argsort(self._order)
         self._steps = []
         for level in range(depth.max(), 0, -1):
             W, offset, col = [], [], []
-            for m in self._order[body_depth[self._order] >= level]:  # set-up only
-                j = geometry.body_joint[m]
+            for m in self._order[point_depth[self._order] >= level]:  # set-up only
+                j = point_joint[m]
                 while depth[j] > level:
                     j = self._parent[j]
                 R0, axis = self._R0[j], a[j][:, None]
@@ -115,40 +181,52 @@ class BodySpheres:
             self._steps.append((len(W), np.stack(W), np.stack(offset), np.array(col)))
 
     def kinematics(self) -> "SphereKinematics":
-        """The tree and the spheres as plain arrays (Pinocchio's joint order; joints after their parents),
-        for code that poses the centres itself (the compiled small-batch path)."""
+        """The tree, the spheres and the capsules as plain arrays (Pinocchio's joint order; joints after
+        their parents), for code that poses them itself (the compiled small-batch path)."""
         return SphereKinematics(self._parent, self._R0, self._p0, self._axis, self._q_index, self._body_joint,
-                                self._center, self.radius, np.asarray(self.body_group, dtype=np.int64))
+                                self._center, self.radius, np.asarray(self.body_group, dtype=np.int64),
+                                self._segment, self.segment_radius)
 
     def _consts(self, like):
-        """The set-up arrays as numpy float64, or as torch tensors in ``like``'s dtype and device."""
+        """The set-up arrays (deepest-first points, FK steps, capsule radii) as numpy float64, or as
+        torch tensors in ``like``'s dtype and device."""
         if isinstance(like, np.ndarray):
-            return self._center[self._order], self._steps, self.radius
+            return self._points[self._order], self._steps, self.segment_radius
         key = (like.dtype, like.device)
         cache = self.__dict__.setdefault("_torch_consts", {})
         if key not in cache:
             t = lambda a: torch.as_tensor(a, dtype=like.dtype, device=like.device)
-            cache[key] = (t(self._center[self._order]),
+            cache[key] = (t(self._points[self._order]),
                           [(n, t(W), t(o), torch.as_tensor(c, device=like.device)) for n, W, o, c in self._steps],
-                          t(self.radius))
+                          t(self.segment_radius))
         return cache[key]
 
-    def centers(self, Q):
-        """World centres ``(M, 3, B)`` of the bodies' bounding spheres (m) for configurations ``Q``
-        ``(B, dof)`` (canonical order, rad): numpy float64, or a torch tensor in ``Q``'s dtype and device."""
+    def _posed(self, Q):
+        """World positions ``(P, 3, B)`` of the posed points (centres, then segment ends)."""
         Q = Q if isinstance(Q, torch.Tensor) else np.asarray(Q, dtype=np.float64)
-        center, steps, _ = self._consts(Q)
+        points, steps, _ = self._consts(Q)
         Qt = Q.T[:, None, :]  # (dof, 1, B)
         if _is_torch(Q):
-            cos, sin, V = Qt.cos(), Qt.sin(), center[:, :, None].repeat(1, 1, len(Q))
+            cos, sin, V = Qt.cos(), Qt.sin(), points[:, :, None].repeat(1, 1, len(Q))
         else:
-            cos, sin, V = np.cos(Qt), np.sin(Qt), np.repeat(center[:, :, None], len(Q), axis=2)  # V: (M, 3, B)
+            cos, sin, V = np.cos(Qt), np.sin(Qt), np.repeat(points[:, :, None], len(Q), axis=2)  # V: (P, 3, B)
         for n, W, offset, col in steps:  # a loop over the tree's depth (the Allegro: 4)
             Y = W @ V[:n]  # (n, 9, B)
             V[:n] = cos[col] * Y[:, 0:3] + sin[col] * Y[:, 3:6] + Y[:, 6:9] + offset
         return V[self._unorder]
 
-    #: allowance (m) for the rounding of sphere centres posed in torch float32 (~1e-7 m), subtracted
+    def centers(self, Q):
+        """World centres ``(M, 3, B)`` of the bodies' bounding spheres (m) for configurations ``Q``
+        ``(B, dof)`` (canonical order, rad): numpy float64, or a torch tensor in ``Q``'s dtype and device."""
+        return self._posed(Q)[: len(self.radius)]
+
+    def segments(self, Q):
+        """World ends ``a, b`` (each ``(M, 3, B)``, m) of the bodies' bounding capsules' segments, as
+        :meth:`centers`."""
+        V, M = self._posed(Q), len(self.radius)
+        return (V[M : 2 * M], V[2 * M :]) if self._capsules else (V, V)
+
+    #: allowance (m) for the rounding of capsule ends posed in torch float32 (~1e-7 m), subtracted
     #: from their bounds (the distances themselves are computed in float64)
     float32_margin = 1e-5
     #: states per piece in :meth:`point_lower_bounds` (10,000 states: 6 ms; 100,000 at once: 180 ms)
@@ -156,7 +234,8 @@ class BodySpheres:
 
     def point_lower_bounds(self, Q, X, radii=None):
         """Lower bounds ``(B, N, G)`` (m) of the signed distance between each group and each point
-        ``X`` ``(N, 3)`` or ``(B, N, 3)`` (minus ``radii`` ``(N,)``: sphere obstacles).
+        ``X`` ``(N, 3)`` or ``(B, N, 3)`` (minus ``radii`` ``(N,)``: sphere obstacles), from the
+        bodies' bounding capsules.
 
         Never above the exact distance (a penetration gives a bound below its negative depth).
         numpy in: float64 numpy out. A torch ``Q`` (any device; ``X`` a tensor or array): a tensor
@@ -167,25 +246,35 @@ class BodySpheres:
                      for s in range(0, len(Q), self.chunk_states)]
             return torch.cat(parts) if _is_torch(Q) else np.concatenate(parts)
         th = _is_torch(Q)
-        c = self.centers(Q)  # (M, 3, B)
+        a, b = self.segments(Q)  # (M, 3, B) each
         if th:
-            X = X.to(c) if _is_torch(X) else torch.as_tensor(np.array(X, dtype=np.float64), dtype=c.dtype, device=c.device)
-            eps, radius = torch.finfo(c.dtype).eps, torch.as_tensor(self.radius, dtype=c.dtype, device=c.device)
+            X = X.to(a) if _is_torch(X) else torch.as_tensor(np.array(X, dtype=np.float64), dtype=a.dtype, device=a.device)
+            eps, radius = torch.finfo(a.dtype).eps, self._consts(Q)[2]
         else:
             X = np.asarray(X, dtype=np.float64)
-            eps, radius = np.finfo(np.float64).eps, self.radius
-        if X.ndim == 2:  # shared points: |x - c|^2 = |x|^2 - 2 c.x + |c|^2 as one matrix product
-            sq = (X * X).sum(1) - 2.0 * (c.transpose(1, 2) if th else c.transpose(0, 2, 1)) @ X.T + (c * c).sum(1)[:, :, None]
+            eps, radius = np.finfo(np.float64).eps, self.segment_radius
+        sv = b - a
+        ss = (sv * sv).sum(1)[:, :, None]  # (M, B, 1)
+        if X.ndim == 2:  # shared points: the dot products as matrix products (M, B, N)
+            aT, sT = (a.transpose(1, 2), sv.transpose(1, 2)) if th else (a.transpose(0, 2, 1), sv.transpose(0, 2, 1))
+            ws = sT @ X.T - (a * sv).sum(1)[:, :, None]  # (x - a).s
+            ww = (X * X).sum(1) - 2.0 * aT @ X.T + (a * a).sum(1)[:, :, None]  # |x - a|^2
         else:  # (M, B, N)
-            sq = sum((X[None, :, :, k] - c[:, k, :, None]) ** 2 for k in range(3))
-        if X.shape[-2] and len(Q):  # sq's rounding stays below 8 eps (|x| + |c|)^2 (norms <= sqrt(3) x the
-            s = float(abs(X).max()) + float(abs(c).max())  # largest coordinates): taking it off keeps
-            sq = sq - 24.0 * eps * s * s  # the square root a lower bound in float32 too
+            w = [X[None, :, :, k] - a[:, k, :, None] for k in range(3)]
+            ws = sum(w[k] * sv[:, k, :, None] for k in range(3))
+            ww = sum(w[k] * w[k] for k in range(3))
+        tiny = (torch.finfo(a.dtype) if th else np.finfo(np.float64)).tiny
+        inv = 1.0 / (ss.clamp_min(tiny) if th else np.maximum(ss, tiny))  # ss = 0 (a sphere): ws = 0, t = 0
+        t = (ws * inv).clamp(0.0, 1.0) if th else np.clip(ws * inv, 0.0, 1.0)
+        sq = ww - t * (2.0 * ws - t * ss)  # |x - a - t s|^2
+        if X.shape[-2] and len(Q):  # sq's rounding stays below 8 eps (|x| + |a| + |b|)^2 per product and
+            s = float(abs(X).max()) + float(abs(a).max()) + float(abs(b).max())  # sum: taking 64 eps of
+            sq = sq - 64.0 * eps * s * s  # it off keeps the square root a lower bound in float32 too
         if th:
             lb = sq.clamp_min(0.0).sqrt() - radius[:, None, None]
             ends = [*self._group_start[1:], len(self.radius)]
-            lb = torch.stack([lb[a:b].amin(0) for a, b in zip(self._group_start, ends)], dim=-1)  # (B, N, G)
-            if c.dtype != torch.float64:  # the float32 centres' rounding
+            lb = torch.stack([lb[i:j].amin(0) for i, j in zip(self._group_start, ends)], dim=-1)  # (B, N, G)
+            if a.dtype != torch.float64:  # the float32 ends' rounding
                 lb = lb - self.float32_margin
             if radii is not None:
                 lb = lb - torch.as_tensor(np.broadcast_to(np.asarray(radii, dtype=np.float64), (lb.shape[1],)).copy(),
@@ -196,6 +285,7 @@ class BodySpheres:
         if radii is not None:
             lb = lb - np.broadcast_to(np.asarray(radii, dtype=np.float64), (lb.shape[1],))[None, :, None]
         return lb
+
 
 def _is_torch(a) -> bool:
     return isinstance(a, torch.Tensor)

@@ -416,9 +416,9 @@ class GroundTruth:
         Returns ``(B,)`` (or a float for a single configuration), metres.
 
         Exact, with pruning that cannot change the answer: a point is measured only where its
-        bounding-sphere lower bound (:class:`~ompl_handnet.bounds.BodySpheres`) is below the state's
+        bounding-capsule lower bound (:class:`~ompl_handnet.bounds.BodySpheres`) is below the state's
         minimum found so far (the self distance, then the most promising point's). On a 113-point
-        cloud: 3.2 -> 0.63 ms per state, bit-identical to the unpruned minimum.
+        cloud: 3.2 -> 0.63 ms per state with sphere bounds, bit-identical to the unpruned minimum.
         """
         q, single = self.hand.check_q(Q)
         P = None if X is None else as_points(X, len(q))
@@ -431,7 +431,7 @@ class GroundTruth:
                 if r is not None:
                     pd = pd - r[None, :, None]
                 return self._single(np.minimum(d, pd.min(axis=(1, 2), initial=np.inf)), single)
-            # exact pruning: a point whose sphere bound is not below an upper bound of the state's
+            # exact pruning: a point whose capsule bound is not below an upper bound of the state's
             # minimum cannot be it (bounds.BodySpheres: never above the exact distance). First each
             # state's most promising point, then those whose bound is below the minimum found so far.
             lb = spheres.point_lower_bounds(q, P, r).min(axis=2)  # (B, N)

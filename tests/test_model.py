@@ -149,10 +149,37 @@ def test_body_spheres_pose_like_pinocchio_and_bound_the_exact_distance(hand, gt,
     assert lb.shape == exact.shape == (30, 25, 5)
     assert (lb <= exact + 1e-12).all()
     np.testing.assert_allclose(spheres.point_lower_bounds(Q, np.broadcast_to(X, (30, 25, 3)), r), lb, atol=1e-12)
+    lb32 = spheres.point_lower_bounds(torch.as_tensor(Q, dtype=torch.float32), X, r).numpy()
+    assert (lb32 <= exact).all()
+
+
+def test_bounding_capsules_hold_their_bodies_and_pose_like_pinocchio(hand, rng):
+    from ompl_handnet.bounds import BodySpheres, _segment_distances
+    from ompl_handnet.geometry import HandGeometry
+
+    geo = HandGeometry(hand)
+    spheres = BodySpheres(geo)
+    k = spheres.kinematics()
+    P = geo.body_placement
+    for m, body in enumerate(geo.bodies):  # every hull vertex inside its capsule (so the hull is)
+        V = np.einsum("ij,vj->vi", P[m, :3, :3], body.vertices) + P[m, :3, 3]  # in the joint frame
+        assert _segment_distances(V, *k.segment[m]).max() <= k.segment_radius[m]
+    assert (spheres.segment_radius <= spheres.radius).all()
+    assert (spheres.segment_radius < 0.6 * spheres.radius).sum() >= 7  # the long finger links: about half
+    Q = hand.sample(20, rng)
+    T = geo.body_poses(Q)
+    a, b = spheres.segments(Q)
+    for end, got in zip(k.segment.transpose(1, 0, 2), (a, b)):
+        local = np.einsum("mij,mj->mi", np.linalg.inv(P)[:, :3, :3], end - P[:, :3, 3])  # in the body frame
+        ref = np.einsum("bmij,mj->bmi", T[..., :3, :3], local) + T[..., :3, 3]
+        np.testing.assert_allclose(got.transpose(2, 0, 1), ref, atol=1e-12)
 
 
 @pytest.mark.parametrize("B", [1, 40, 2000])  # numpy path, numpy path, torch path
-def test_pruning_leaves_min_distance_and_gradients_unchanged(model, rng, B):
+def test_pruning_skips_only_rows_the_exact_bounds_rule_out(model, rng, B):
+    """Pruned answers and gradients are the unpruned ones, except where the unpruned minimum is a
+    point row whose exact lower bound is not below the pruned answer: the network predicted that
+    row closer than the exact geometry allows, and pruning dropped it (never lowering the answer)."""
     Q = model.hand.sample(B, rng)
     X = points_near_hand(rng, 30)
     r = np.full(30, 0.004)
@@ -160,12 +187,20 @@ def test_pruning_leaves_min_distance_and_gradients_unchanged(model, rng, B):
         model.prune = False
         full = model.min_distance(Q, X, grad=True, radii=r, precision="float32")
         full_d = model.min_distance(Q, X, radii=r, precision="float32")
+        rows = model.point_distances(Q, X) - r[None, :, None]  # every row, unpruned
     finally:
         model.prune = True
     pruned = model.min_distance(Q, X, grad=True, radii=r, precision="float32")
+    same = np.abs(pruned[0] - full[0]) <= 1e-6
+    assert (pruned[0] >= full[0] - 1e-6).all()
+    lb = model.spheres.point_lower_bounds(Q, X, r)
+    # where they differ, every row the network put below the pruned answer is ruled out by its bound
+    P = pruned[0][:, None, None]
+    assert ((rows >= P - 1e-6) | (lb >= P - 1e-6))[~same].all()
+    assert same.mean() > 0.9  # the networks rarely undershoot an exact bound
     for a, b in zip(full, pruned):
-        np.testing.assert_allclose(a, b, atol=1e-6)
-    np.testing.assert_allclose(model.min_distance(Q, X, radii=r, precision="float32"), full_d, atol=1e-6)
+        np.testing.assert_allclose(a[same], b[same], atol=1e-6)
+    np.testing.assert_allclose(model.min_distance(Q, X, radii=r, precision="float32")[same], full_d[same], atol=1e-6)
 
 
 def test_compiled_and_torch_paths_agree(model, rng):

@@ -32,8 +32,8 @@ _FASTMATH = {"contract", "reassoc", "nsz", "arcp"}  # vectorised dot products (n
 # the packed arrays, in this order (name, dtype); :func:`_unpack` reads them back in the same order
 _F32 = ("weights", "in_center", "in_scale", "out_up", "out_low", "group_R", "group_p")
 _I64 = ("layers", "nets", "self_plan", "self_joints", "group_net", "group_joints", "group_nj", "parent", "q_index",
-        "body_joint", "body_group")
-_F64 = ("R0", "p0", "axis", "body_center", "body_radius", "lower", "upper")
+        "end_joint", "body_group")
+_F64 = ("R0", "p0", "axis", "ends", "capsule_radius", "lower", "upper")
 
 
 class PackedField(NamedTuple):
@@ -43,8 +43,9 @@ class PackedField(NamedTuple):
     Networks: nets ``0 .. S-1`` compute the self distances (one for a :class:`DistanceNet`, one per
     group pair for a :class:`PairNet`): ``self_plan[s] = (offset in self_joints, n_joints, first
     column, n_columns)``, its input the joints ``self_joints[o : o + n_joints]``; the object networks
-    follow. ``layers[l] = (weight offset, bias offset, n_in, n_out)`` with weights ``(n_in, n_out)``
-    row-major; ``nets[k] = (first layer, n_layers, offset of its input normalisation, offset of its
+    follow. ``layers[l] = (weight offset, bias offset, n_in, n_out, offset of the transposed weights)``
+    with weights ``(n_in, n_out)`` row-major and a ``(n_out, n_in)`` copy (one state's products read
+    whole rows of either: dot products forward, axpys back); ``nets[k] = (first layer, n_layers, offset of its input normalisation, offset of its
     output scales)``. Groups: ``group_net[g]`` (its object network),
     ``group_joints[g, :group_nj[g]]`` (canonical joint indices of its network input), ``group_R``,
     ``group_p`` (its base frame). The tree and spheres: :class:`~ompl_handnet.bounds.SphereKinematics`.
@@ -73,9 +74,9 @@ def pack_field(nets: dict, object_plan: list, groups: list[str], kinematics, low
     for lin, c_in, s_in, up, low in parts:
         net_rows.append((len(layers), len(lin), io_in, io_out))
         for W, b in lin:
-            layers.append((w_off, w_off + W.size, W.shape[0], W.shape[1]))
-            weights += [W.ravel(), b]
-            w_off += W.size + b.size
+            layers.append((w_off, w_off + W.size, W.shape[0], W.shape[1], w_off + W.size + b.size))
+            weights += [W.ravel(), b, np.ascontiguousarray(W.T).ravel()]
+            w_off += 2 * W.size + b.size
             widths += list(W.shape)
         ins_c.append(c_in), ins_s.append(s_in), outs_u.append(up), outs_l.append(low)
         io_in += len(c_in)
@@ -99,17 +100,20 @@ def pack_field(nets: dict, object_plan: list, groups: list[str], kinematics, low
             group_R[g], group_p[g] = np.asarray(R[i], np.float32), np.asarray(p[i], np.float32)
     if kinematics is None:  # no pruning: an empty tree; every point row is evaluated
         kin = dict(parent=np.zeros(1), R0=np.eye(3)[None], p0=np.zeros((1, 3)), axis=np.zeros((1, 3)),
-                   q_index=np.full(1, -1), body_joint=np.zeros(0), center=np.zeros((0, 3)), radius=np.zeros(0),
-                   body_group=np.zeros(0))
+                   q_index=np.full(1, -1), body_joint=np.zeros(0), segment=np.zeros((0, 2, 3)),
+                   segment_radius=np.zeros(0), body_group=np.zeros(0))
     else:
         kin = kinematics._asdict()
+        if np.any(np.diff(kin["body_group"]) < 0):  # the bounds take each group's bodies as one range
+            raise ValueError("the sphere kinematics' bodies must be in group order")
     arrays = dict(weights=np.concatenate(weights), in_center=np.concatenate(ins_c), in_scale=np.concatenate(ins_s),
                   out_up=np.concatenate(outs_u), out_low=np.concatenate(outs_l), group_R=group_R, group_p=group_p,
                   layers=np.array(layers), nets=np.array(net_rows), self_plan=np.array(self_plan),
                   self_joints=np.array(self_joints), group_net=group_net, group_joints=group_joints,
-                  group_nj=group_nj, parent=kin["parent"], q_index=kin["q_index"], body_joint=kin["body_joint"],
+                  group_nj=group_nj, parent=kin["parent"], q_index=kin["q_index"],
+                  end_joint=np.repeat(kin["body_joint"], 2),  # body m's capsule ends: rows 2m, 2m + 1
                   body_group=kin["body_group"], R0=kin["R0"], p0=kin["p0"], axis=kin["axis"],
-                  body_center=kin["center"], body_radius=kin["radius"], lower=np.asarray(lower), upper=np.asarray(upper))
+                  ends=kin["segment"], capsule_radius=kin["segment_radius"], lower=np.asarray(lower), upper=np.asarray(upper))
     header = [dof, max(widths)]
     packed = []
     for names, dtype in ((_F32, np.float32), (_I64, np.int64), (_F64, np.float64)):
@@ -203,7 +207,7 @@ def _unpack(f32, i64, f64, h):
     group_R = f32[h[o + 10] : h[o + 10] + h[o + 11]].reshape((G, 3, 3))
     group_p = f32[h[o + 12] : h[o + 12] + h[o + 13]].reshape((G, 3))
     o += 14
-    layers = i64[h[o] : h[o] + h[o + 1]].reshape((h[o + 1] // 4, 4))
+    layers = i64[h[o] : h[o] + h[o + 1]].reshape((h[o + 1] // 5, 5))
     nets = i64[h[o + 2] : h[o + 2] + h[o + 3]].reshape((h[o + 3] // 4, 4))
     self_plan = i64[h[o + 4] : h[o + 4] + h[o + 5]].reshape((h[o + 5] // 4, 4))
     self_joints = i64[h[o + 6] : h[o + 6] + h[o + 7]]
@@ -213,26 +217,27 @@ def _unpack(f32, i64, f64, h):
     group_nj = i64[h[o + 8] : h[o + 8] + h[o + 9]]
     parent = i64[h[o + 10] : h[o + 10] + h[o + 11]]
     q_index = i64[h[o + 12] : h[o + 12] + h[o + 13]]
-    body_joint = i64[h[o + 14] : h[o + 14] + h[o + 15]]
+    end_joint = i64[h[o + 14] : h[o + 14] + h[o + 15]]
     body_group = i64[h[o + 16] : h[o + 16] + h[o + 17]]
     o += 18
-    nj, M = len(parent), len(body_joint)
+    nj, M = len(parent), len(end_joint) // 2
     R0 = f64[h[o] : h[o] + h[o + 1]].reshape((nj, 3, 3))
     p0 = f64[h[o + 2] : h[o + 2] + h[o + 3]].reshape((nj, 3))
     axis = f64[h[o + 4] : h[o + 4] + h[o + 5]].reshape((nj, 3))
-    body_center = f64[h[o + 6] : h[o + 6] + h[o + 7]].reshape((M, 3))
-    body_radius = f64[h[o + 8] : h[o + 8] + h[o + 9]]
+    ends = f64[h[o + 6] : h[o + 6] + h[o + 7]].reshape((2 * M, 3))
+    capsule_radius = f64[h[o + 8] : h[o + 8] + h[o + 9]]
     lower = f64[h[o + 10] : h[o + 10] + h[o + 11]]
     upper = f64[h[o + 12] : h[o + 12] + h[o + 13]]
     return (weights, in_center, in_scale, out_up, out_low, group_R, group_p, layers, nets, self_plan, self_joints,
-            group_net, group_joints, group_nj, parent, q_index, body_joint, body_group, R0, p0, axis, body_center,
-            body_radius, lower, upper, dof, h[1])
+            group_net, group_joints, group_nj, parent, q_index, end_joint, body_group, R0, p0, axis, ends,
+            capsule_radius, lower, upper, dof, h[1])
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, nogil=True)
 def _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, k, x, buf, y):
     """Net ``k`` on the raw input rows ``x`` ``(R, d_in)``: signed distances (m) into ``y`` ``(R, d_out)``;
-    every layer's activations stay in ``buf`` for :func:`_backward` (float32, one BLAS product a layer)."""
+    every layer's activations stay in ``buf`` for :func:`_backward` (float32; one BLAS product a layer
+    for batches, :func:`_layer_row` per row for a few rows)."""
     first, n_layers, io_in, io_out = nets[k, 0], nets[k, 1], nets[k, 2], nets[k, 3]
     R, n_in = x.shape
     h = buf[: R * n_in].reshape((R, n_in))
@@ -241,16 +246,22 @@ def _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, k, x, 
             h[r, i] = (x[r, i] - in_center[io_in + i]) * in_scale[io_in + i]
     off = R * n_in
     for l in range(n_layers):
-        w0, b0, a, o = layers[first + l, 0], layers[first + l, 1], layers[first + l, 2], layers[first + l, 3]
+        w0, b0, a, o, t0 = layers[first + l, 0], layers[first + l, 1], layers[first + l, 2], layers[first + l, 3], \
+            layers[first + l, 4]
         out = buf[off : off + R * o].reshape((R, o))
-        _dot(h, weights[w0 : w0 + a * o].reshape((a, o)), out)
         bias = weights[b0 : b0 + o]
         relu = l < n_layers - 1
-        for r in range(R):
-            row = out[r]
-            for j in range(o):
-                v = row[j] + bias[j]
-                row[j] = max(v, np.float32(0.0)) if relu else v
+        if R > _INLINE_ROWS:
+            np.dot(h, weights[w0 : w0 + a * o].reshape((a, o)), out)
+            for r in range(R):
+                row = out[r]
+                for j in range(o):
+                    v = row[j] + bias[j]
+                    row[j] = max(v, np.float32(0.0)) if relu else v
+        else:
+            W, Wt = weights[w0 : w0 + a * o].reshape((a, o)), weights[t0 : t0 + a * o].reshape((o, a))
+            for r in range(R):
+                _layer_row(h[r], W, Wt, bias, out[r], relu)
         h = out
         off += R * o
     for r in range(R):
@@ -265,23 +276,44 @@ _INLINE_ROWS = 8
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, nogil=True)
-def _dot(h, W, out):
-    """out = h @ W (float32): BLAS for batches, an inline loop (vectorised over W's rows) for a few rows."""
-    R, a = h.shape
-    if R > _INLINE_ROWS:
-        np.dot(h, W, out)
-        return
-    o = W.shape[1]
-    for r in range(R):
-        row = out[r]
+def _layer_row(h, W, Wt, bias, out, relu):
+    """One row of a layer, ``out = max(h @ W + bias, 0)`` (or without the ReLU), float32. Few inputs
+    (the first layers: 3-8 joints and coordinates): axpys over W's rows; else dot products with Wt's
+    rows, four outputs at a time (each load of ``h`` feeds four FMAs). Measured on this project's CPUs:
+    15-19 GMAC/s against 6-13 for axpys at 32-320 inputs, and 2-4x slower at 4-8 inputs."""
+    a, o = W.shape
+    if a < 16:
         for j in range(o):
-            row[j] = np.float32(0.0)
+            out[j] = bias[j]
         for i in range(a):
-            v = h[r, i]
-            if v != 0.0:  # ReLU zeros: skip their row of W
-                w = W[i]
-                for j in range(o):
-                    row[j] += v * w[j]
+            v = h[i]
+            w = W[i]
+            for j in range(o):
+                out[j] += v * w[j]
+    else:
+        j = 0
+        while j + 4 <= o:
+            w0, w1, w2, w3 = Wt[j], Wt[j + 1], Wt[j + 2], Wt[j + 3]
+            a0 = a1 = a2 = a3 = np.float32(0.0)
+            for i in range(a):
+                v = h[i]
+                a0 += w0[i] * v
+                a1 += w1[i] * v
+                a2 += w2[i] * v
+                a3 += w3[i] * v
+            out[j], out[j + 1], out[j + 2], out[j + 3] = a0 + bias[j], a1 + bias[j + 1], a2 + bias[j + 2], \
+                a3 + bias[j + 3]
+            j += 4
+        while j < o:
+            w0 = Wt[j]
+            acc = np.float32(0.0)
+            for i in range(a):
+                acc += w0[i] * h[i]
+            out[j] = acc + bias[j]
+            j += 1
+    if relu:
+        for j in range(o):
+            out[j] = max(out[j], np.float32(0.0))
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, nogil=True)
@@ -338,8 +370,9 @@ def _backward(weights, layers, nets, in_scale, out_up, out_low, k, rows, col, bu
 
 
 @numba.njit(cache=True, nogil=True)
-def _pose_spheres(q, parent, R0, p0, axis, q_index, body_joint, body_center, Rw, pw, c):
-    """Sphere centres ``c`` (M, 3) in the hand frame for one configuration (float64)."""
+def _pose_points(q, parent, R0, p0, axis, q_index, point_joint, points, Rw, pw, c):
+    """Points ``c`` (P, 3) in the hand frame for one configuration (float64): ``points[m]`` is fixed
+    in joint ``point_joint[m]``'s frame."""
     nj = len(parent)
     for a in range(3):
         for b in range(3):
@@ -365,8 +398,8 @@ def _pose_spheres(q, parent, R0, p0, axis, q_index, body_joint, body_center, Rw,
                         r0m += Rw[pa, a, n] * R0[j, n, m]
                     s += r0m * Rj[m, b]
                 Rw[j, a, b] = s
-    for m in range(len(body_joint)):
-        _affine(Rw[body_joint[m]], pw[body_joint[m]], body_center[m], c[m])
+    for m in range(len(point_joint)):
+        _affine(Rw[point_joint[m]], pw[point_joint[m]], points[m], c[m])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -425,36 +458,52 @@ def _buffer_size(layers, nets, k, R):
 
 
 @numba.njit(cache=True, nogil=True)
-def _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, body_joint, body_center, body_radius, body_group, G):
+def _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint, ends, capsule_radius, body_group, G):
     """``(B, N, G)`` exact lower bounds of the point-to-group distances from the bodies' bounding
-    spheres (float64, as :meth:`BodySpheres.point_lower_bounds`)."""
-    B, N, M = Q64.shape[0], X.shape[1], len(body_joint)
+    capsules (float64, as :meth:`BodySpheres.point_lower_bounds`, up to rounding; the minimum over a
+    group's bodies is taken before subtracting the point's radius, which rounding preserves)."""
+    B, N, M = Q64.shape[0], X.shape[1], len(end_joint) // 2
     eps = np.finfo(np.float64).eps
+    tiny = np.finfo(np.float64).tiny
     xmax = 0.0
     for i in range(X.shape[0]):
         for n in range(N):
             for a in range(3):
                 xmax = max(xmax, abs(X[i, n, a]))
     Rw, pw = np.empty((len(parent), 3, 3)), np.empty((len(parent), 3))
-    c = np.empty((M, 3))
-    lb = np.full((B, N, G), np.inf)
+    c = np.empty((2 * M, 3))
+    # the points as three vectors and each group's running minimum over its bodies, so that the inner
+    # loop (over the points) vectorises
+    xs, ys, zs = np.empty(N), np.empty(N), np.empty(N)
+    low = np.empty((G, N))
+    lb = np.empty((B, N, G))
     for b in range(B):
-        _pose_spheres(Q64[b], parent, R0, p0, axis, q_index, body_joint, body_center, Rw, pw, c)
+        _pose_points(Q64[b], parent, R0, p0, axis, q_index, end_joint, ends, Rw, pw, c)
         cmax = 0.0
-        for m in range(M):
+        for m in range(2 * M):
             for a in range(3):
                 cmax = max(cmax, abs(c[m, a]))
-        slack = 24.0 * eps * (xmax + cmax) ** 2  # rounding of |x - c|^2, as the numpy bounds
-        xb = 0 if X.shape[0] == 1 else b
+        s = xmax + 2.0 * cmax
+        slack = 64.0 * eps * s * s  # rounding of |x - a - t s|^2, as the numpy bounds
+        if b == 0 or X.shape[0] > 1:
+            xb = 0 if X.shape[0] == 1 else b
+            for n in range(N):
+                xs[n], ys[n], zs[n] = X[xb, n, 0], X[xb, n, 1], X[xb, n, 2]
+        low[:] = np.inf
+        for m in range(M):  # body m's segment: first end a, direction d = b - a, 1 / |d|^2 (0: a sphere)
+            ax, ay, az = c[2 * m, 0], c[2 * m, 1], c[2 * m, 2]
+            dx, dy, dz = c[2 * m + 1, 0] - ax, c[2 * m + 1, 1] - ay, c[2 * m + 1, 2] - az
+            inv = 1.0 / max(dx * dx + dy * dy + dz * dz, tiny)
+            rad = capsule_radius[m]
+            row = low[body_group[m]]
+            for n in range(N):
+                w0, w1, w2 = xs[n] - ax, ys[n] - ay, zs[n] - az
+                t = min(max((w0 * dx + w1 * dy + w2 * dz) * inv, 0.0), 1.0)
+                e0, e1, e2 = w0 - t * dx, w1 - t * dy, w2 - t * dz
+                row[n] = min(row[n], np.sqrt(max(e0 * e0 + e1 * e1 + e2 * e2 - slack, 0.0)) - rad)
         for n in range(N):
-            for m in range(M):
-                sq = 0.0
-                for a in range(3):
-                    t = X[xb, n, a] - c[m, a]
-                    sq += t * t
-                v = np.sqrt(max(sq - slack, 0.0)) - body_radius[m] - radii[n]
-                if v < lb[b, n, body_group[m]]:
-                    lb[b, n, body_group[m]] = v
+            for g in range(G):
+                lb[b, n, g] = low[g, n] - radii[n]
     return lb
 
 
@@ -464,13 +513,14 @@ def _eval_rows(weights, layers, nets, in_center, in_scale, out_up, out_low, grou
     """The point rows ``sel`` ``(B, N, G)``: their group networks' smallest output minus the radius
     into ``dp``, each object network once on all of its selected rows."""
     B, N, G = sel.shape
-    for k in np.unique(group_net):
-        R = 0
-        for b in range(B):
-            for n in range(N):
-                for gg in range(G):
-                    if sel[b, n, gg] and group_net[gg] == k:
-                        R += 1
+    count = np.zeros(len(nets), np.int64)  # selected rows per network
+    for b in range(B):
+        for n in range(N):
+            for gg in range(G):
+                if sel[b, n, gg]:
+                    count[group_net[gg]] += 1
+    for k in range(len(nets)):
+        R = count[k]
         if R == 0:
             continue
         inp = np.empty((R, layers[nets[k, 0], 2]), np.float32)
@@ -522,8 +572,8 @@ def _check_inputs(Q64, X, radii, has_radii, lower, upper, tol):
 @numba.njit(cache=True, nogil=True)
 def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol, d_out, gq_out, gx_out):
     (weights, in_center, in_scale, out_up, out_low, group_R, group_p, layers, nets, self_plan, self_joints,
-     group_net, group_joints, group_nj, parent, q_index, body_joint, body_group, R0, p0, axis, body_center,
-     body_radius, lower, upper, _, max_width) = _unpack(f32, i64, f64, header)
+     group_net, group_joints, group_nj, parent, q_index, end_joint, body_group, R0, p0, axis, ends,
+     capsule_radius, lower, upper, _, max_width) = _unpack(f32, i64, f64, header)
     status = _check_inputs(Q64, X, radii_in, has_radii, lower, upper, tol)
     if status:
         return status
@@ -589,7 +639,7 @@ def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol,
         _eval_rows(weights, layers, nets, in_center, in_scale, out_up, out_low, group_net, group_joints, group_nj,
                    group_R, group_p, Q, X, radii, np.ones((B, N, G), np.bool_), dp)
     else:
-        lb = _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, body_joint, body_center, body_radius,
+        lb = _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint, ends, capsule_radius,
                            body_group, G)
         sel = np.zeros((B, N, G), np.bool_)
         for b in range(B):  # phase 1: each state's row of smallest bound

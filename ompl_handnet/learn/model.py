@@ -116,12 +116,15 @@ class DistanceModel:
     spheres : BodySpheres, optional (default: built from the hand's geometry when first needed)
     prune : bool, default True
         In :meth:`min_distance`, evaluate a point's group network only where the exact lower bound
-        of that distance (:class:`~ompl_handnet.bounds.BodySpheres`) is below the state's best value
-        known: first each state's row of smallest bound (if below the self distance, the upper bound
-        of its minimum), then the rows whose bound is below min(self distance, that row's value). The
-        other rows cannot be the minimum (unless the network predicts a point closer than the exact
-        geometry allows). On the 16-D benchmark scene as 48 points this leaves 3.5 of 240 rows per
-        state (docs/models.md).
+        of that distance (the bodies' bounding capsules, :class:`~ompl_handnet.bounds.BodySpheres`)
+        is below the state's best value known: first each state's row of smallest bound (if below the
+        self distance, the upper bound of its minimum), then the rows whose bound is below min(self
+        distance, that row's value). The other rows' exact distances are provably above the answer,
+        so they cannot be its minimum; where the network predicts such a row closer than the exact
+        geometry allows (its error), pruning drops that prediction, so the pruned answer is never
+        below the unpruned one and never further above the exact distance than the kept rows' errors
+        allow. On the 16-D benchmark scene as 48 points this leaves about 1.5 of 240 rows per state
+        (docs/models.md).
     """
 
     def __init__(self, hand: Hand, self_net: PairNet | DistanceNet, object_nets: dict[str, DistanceNet],
@@ -429,8 +432,8 @@ class DistanceModel:
         output that attains each row's minimum: the self network's in the same pass as its values,
         an object network's only for the rows whose minimum is one of its points.
 
-        With :attr:`prune`, a point's group network runs only where the exact sphere bound of that
-        distance is below the state's self distance (the others cannot be the minimum). numpy inputs
+        With :attr:`prune`, a point's group network runs only where the exact capsule bound of that
+        distance is below the state's best value (the others cannot be the minimum). numpy inputs
         of up to :attr:`compiled_max_rows` states (pruned) run as one compiled call (:mod:`.compiled`),
         gradients included, with the torch path's float32 network arithmetic.
         """
