@@ -229,8 +229,10 @@ class BodySpheres:
     #: allowance (m) for the rounding of capsule ends posed in torch float32 (~1e-7 m), subtracted
     #: from their bounds (the distances themselves are computed in float64)
     float32_margin = 1e-5
-    #: states per piece in :meth:`point_lower_bounds` (10,000 states: 6 ms; 100,000 at once: 180 ms)
-    chunk_states = 8192
+    #: states per piece in :meth:`point_lower_bounds`, so that the (bodies, states, points) temporaries
+    #: stay in cache: 16,000 states x 48 points took 179 ms in torch float32 in pieces of 2,048 against
+    #: 711 ms in pieces of 8,192 (512: 205 ms; 2026-12-21)
+    chunk_states = 2048
 
     def point_lower_bounds(self, Q, X, radii=None):
         """Lower bounds ``(B, N, G)`` (m) of the signed distance between each group and each point
