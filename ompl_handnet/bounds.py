@@ -5,8 +5,8 @@ Every collision body of :class:`~ompl_handnet.geometry.HandGeometry` lies inside
 smaller), so ``dist(x, [a_b(q), b_b(q)]) - R_b - r_x`` never exceeds the true distance between body
 ``b`` and a sphere obstacle ``(x, r_x)``. The Allegro's finger links are about twice as long as they
 are thick: their capsules' radii are 17 mm against bounding spheres of 31-38 mm, which halves the
-point rows the learned model must evaluate (docs/models.md, "Small batches"). Posing the sphere centres needs only the joint frames: a batched forward
-kinematics in numpy, about 30 µs for one configuration and 2 µs per configuration in batches (no
+point rows the learned model must evaluate (docs/models.md, "point rows pruned by exact bounds").
+Posing the capsules' ends needs only the joint frames: a batched forward kinematics in numpy, about 30 µs for one configuration and 2 µs per configuration in batches (no
 Pinocchio loop over configurations). The learned model uses these bounds to skip network rows that
 cannot be a state's minimum (see :meth:`~ompl_handnet.learn.model.DistanceModel.min_distance`).
 """
@@ -133,8 +133,9 @@ class BodySpheres:
 
         bodies = geometry.bodies
         P = geometry.body_placement  # body (link) frame in its joint's frame
-        to_joint = lambda v: np.einsum("mij,m...j->m...i", P[:, :3, :3], v) + P[:, None, :3, 3] if v.ndim == 3 else \
-            np.einsum("mij,mj->mi", P[:, :3, :3], v) + P[:, :3, 3]
+        # points (M, ..., 3) given in each body's frame, in its joint's frame
+        to_joint = lambda v: (np.einsum("mij,mkj->mki", P[:, :3, :3], v.reshape(len(v), -1, 3))
+                              + P[:, None, :3, 3]).reshape(v.shape)
         self._center = to_joint(np.stack([b.center for b in bodies]))  # in the joint frame
         self._axis, self._q_index, self._body_joint = a, q_index, np.asarray(geometry.body_joint, dtype=np.int64)
         self.radius = np.array([b.radius for b in bodies])

@@ -37,7 +37,7 @@ _F64 = ("R0", "p0", "axis", "ends", "capsule_radius", "lower", "upper")
 
 
 class PackedField(NamedTuple):
-    """A :class:`DistanceModel`'s networks, object plan, sphere bounds and limits as three flat arrays
+    """A :class:`DistanceModel`'s networks, object plan, capsule bounds and limits as three flat arrays
     (one compiled call unboxes few arguments: ~0.3 µs each) and a header of their offsets.
 
     Networks: nets ``0 .. S-1`` compute the self distances (one for a :class:`DistanceNet`, one per
@@ -45,10 +45,10 @@ class PackedField(NamedTuple):
     column, n_columns)``, its input the joints ``self_joints[o : o + n_joints]``; the object networks
     follow. ``layers[l] = (weight offset, bias offset, n_in, n_out, offset of the transposed weights)``
     with weights ``(n_in, n_out)`` row-major and a ``(n_out, n_in)`` copy (one state's products read
-    whole rows of either: dot products forward, axpys back); ``nets[k] = (first layer, n_layers, offset of its input normalisation, offset of its
-    output scales)``. Groups: ``group_net[g]`` (its object network),
+    whole rows of either: dot products forward, axpys back); ``nets[k] = (first layer, n_layers,
+    offset of its input normalisation, offset of its output scales)``. Groups: ``group_net[g]`` (its object network),
     ``group_joints[g, :group_nj[g]]`` (canonical joint indices of its network input), ``group_R``,
-    ``group_p`` (its base frame). The tree and spheres: :class:`~ompl_handnet.bounds.SphereKinematics`.
+    ``group_p`` (its base frame). The tree and capsules: :class:`~ompl_handnet.bounds.SphereKinematics`.
     """
 
     f32: np.ndarray
@@ -104,8 +104,6 @@ def pack_field(nets: dict, object_plan: list, groups: list[str], kinematics, low
                    segment_radius=np.zeros(0), body_group=np.zeros(0))
     else:
         kin = kinematics._asdict()
-        if np.any(np.diff(kin["body_group"]) < 0):  # the bounds take each group's bodies as one range
-            raise ValueError("the sphere kinematics' bodies must be in group order")
     arrays = dict(weights=np.concatenate(weights), in_center=np.concatenate(ins_c), in_scale=np.concatenate(ins_s),
                   out_up=np.concatenate(outs_u), out_low=np.concatenate(outs_l), group_R=group_R, group_p=group_p,
                   layers=np.array(layers), nets=np.array(net_rows), self_plan=np.array(self_plan),
@@ -479,11 +477,11 @@ def _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint, ends,
     lb = np.empty((B, N, G))
     for b in range(B):
         _pose_points(Q64[b], parent, R0, p0, axis, q_index, end_joint, ends, Rw, pw, c)
-        cmax = 0.0
-        for m in range(2 * M):
+        amax = bmax = 0.0
+        for m in range(M):
             for a in range(3):
-                cmax = max(cmax, abs(c[m, a]))
-        s = xmax + 2.0 * cmax
+                amax, bmax = max(amax, abs(c[2 * m, a])), max(bmax, abs(c[2 * m + 1, a]))
+        s = xmax + amax + bmax
         slack = 64.0 * eps * s * s  # rounding of |x - a - t s|^2, as the numpy bounds
         if b == 0 or X.shape[0] > 1:
             xb = 0 if X.shape[0] == 1 else b
