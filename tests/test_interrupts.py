@@ -167,16 +167,19 @@ def main():
                                     model, 0.03, checker="learned")
         ss.setPlanner(getattr(og, name)(ss.getSpaceInformation()))
         calls, raised = [0], [None]
-        real = chk._min_distance
 
-        def failing(Q, real=real, calls=calls, raised=raised):  # Ctrl-C inside isValid/checkMotion
-            calls[0] += 1
-            if calls[0] == 150:
-                raised[0] = time.perf_counter()
-                raise KeyboardInterrupt
-            return real(Q)
+        def failing(real, calls=calls, raised=raised):  # Ctrl-C inside isValid/checkMotion
+            def query(Q):
+                calls[0] += 1
+                if calls[0] == 150:
+                    raised[0] = time.perf_counter()
+                    raise KeyboardInterrupt
+                return real(Q)
+            return query
 
-        chk._min_distance = failing
+        # every query path of the checker: distances, batched decisions (checkMotion), one-state isValid
+        chk._min_distance, chk._free, chk._one_free = (failing(f) for f in (chk._min_distance, chk._free,
+                                                                             chk._one_free))
         t0 = time.perf_counter()
         key = name + ("/plain" if plain else "")
         try:

@@ -203,6 +203,42 @@ def test_pruning_skips_only_rows_the_exact_bounds_rule_out(model, rng, B):
     np.testing.assert_allclose(model.min_distance(Q, X, radii=r, precision="float32")[same], full_d[same], atol=1e-6)
 
 
+def test_is_free_is_min_distance_above_d_safe_except_where_the_exact_bounds_prove_it_free(model, rng):
+    """The decision query answers ``min_distance > d_safe`` state by state, in one-state, batched
+    compiled and torch calls alike, except where a row the network put at or below d_safe has an
+    exact lower bound above d_safe: there it says free, and the exact bound proves that row clear."""
+    Q = model.hand.sample(400, rng)
+    X = points_near_hand(rng, 30)
+    r = np.full(30, 0.004)
+    d_safe = 0.005
+    by_min = model.min_distance(Q, X, radii=r) > d_safe
+    single = np.array([model.is_free(q, X, d_safe, radii=r) for q in Q])
+    assert all(type(model.is_free(q, X, d_safe, radii=r)) is bool for q in Q[:3])
+    batched = model.is_free(Q[:64], X, d_safe, radii=r)
+    saved, model.compiled_max_rows = model.compiled_max_rows, 0
+    try:
+        via_torch = model.is_free(Q, X, d_safe, radii=r)
+        tensor = model.is_free(torch.as_tensor(Q), torch.as_tensor(X), d_safe, radii=r)
+    finally:
+        model.compiled_max_rows = saved
+    np.testing.assert_array_equal(single[:64], batched)
+    np.testing.assert_array_equal(single, via_torch)
+    np.testing.assert_array_equal(single, tensor.numpy())
+    assert not (by_min & ~single).any()  # never less free than the distance says
+    differ = single != by_min
+    assert differ.mean() < 0.02
+    lb = model.spheres.point_lower_bounds(Q, X, r)
+    rows = model.point_distances(Q, X) - r[None, :, None]
+    for b in np.nonzero(differ)[0]:  # each such state: its self value clear, its low rows bounded clear
+        assert model.min_distance(Q[b]) > d_safe
+        assert (lb[b][rows[b] <= d_safe] > d_safe).all()
+    np.testing.assert_array_equal(np.array([model.is_free(q, None, d_safe) for q in Q[:50]]),
+                                  model.min_distance(Q[:50]) > d_safe)  # no points: the self decision
+    for bad in (float("nan"), float("inf"), "5 mm", None):
+        with pytest.raises(ValueError, match="d_safe"):
+            model.is_free(Q[0], X, bad, radii=r)
+
+
 def test_compiled_and_torch_paths_agree(model, rng):
     Q = model.hand.sample(50, rng)
     X = points_near_hand(rng, 10)

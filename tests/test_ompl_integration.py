@@ -104,6 +104,26 @@ def test_checker_agrees_with_ground_truth(hand, model, gt, rng):
     assert (learned == exact).mean() >= 0.97
 
 
+@pytest.mark.parametrize("joints", [None, [0, 1, 2, 3, 12, 13, 14, 15]])
+def test_isvalid_is_the_batched_decision_state_by_state(hand, model, rng, joints):
+    """OMPL's one-state isValid and the batched ``valid`` (checkMotion's) give the same answers, on
+    the whole hand and on a subspace (inactive joints from ``fixed``)."""
+    space = make_space(hand, joints=joints)
+    si = ob.SpaceInformation(space.space)
+    chk = HandValidityChecker(si, model, Scene(points_near_hand(rng, 6), 0.004), 0.005, space=space)
+    si.setStateValidityChecker(chk)
+    si.setup()
+    S = space.from_full(hand.sample(300, rng))
+    st = si.allocState()
+    one = []
+    for s in S:
+        space.write(st, s)
+        one.append(chk.isValid(st))
+    batch = chk.valid(S)
+    np.testing.assert_array_equal(np.array(one), batch)
+    assert 0 < batch.mean() < 1 and chk.errors == 0
+
+
 def test_batched_motion_validator_matches_the_default(hand, model, rng):
     space = make_space(hand, resolution=0.02)
     default_si = ob.SpaceInformation(space.space)
@@ -241,7 +261,7 @@ def test_exceptions_inside_callbacks_do_not_reach_ompl(hand, model):
     def boom(Q):
         raise RuntimeError("model crashed")
 
-    chk._min_distance = boom
+    chk._min_distance = chk._free = chk._one_free = boom  # every query path
     ss.setPlanner(og.RRTConnect(si))
     status = ss.solve(0.5)  # every state invalid: no solution, but no exception either
     assert not ss.haveExactSolutionPath()

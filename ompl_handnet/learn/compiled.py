@@ -153,7 +153,7 @@ BAD_Q, OUTSIDE_LIMITS, BAD_X, BAD_RADII = 1, 2, 3, 4
 
 
 def field_min_distance(f: PackedField, Q: np.ndarray, X: np.ndarray | None, radii: np.ndarray | None,
-                       grad: bool, prune: bool, limit_tolerance: float):
+                       grad: bool, prune: bool, limit_tolerance: float, stop: float | None = None):
     """:meth:`DistanceModel.min_distance` on numpy inputs of the right shapes, checked in the same call.
 
     Parameters
@@ -164,6 +164,10 @@ def field_min_distance(f: PackedField, Q: np.ndarray, X: np.ndarray | None, radi
     grad : also return ∂d/∂q ``(B, dof)`` and ∂d/∂x (``(B, N, 3)``, None without ``X``)
     prune : skip point rows whose exact sphere bound is not below the state's self distance
     limit_tolerance : rad; configurations further outside the limits are refused
+    stop : None, or m: a decision query, whether ``d > stop``, without ``grad``. A state's work ends at
+        its first value at or below ``stop`` (later self networks and point rows are skipped), and
+        only point rows whose exact bound is at most ``stop`` run. ``d`` is then the smallest value
+        computed: above ``stop`` exactly where no network row that the bounds leave is at or below it.
 
     Returns
     -------
@@ -178,10 +182,12 @@ def field_min_distance(f: PackedField, Q: np.ndarray, X: np.ndarray | None, radi
         r = _NO_RADII if radii is None else radii
     N = X3.shape[1]
     d = np.empty(B)
-    gq = np.zeros((B, f.dof) if grad else (0, f.dof))
-    gx = np.zeros((B, N, 3) if grad else (0, N, 3))
+    if grad:
+        gq, gx = np.zeros((B, f.dof)), np.zeros((B, N, 3))
+    else:  # never written: shared empty arrays of the compiled types
+        gq, gx = _NO_GQ, _NO_GX
     status = _field(f.f32, f.i64, f.f64, f.header, Q, X3, r, radii is not None, grad,
-                    prune and f.n_bodies > 0, limit_tolerance, d, gq, gx)
+                    prune and f.n_bodies > 0, limit_tolerance, np.inf if stop is None else stop, d, gq, gx)
     if status:
         return status
     if not grad:
@@ -190,6 +196,7 @@ def field_min_distance(f: PackedField, Q: np.ndarray, X: np.ndarray | None, radi
 
 
 _NO_POINTS, _NO_RADII = np.zeros((1, 0, 3)), np.zeros(0)
+_NO_GQ, _NO_GX = np.zeros((0, 0)), np.zeros((0, 0, 3))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -234,37 +241,38 @@ def _unpack(f32, i64, f64, h):
 @numba.njit(cache=True, fastmath=_FASTMATH, nogil=True)
 def _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, k, x, buf, y):
     """Net ``k`` on the raw input rows ``x`` ``(R, d_in)``: signed distances (m) into ``y`` ``(R, d_out)``;
-    every layer's activations stay in ``buf`` for :func:`_backward` (float32; one BLAS product a layer
-    for batches, :func:`_layer_row` per row for a few rows)."""
+    every layer's activations stay in ``buf`` (row-major ``(R, width)`` blocks, input first) for
+    :func:`_backward` (float32; one BLAS product a layer for batches, :func:`_layer_row` per row for
+    a few rows, on 1-D slices: a numba reshape costs ~40 ns, a slice ~2)."""
     first, n_layers, io_in, io_out = nets[k, 0], nets[k, 1], nets[k, 2], nets[k, 3]
-    R, n_in = x.shape
-    h = buf[: R * n_in].reshape((R, n_in))
+    R, a = x.shape
     for r in range(R):
-        for i in range(n_in):
-            h[r, i] = (x[r, i] - in_center[io_in + i]) * in_scale[io_in + i]
-    off = R * n_in
+        for i in range(a):
+            buf[r * a + i] = (x[r, i] - in_center[io_in + i]) * in_scale[io_in + i]
+    h0, off, o = 0, R * a, a
     for l in range(n_layers):
         w0, b0, a, o, t0 = layers[first + l, 0], layers[first + l, 1], layers[first + l, 2], layers[first + l, 3], \
             layers[first + l, 4]
-        out = buf[off : off + R * o].reshape((R, o))
         bias = weights[b0 : b0 + o]
         relu = l < n_layers - 1
         if R > _INLINE_ROWS:
-            np.dot(h, weights[w0 : w0 + a * o].reshape((a, o)), out)
+            out = buf[off : off + R * o].reshape((R, o))
+            np.dot(buf[h0 : h0 + R * a].reshape((R, a)), weights[w0 : w0 + a * o].reshape((a, o)), out)
             for r in range(R):
                 row = out[r]
                 for j in range(o):
                     v = row[j] + bias[j]
                     row[j] = max(v, np.float32(0.0)) if relu else v
         else:
-            W, Wt = weights[w0 : w0 + a * o].reshape((a, o)), weights[t0 : t0 + a * o].reshape((o, a))
+            W, Wt = weights[w0 : w0 + a * o], weights[t0 : t0 + a * o]
             for r in range(R):
-                _layer_row(h[r], W, Wt, bias, out[r], relu)
-        h = out
+                _layer_row(buf[h0 + r * a : h0 + (r + 1) * a], W, Wt, bias, buf[off + r * o : off + (r + 1) * o],
+                           relu)
+        h0 = off
         off += R * o
     for r in range(R):
-        for j in range(h.shape[1]):
-            v = h[r, j]
+        for j in range(o):
+            v = buf[h0 + r * o + j]
             y[r, j] = v * out_up[io_out + j] if v >= 0.0 else v * out_low[io_out + j]
 
 
@@ -275,23 +283,25 @@ _INLINE_ROWS = 8
 
 @numba.njit(cache=True, fastmath=_FASTMATH, nogil=True)
 def _layer_row(h, W, Wt, bias, out, relu):
-    """One row of a layer, ``out = max(h @ W + bias, 0)`` (or without the ReLU), float32. Few inputs
-    (the first layers: 3-8 joints and coordinates): axpys over W's rows; else dot products with Wt's
-    rows, four outputs at a time (each load of ``h`` feeds four FMAs). Measured on this project's CPUs:
-    15-19 GMAC/s against 6-13 for axpys at 32-320 inputs, and 2-4x slower at 4-8 inputs."""
-    a, o = W.shape
+    """One row of a layer, ``out = max(h @ W + bias, 0)`` (or without the ReLU), float32; ``W`` is the
+    ``(n_in, n_out)`` weights and ``Wt`` their transpose, both flat. Few inputs (the first layers:
+    3-8 joints and coordinates): axpys over W's rows; else dot products with Wt's rows, four outputs
+    at a time (each load of ``h`` feeds four FMAs). Measured on this project's CPUs: 15-19 GMAC/s
+    against 6-13 for axpys at 32-320 inputs, and 2-4x slower at 4-8 inputs."""
+    a, o = len(h), len(out)
     if a < 16:
         for j in range(o):
             out[j] = bias[j]
         for i in range(a):
             v = h[i]
-            w = W[i]
+            w = W[i * o : (i + 1) * o]
             for j in range(o):
                 out[j] += v * w[j]
     else:
         j = 0
         while j + 4 <= o:
-            w0, w1, w2, w3 = Wt[j], Wt[j + 1], Wt[j + 2], Wt[j + 3]
+            w0, w1, w2, w3 = Wt[j * a : (j + 1) * a], Wt[(j + 1) * a : (j + 2) * a], Wt[(j + 2) * a : (j + 3) * a], \
+                Wt[(j + 3) * a : (j + 4) * a]
             a0 = a1 = a2 = a3 = np.float32(0.0)
             for i in range(a):
                 v = h[i]
@@ -303,7 +313,7 @@ def _layer_row(h, W, Wt, bias, out, relu):
                 a3 + bias[j + 3]
             j += 4
         while j < o:
-            w0 = Wt[j]
+            w0 = Wt[j * a : (j + 1) * a]
             acc = np.float32(0.0)
             for i in range(a):
                 acc += w0[i] * h[i]
@@ -315,18 +325,19 @@ def _layer_row(h, W, Wt, bias, out, relu):
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, nogil=True)
-def _dot_t(g, W):
-    """g @ W.T (float32), ``(n, o) x (a, o) -> (n, a)``: BLAS for batches, inline for a few rows."""
-    if g.shape[0] > _INLINE_ROWS:
-        return np.dot(g, W.T)
-    n, a = g.shape[0], W.shape[0]
+def _dot_t(g, W, a):
+    """g @ W.T (float32) with ``W`` the flat ``(a, o)`` weights: ``(n, o) -> (n, a)``; BLAS for
+    batches, inline dot products over W's rows for a few rows."""
+    n, o = g.shape
+    if n > _INLINE_ROWS:
+        return np.dot(g, W.reshape((a, o)).T)
     out = np.empty((n, a), np.float32)
     for r in range(n):
         gr = g[r]
         for i in range(a):
-            w = W[i]
+            w = W[i * o : (i + 1) * o]
             acc = np.float32(0.0)
-            for j in range(len(gr)):
+            for j in range(o):
                 acc += gr[j] * w[j]
             out[r, i] = acc
     return out
@@ -342,25 +353,25 @@ def _backward(weights, layers, nets, in_scale, out_up, out_low, k, rows, col, bu
     for l in range(n_layers):
         offs[l + 1] = offs[l] + R * layers[first + l, 3]
     last = layers[first + n_layers - 1]
-    n_h, n_out = last[2], last[3]
-    W = weights[last[0] : last[0] + n_h * n_out].reshape((n_h, n_out))
-    y = buf[offs[n_layers - 1] : offs[n_layers]].reshape((R, n_out))
+    n_h, n_out, w_last = last[2], last[3], last[0]
+    y0 = offs[n_layers - 1]  # the last layer's output, (R, n_out)
     n = len(rows)
     g = np.empty((n, n_h), np.float32)
     for r in range(n):
         c = col[r]
-        s = out_up[io_out + c] if y[rows[r], c] >= 0.0 else out_low[io_out + c]
+        s = out_up[io_out + c] if buf[y0 + rows[r] * n_out + c] >= 0.0 else out_low[io_out + c]
         for i in range(n_h):
-            g[r, i] = W[i, c] * s
+            g[r, i] = weights[w_last + i * n_out + c] * s
     for l in range(n_layers - 2, -1, -1):
         a, o = layers[first + l, 2], layers[first + l, 3]
-        act = buf[offs[l] : offs[l] + R * o].reshape((R, o))  # this layer's ReLU output
+        act = offs[l]  # this layer's ReLU output, (R, o)
         for r in range(n):
+            base = act + rows[r] * o
             for j in range(o):
-                if act[rows[r], j] <= 0.0:
+                if buf[base + j] <= 0.0:
                     g[r, j] = np.float32(0.0)
         w0 = layers[first + l, 0]
-        g = _dot_t(g, weights[w0 : w0 + a * o].reshape((a, o)))
+        g = _dot_t(g, weights[w0 : w0 + a * o], a)
     for r in range(n):
         for i in range(g.shape[1]):
             g[r, i] *= in_scale[io_in + i]
@@ -568,7 +579,7 @@ def _check_inputs(Q64, X, radii, has_radii, lower, upper, tol):
 
 
 @numba.njit(cache=True, nogil=True)
-def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol, d_out, gq_out, gx_out):
+def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol, stop, d_out, gq_out, gx_out):
     (weights, in_center, in_scale, out_up, out_low, group_R, group_p, layers, nets, self_plan, self_joints,
      group_net, group_joints, group_nj, parent, q_index, end_joint, body_group, R0, p0, axis, ends,
      capsule_radius, lower, upper, _, max_width) = _unpack(f32, i64, f64, header)
@@ -590,8 +601,17 @@ def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol,
     for s in range(S):
         buf_at[s + 1] = buf_at[s] + _buffer_size(layers, nets, s, B)
     buf = np.empty(buf_at[S], np.float32)
+    # a decision query (stop finite: is d > stop?) ends a state's work at its first value <= stop
+    early = stop < np.inf
+    decided = np.zeros(B, np.bool_)
+    n_decided = 0
     for s in range(S):
         j0, nj, c0, nc = self_plan[s, 0], self_plan[s, 1], self_plan[s, 2], self_plan[s, 3]
+        if n_decided == B:  # every state decided: the other pairs cannot change the answer
+            for b in range(B):
+                for c in range(nc):
+                    ys[b, c0 + c] = np.inf
+            continue
         inp = np.empty((B, nj), np.float32)
         for b in range(B):
             for i in range(nj):
@@ -601,6 +621,9 @@ def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol,
         for b in range(B):
             for c in range(nc):
                 ys[b, c0 + c] = y[b, c]
+                if early and y[b, c] <= stop and not decided[b]:
+                    decided[b] = True
+                    n_decided += 1
     col = np.empty(B, np.int64)
     _row_argmin(ys, col)
     d_self = np.empty(B, np.float32)
@@ -640,22 +663,36 @@ def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol,
         lb = _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint, ends, capsule_radius,
                            body_group, G)
         sel = np.zeros((B, N, G), np.bool_)
+        n_sel = 0
         for b in range(B):  # phase 1: each state's row of smallest bound
-            _, bn, bg = _first_min(lb[b], np.float64(d_self[b]))
-            if bn >= 0:
+            if decided[b]:
+                continue
+            low, bn, bg = _first_min(lb[b], np.float64(d_self[b]))
+            if bn >= 0 and low <= stop:
                 sel[b, bn, bg] = True
-        _eval_rows(weights, layers, nets, in_center, in_scale, out_up, out_low, group_net, group_joints, group_nj,
-                   group_R, group_p, Q, X, radii, sel, dp)
-        for b in range(B):  # phase 2: the rows that can still be below the state's best
+                n_sel += 1
+        if n_sel:
+            _eval_rows(weights, layers, nets, in_center, in_scale, out_up, out_low, group_net, group_joints,
+                       group_nj, group_R, group_p, Q, X, radii, sel, dp)
+        n_sel = 0
+        for b in range(B):  # phase 2: the rows that can still be below the state's best (and stop)
             thr = d_self[b]
             for n in range(N):
                 for gg in range(G):
                     thr = min(thr, dp[b, n, gg])
+            if decided[b] or (early and thr <= stop):
+                for n in range(N):
+                    for gg in range(G):
+                        sel[b, n, gg] = False
+                continue
             for n in range(N):
                 for gg in range(G):
-                    sel[b, n, gg] = lb[b, n, gg] < thr and dp[b, n, gg] == np.inf
-        _eval_rows(weights, layers, nets, in_center, in_scale, out_up, out_low, group_net, group_joints, group_nj,
-                   group_R, group_p, Q, X, radii, sel, dp)
+                    e = lb[b, n, gg] < thr and lb[b, n, gg] <= stop and dp[b, n, gg] == np.inf
+                    sel[b, n, gg] = e
+                    n_sel += e
+        if n_sel:
+            _eval_rows(weights, layers, nets, in_center, in_scale, out_up, out_low, group_net, group_joints,
+                       group_nj, group_R, group_p, Q, X, radii, sel, dp)
     win_n = np.full(B, -1, np.int64)
     win_g = np.zeros(B, np.int64)
     for b in range(B):  # the first smallest point row (flat (n, g) order), if below d_self

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import threading
 from pathlib import Path
@@ -24,6 +25,7 @@ import torch
 from ..hand import Hand
 from ..validation import as_float_array, as_radii, check_within_limits
 from .networks import DistanceNet, PairNet, architecture, network_from_architecture
+from .threads import small_batch_threads
 
 __all__ = ["DistanceModel", "shipped_weights", "check_precision"]
 
@@ -44,6 +46,21 @@ def _cpu_has_bf16() -> bool:
 
 _BF16: bool | None = None
 _PRECISIONS = ("auto", "float32", "bfloat16")
+_F64 = np.dtype(np.float64)
+
+
+def _compiled():
+    """:mod:`.compiled`, imported on first use (numba's import costs ~0.4 s; an import statement
+    on every query ~2 µs)."""
+    global _COMPILED
+    if _COMPILED is None:
+        from . import compiled
+
+        _COMPILED = compiled
+    return _COMPILED
+
+
+_COMPILED = None
 
 
 def _check_metadata(path: Path, text: str) -> dict:
@@ -437,43 +454,69 @@ class DistanceModel:
         of up to :attr:`compiled_max_rows` states (pruned) run as one compiled call (:mod:`.compiled`),
         gradients included, with the torch path's float32 network arithmetic.
         """
-        from .threads import small_batch_threads
-
         out = self._compiled_query(Q, X, grad, radii, precision)
         if out is not None:
             return out
         with small_batch_threads(len(Q) if np.ndim(Q) == 2 else 1):  # one torch thread for planner-sized batches
             return self._min_distance(Q, X, grad, radii, precision)
 
-    def _compiled_query(self, Q, X, grad: bool, radii, precision: str | None):
+    def is_free(self, Q, X=None, d_safe: float = 0.0, radii=None, precision: str | None = None):
+        """Whether ``d_min > d_safe`` (m): a bool for one state ``(16,)``, else ``(B,)`` bool (numpy,
+        or torch on the input's device). What a validity checker asks, decided with early exits.
+
+        A state's work ends at its first network value at or below ``d_safe`` (the other pair
+        networks and point rows cannot make it free), and with :attr:`prune` a point row runs only
+        where its exact capsule bound is at most ``d_safe``: above it the exact geometry itself
+        proves that point clear. So the answer is ``min_distance(...) > d_safe`` except where a
+        network row would undershoot its exact bound to below ``d_safe``: there it is the exact
+        geometry's "free" (measured by ``benchmarks/decision_agreement.py``).
+        """
+        stop = float(d_safe) if isinstance(d_safe, (int, float, np.floating, np.integer)) else None
+        if stop is None or not math.isfinite(stop):
+            raise ValueError(f"d_safe must be a finite number (m), got {d_safe!r}")
+        out = self._compiled_query(Q, X, False, radii, precision, stop)
+        if out is None:
+            with small_batch_threads(len(Q) if np.ndim(Q) == 2 else 1):
+                out = self._min_distance(Q, X, False, radii, precision, stop)
+        return out > stop
+
+    def _compiled_query(self, Q, X, grad: bool, radii, precision: str | None, stop: float | None = None):
         """:meth:`min_distance`'s fast path: float64 numpy arrays of the right shapes in a planner-sized
         batch, checked (finite, limits, radii) and computed in one compiled call. None when the general
         path must run: other types or shapes, big batches, bfloat16, or bad values (which it names)."""
-        dof = self.hand.dof
-        if type(Q) is not np.ndarray or Q.dtype != np.float64 or Q.ndim not in (1, 2) or Q.shape[-1] != dof:
+        # one state's whole query costs ~20 µs: every check here is a plain attribute test (a
+        # numpy call or an import statement costs 0.3-2 µs)
+        if type(Q) is not np.ndarray or Q.dtype != _F64 or not Q.flags.carray:
             return None
-        if (precision or self.precision) == "bfloat16" or (precision is not None and precision not in _PRECISIONS):
+        if Q.ndim == 1:
+            single, B = True, 1
+        elif Q.ndim == 2:
+            single, B = False, Q.shape[0]
+        else:
             return None
-        single = Q.ndim == 1
-        B = 1 if single else len(Q)
+        if Q.shape[-1] != self.hand.dof:
+            return None
+        if precision is None:
+            if self.precision == "bfloat16":
+                return None
+        elif precision not in _PRECISIONS or precision == "bfloat16":
+            return None
         N = 0
         if X is not None:
-            if type(X) is not np.ndarray or X.dtype != np.float64 or X.shape[-1:] != (3,) or not (
-                    X.ndim == 2 or (X.ndim == 3 and len(X) == B)):
+            if type(X) is not np.ndarray or X.dtype != _F64 or not X.flags.carray or X.shape[-1] != 3 or not (
+                    X.ndim == 2 or (X.ndim == 3 and X.shape[0] == B)):
                 return None
             N = X.shape[-2]
-            if radii is not None and (type(radii) is not np.ndarray or radii.dtype != np.float64 or radii.shape != (N,)):
+            if radii is not None and (type(radii) is not np.ndarray or radii.dtype != _F64 or radii.shape != (N,)
+                                      or not radii.flags.carray):
                 return None
         prune = self.prune and self.spheres is not None
-        if B == 0 or B * (1 if prune else 1 + len(self.hand.groups) * N) > self.compiled_max_rows or \
-                B * N * len(self.hand.groups) > self.compiled_max_entries:
+        G = len(self.hand.groups)
+        if B == 0 or B * (1 if prune else 1 + G * N) > self.compiled_max_rows or B * N * G > self.compiled_max_entries:
             return None
-        from .compiled import field_min_distance
-
-        # C-contiguous and writeable: each other layout (or a read-only array) would compile anew
-        plain = lambda a: a if a is None or (a.flags.c_contiguous and a.flags.writeable) else np.array(a, order="C")
-        out = field_min_distance(self._packed, plain(Q[None] if single else Q), plain(X),
-                                 None if X is None else plain(radii), grad, prune, self.limit_tolerance)
+        # C-contiguous, aligned and writeable (carray): any other layout would compile anew
+        out = _compiled().field_min_distance(self._packed, Q.reshape(1, -1) if single else Q, X, radii, grad, prune,
+                                             self.limit_tolerance, stop)
         if type(out) is int:
             return None  # a value the general path's checks name
         if not single:
@@ -482,7 +525,7 @@ class DistanceModel:
             return float(out[0])
         return float(out[0][0]), out[1][0], None if out[2] is None else out[2][0]
 
-    def _min_distance(self, Q, X, grad: bool, radii, precision: str | None):
+    def _min_distance(self, Q, X, grad: bool, radii, precision: str | None, stop: float | None = None):
         precision = self.precision if precision is None else check_precision(precision)  # never stored: threads share the model
         if not isinstance(Q, torch.Tensor) and not isinstance(X, torch.Tensor):
             qn, single = self.hand.check_q(Q)
@@ -494,8 +537,9 @@ class DistanceModel:
                 return self._empty(len(qn), n_pts if X is not None else None, grad)
             # checked now: the compiled call takes them when the batch is planner-sized (else torch below)
             shared = X is not None and np.ndim(X) == 2  # (N, 3): not copied per state
-            out = self._compiled_query(qn[0] if single else qn, None if X is None else np.asarray(X, np.float64)
-                                       if shared else Xn, grad, radii, precision)
+            plain = lambda a: None if a is None else np.require(a, np.float64, "CAW")  # the layout compiled for
+            out = self._compiled_query(plain(qn[0] if single else qn), plain(X if shared else Xn), grad,
+                                       plain(radii), precision, stop)
             if out is not None:
                 return out
         q, single, to_np, dev = self._q(Q)
@@ -516,6 +560,8 @@ class DistanceModel:
             r = torch.as_tensor(radii, dtype=q.dtype, device=q.device)
         # exact lower bounds of the point distances, in q's dtype on its device (None: no pruning)
         lb = self._lower_bounds(q, X if isinstance(X, np.ndarray) and X.ndim == 2 else x, radii) if has_pts else None
+        if lb is not None and stop is not None:  # a decision query: rows bounded above stop are clear
+            lb = torch.where(lb <= stop, lb, torch.inf)
         # network rows, for "auto" precision: pruned, a state costs about two (its self row and the few
         # point rows left); bfloat16 only pays from ~8,192 (smaller batches ran slower than float32)
         rows = len(q) * (2 if lb is not None else 1 + (x.shape[1] * G if has_pts else 0))

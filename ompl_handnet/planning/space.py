@@ -104,6 +104,11 @@ class HandSpace:
         Q = self.expand(s)
         return Q[0] if single else Q
 
+    @property
+    def is_identity(self) -> bool:
+        """Whether the space is the whole hand in canonical joint order (states are configurations)."""
+        return self._identity
+
     def expand(self, s: np.ndarray) -> np.ndarray:
         """:meth:`to_full` of already checked float64 ``(B, dim)`` states, unchecked (the hot path of
         the validity checkers); ``s`` itself when the space is the whole hand in canonical order."""

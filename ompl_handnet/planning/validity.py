@@ -95,8 +95,17 @@ class DistanceChecker(ob.StateValidityChecker):
         return self._min_distance(Q)
 
     def valid(self, S) -> np.ndarray:
-        """``d_min > d_safe`` for each reduced state, bool ``(B,)``."""
-        return np.asarray(self.distances(np.atleast_2d(S))) > self.d_safe
+        """``d_min > d_safe`` for each reduced state, bool ``(B,)`` (the learned checker decides it with
+        early exits: :meth:`DistanceModel.is_free <ompl_handnet.learn.model.DistanceModel.is_free>`)."""
+        return self._batched(np.atleast_2d(S), self._free)
+
+    def _free(self, Q: np.ndarray) -> np.ndarray:
+        """``d_min > d_safe`` of full configurations ``(B, dof)``: bool ``(B,)``."""
+        return self._min_distance(Q) > self.d_safe
+
+    def _one_free(self, q: np.ndarray) -> bool:
+        """:meth:`_free` of one full configuration ``(dof,)`` (OMPL's one-state ``isValid``)."""
+        return bool(self._free(q[None])[0])
 
     # -------------------------------------------------------------- OMPL callbacks (one state)
     def _read(self, state) -> np.ndarray | None:
@@ -117,8 +126,12 @@ class DistanceChecker(ob.StateValidityChecker):
         if interrupts.requested():  # a pending Ctrl-C: answer at once, the solve is terminating
             return False
         try:
-            d = self._state_distance(state)
-            return bool(d is not None and d > self.d_safe)  # a Python bool for OMPL
+            s = self._buf.read(state)
+            if not math.isfinite(s.sum()):  # NaN or inf in the state
+                return False
+            self.state_checks += 1
+            q = s.copy() if self.space.is_identity else self.space.expand(s[None])[0]  # the queries release the GIL
+            return self._one_free(q) is True  # a Python bool for OMPL
         except Exception:  # never let an exception reach OMPL's C++ code
             self.errors += 1
             log.exception("isValid failed; the state is treated as invalid")
@@ -193,6 +206,16 @@ class HandValidityChecker(DistanceChecker):
         X, r = self._pts()
         return np.atleast_1d(self.model.min_distance(Q, X, radii=r, precision=self.precision))
 
+    def _free(self, Q: np.ndarray) -> np.ndarray:
+        X, r = self._pts()
+        return np.atleast_1d(self.model.is_free(Q, X, self.d_safe, radii=r, precision=self.precision))
+
+    def _one_free(self, q: np.ndarray) -> bool:
+        sc = self.scene
+        if sc.empty:
+            return self.model.is_free(q, None, self.d_safe, precision=self.precision)
+        return self.model.is_free(q, sc.points, self.d_safe, radii=sc.radii, precision=self.precision)
+
     def _screen_distance(self, Q: np.ndarray) -> np.ndarray:
         X, r = self._pts()
         return np.atleast_1d(self.model.min_distance(Q, X, radii=r, precision="auto"))
@@ -258,6 +281,12 @@ class RefinedValidityChecker(HandValidityChecker):
 
     def _min_distance(self, Q: np.ndarray) -> np.ndarray:
         return self._refine(Q, super()._min_distance(Q))
+
+    def _free(self, Q: np.ndarray) -> np.ndarray:  # from the refined distances, not the learned decision
+        return self._min_distance(Q) > self.d_safe
+
+    def _one_free(self, q: np.ndarray) -> bool:
+        return bool(self._min_distance(q[None])[0] > self.d_safe)
 
     def _screen_distance(self, Q: np.ndarray) -> np.ndarray:
         return self._refine(Q, super()._screen_distance(Q))
