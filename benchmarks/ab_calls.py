@@ -156,6 +156,7 @@ def main() -> None:
     for _ in range(a.rounds):
         for name, mods in versions.items():
             use(mods)
+            next(iter(fns[name].values()))()  # untimed: the first query after a swap pays ~0.1 s of imports
             for call, fn in fns[name].items():
                 t0 = time.perf_counter()
                 n = fn()

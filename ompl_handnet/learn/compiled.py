@@ -467,10 +467,15 @@ def _buffer_size(layers, nets, k, R):
 
 
 @numba.njit(cache=True, nogil=True)
-def _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint, ends, capsule_radius, body_group, G):
+def _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint, ends, capsule_radius, body_group, G,
+                  cut):
     """``(B, N, G)`` exact lower bounds of the point-to-group distances from the bodies' bounding
     capsules (float64, as :meth:`BodySpheres.point_lower_bounds`, up to rounding; the minimum over a
-    group's bodies is taken before subtracting the point's radius, which rounding preserves)."""
+    group's bodies is taken before subtracting the point's radius, which rounding preserves).
+
+    Only bounds below ``cut[b]`` (m) matter to the caller: a body whose capsule's bounding sphere
+    already puts every point at ``cut[b]`` or more is skipped (its capsule bounds are not computed),
+    so an entry is exact where the bound is below ``cut[b]`` and at least ``cut[b]`` (or +inf) elsewhere."""
     B, N, M = Q64.shape[0], X.shape[1], len(end_joint) // 2
     eps = np.finfo(np.float64).eps
     tiny = np.finfo(np.float64).tiny
@@ -487,6 +492,13 @@ def _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint, ends,
     low = np.empty((G, N))
     lb = np.empty((B, N, G))
     for b in range(B):
+        if b == 0 or X.shape[0] > 1:
+            xb = 0 if X.shape[0] == 1 else b
+            for n in range(N):
+                xs[n], ys[n], zs[n] = X[xb, n, 0], X[xb, n, 1], X[xb, n, 2]
+        if cut[b] == -np.inf:  # no row of this state can be selected
+            lb[b] = np.inf
+            continue
         _pose_points(Q64[b], parent, R0, p0, axis, q_index, end_joint, ends, Rw, pw, c)
         amax = bmax = 0.0
         for m in range(M):
@@ -494,16 +506,24 @@ def _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint, ends,
                 amax, bmax = max(amax, abs(c[2 * m, a])), max(bmax, abs(c[2 * m + 1, a]))
         s = xmax + amax + bmax
         slack = 64.0 * eps * s * s  # rounding of |x - a - t s|^2, as the numpy bounds
-        if b == 0 or X.shape[0] > 1:
-            xb = 0 if X.shape[0] == 1 else b
-            for n in range(N):
-                xs[n], ys[n], zs[n] = X[xb, n, 0], X[xb, n, 1], X[xb, n, 2]
         low[:] = np.inf
+        cb = cut[b]
         for m in range(M):  # body m's segment: first end a, direction d = b - a, 1 / |d|^2 (0: a sphere)
             ax, ay, az = c[2 * m, 0], c[2 * m, 1], c[2 * m, 2]
             dx, dy, dz = c[2 * m + 1, 0] - ax, c[2 * m + 1, 1] - ay, c[2 * m + 1, 2] - az
-            inv = 1.0 / max(dx * dx + dy * dy + dz * dz, tiny)
+            len2 = dx * dx + dy * dy + dz * dz
+            inv = 1.0 / max(len2, tiny)
             rad = capsule_radius[m]
+            if cb < np.inf:  # the capsule's bounding sphere first: does any point come within cut of it?
+                mx, my, mz = ax + 0.5 * dx, ay + 0.5 * dy, az + 0.5 * dz
+                reach = cb + 0.5 * np.sqrt(len2) + rad
+                near = 0
+                for n in range(N):  # |x - m| < reach + r, squared, 1e-6 wide: never skips a needed body
+                    e0, e1, e2 = xs[n] - mx, ys[n] - my, zs[n] - mz
+                    lim = reach + radii[n]
+                    near += lim > 0.0 and e0 * e0 + e1 * e1 + e2 * e2 <= lim * lim * (1.0 + 1e-6) + 1e-18
+                if near == 0:
+                    continue
             row = low[body_group[m]]
             for n in range(N):
                 w0, w1, w2 = xs[n] - ax, ys[n] - ay, zs[n] - az
@@ -523,11 +543,15 @@ def _eval_rows(weights, layers, nets, in_center, in_scale, out_up, out_low, grou
     into ``dp``, each object network once on all of its selected rows."""
     B, N, G = sel.shape
     count = np.zeros(len(nets), np.int64)  # selected rows per network
-    for b in range(B):
-        for n in range(N):
-            for gg in range(G):
-                if sel[b, n, gg]:
-                    count[group_net[gg]] += 1
+    flat = sel.reshape(B * N * G)
+    picked = np.empty(B * N * G, np.int64)  # the selected entries' flat indices: one pass over sel, not one per network
+    t = 0
+    for i in range(B * N * G):
+        if flat[i]:
+            picked[t] = i
+            count[group_net[i % G]] += 1
+            t += 1
+    picked = picked[:t]
     for k in range(len(nets)):
         R = count[k]
         if R == 0:
@@ -535,14 +559,14 @@ def _eval_rows(weights, layers, nets, in_center, in_scale, out_up, out_low, grou
         inp = np.empty((R, layers[nets[k, 0], 2]), np.float32)
         rows = np.empty((R, 3), np.int64)
         r = 0
-        for b in range(B):
-            xb = 0 if X.shape[0] == 1 else b
-            for n in range(N):
-                for gg in range(G):
-                    if sel[b, n, gg] and group_net[gg] == k:
-                        _group_inputs(Q[b], X[xb, n], group_joints, group_nj, group_R, group_p, gg, inp[r])
-                        rows[r, 0], rows[r, 1], rows[r, 2] = b, n, gg
-                        r += 1
+        for i in picked:
+            b, rest = divmod(i, N * G)
+            n, gg = divmod(rest, G)
+            if group_net[gg] == k:
+                xb = 0 if X.shape[0] == 1 else b
+                _group_inputs(Q[b], X[xb, n], group_joints, group_nj, group_R, group_p, gg, inp[r])
+                rows[r, 0], rows[r, 1], rows[r, 2] = b, n, gg
+                r += 1
         y = np.empty((R, layers[nets[k, 0] + nets[k, 1] - 1, 3]), np.float32)
         kbuf = np.empty(_buffer_size(layers, nets, k, R), np.float32)
         _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, k, inp, kbuf, y)
@@ -660,8 +684,11 @@ def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol,
         _eval_rows(weights, layers, nets, in_center, in_scale, out_up, out_low, group_net, group_joints, group_nj,
                    group_R, group_p, Q, X, radii, np.ones((B, N, G), np.bool_), dp)
     else:
+        cut = np.empty(B)  # bounds at or above this cannot select a row (decided states: none)
+        for b in range(B):
+            cut[b] = -np.inf if decided[b] else min(np.float64(d_self[b]), stop)
         lb = _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint, ends, capsule_radius,
-                           body_group, G)
+                           body_group, G, cut)
         sel = np.zeros((B, N, G), np.bool_)
         n_sel = 0
         for b in range(B):  # phase 1: each state's row of smallest bound
