@@ -253,9 +253,9 @@ def _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, k, x, 
     for l in range(n_layers):
         w0, b0, a, o, t0 = layers[first + l, 0], layers[first + l, 1], layers[first + l, 2], layers[first + l, 3], \
             layers[first + l, 4]
-        bias = weights[b0 : b0 + o]
         relu = l < n_layers - 1
         if R > _INLINE_ROWS:
+            bias = weights[b0 : b0 + o]
             out = buf[off : off + R * o].reshape((R, o))
             np.dot(buf[h0 : h0 + R * a].reshape((R, a)), weights[w0 : w0 + a * o].reshape((a, o)), out)
             for r in range(R):
@@ -264,10 +264,8 @@ def _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, k, x, 
                     v = row[j] + bias[j]
                     row[j] = max(v, np.float32(0.0)) if relu else v
         else:
-            W, Wt = weights[w0 : w0 + a * o], weights[t0 : t0 + a * o]
             for r in range(R):
-                _layer_row(buf[h0 + r * a : h0 + (r + 1) * a], W, Wt, bias, buf[off + r * o : off + (r + 1) * o],
-                           relu)
+                _layer_row(weights, w0, t0, b0, a, o, buf, h0 + r * a, off + r * o, relu)
         h0 = off
         off += R * o
     for r in range(R):
@@ -281,47 +279,56 @@ def _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, k, x, 
 _INLINE_ROWS = 8
 
 
+_U = numba.uint64
+
+
 @numba.njit(cache=True, fastmath=_FASTMATH, nogil=True)
-def _layer_row(h, W, Wt, bias, out, relu):
-    """One row of a layer, ``out = max(h @ W + bias, 0)`` (or without the ReLU), float32; ``W`` is the
-    ``(n_in, n_out)`` weights and ``Wt`` their transpose, both flat. Few inputs (the first layers:
-    3-8 joints and coordinates): axpys over W's rows; else dot products with Wt's rows, four outputs
-    at a time (each load of ``h`` feeds four FMAs). Measured on this project's CPUs: 15-19 GMAC/s
+def _layer_row(weights, w0, t0, b0, a, o, buf, h, out, relu):
+    """One row of a layer in place in ``buf``: ``buf[out : out + o] = max(buf[h : h + a] @ W + bias, 0)``
+    (or without the ReLU), float32, W ``(a, o)`` row-major at ``weights[w0:]``, its transpose at
+    ``weights[t0:]``, the bias at ``weights[b0:]``. Offsets, not array views: a view costs a reference
+    count and a struct per layer (~1 µs a network at one state), and unsigned indices let LLVM
+    vectorise (a signed index keeps numba's negative-index check in the loop). Few inputs (the first
+    layers: 3-8 joints and coordinates): axpys over W's rows; else dot products with Wt's rows, four
+    outputs at a time (each load of the input feeds four FMAs): 15-22 GMAC/s on this project's CPUs
     against 6-13 for axpys at 32-320 inputs, and 2-4x slower at 4-8 inputs."""
-    a, o = len(h), len(out)
-    if a < 16:
+    w0, t0, b0, a, o, h, out = _U(w0), _U(t0), _U(b0), _U(a), _U(o), _U(h), _U(out)
+    if a < _U(16):
         for j in range(o):
-            out[j] = bias[j]
+            buf[out + _U(j)] = weights[b0 + _U(j)]
         for i in range(a):
-            v = h[i]
-            w = W[i * o : (i + 1) * o]
+            v = buf[h + _U(i)]
+            w = w0 + _U(i) * o
             for j in range(o):
-                out[j] += v * w[j]
+                buf[out + _U(j)] += v * weights[w + _U(j)]
     else:
-        j = 0
-        while j + 4 <= o:
-            w0, w1, w2, w3 = Wt[j * a : (j + 1) * a], Wt[(j + 1) * a : (j + 2) * a], Wt[(j + 2) * a : (j + 3) * a], \
-                Wt[(j + 3) * a : (j + 4) * a]
+        j = _U(0)
+        while j + _U(4) <= o:
+            r0 = t0 + j * a
+            r1, r2, r3 = r0 + a, r0 + _U(2) * a, r0 + _U(3) * a
             a0 = a1 = a2 = a3 = np.float32(0.0)
             for i in range(a):
-                v = h[i]
-                a0 += w0[i] * v
-                a1 += w1[i] * v
-                a2 += w2[i] * v
-                a3 += w3[i] * v
-            out[j], out[j + 1], out[j + 2], out[j + 3] = a0 + bias[j], a1 + bias[j + 1], a2 + bias[j + 2], \
-                a3 + bias[j + 3]
-            j += 4
+                i = _U(i)
+                v = buf[h + i]
+                a0 += weights[r0 + i] * v
+                a1 += weights[r1 + i] * v
+                a2 += weights[r2 + i] * v
+                a3 += weights[r3 + i] * v
+            buf[out + j] = a0 + weights[b0 + j]
+            buf[out + j + _U(1)] = a1 + weights[b0 + j + _U(1)]
+            buf[out + j + _U(2)] = a2 + weights[b0 + j + _U(2)]
+            buf[out + j + _U(3)] = a3 + weights[b0 + j + _U(3)]
+            j += _U(4)
         while j < o:
-            w0 = Wt[j * a : (j + 1) * a]
+            r0 = t0 + j * a
             acc = np.float32(0.0)
             for i in range(a):
-                acc += w0[i] * h[i]
-            out[j] = acc + bias[j]
-            j += 1
+                acc += weights[r0 + _U(i)] * buf[h + _U(i)]
+            buf[out + j] = acc + weights[b0 + j]
+            j += _U(1)
     if relu:
         for j in range(o):
-            out[j] = max(out[j], np.float32(0.0))
+            buf[out + _U(j)] = max(buf[out + _U(j)], np.float32(0.0))
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, nogil=True)
