@@ -9,8 +9,8 @@ in both. Reported: each version's median time and the median over rounds of the 
 Calls (16d_static's open hand -> fist problem; states uniform in the limits, or near the straight
 segment with N(0, 0.1 rad)): ``DistanceModel.min_distance`` on one state (self only; 4 spheres; 48
 surface points, with and without gradient), per state at a batch of 64, and through OMPL: ``isValid``
-on uniform states (``si.isValid``, one at a time) and the batched motion validator's states/s on random
-0.1-0.3 rad edges.
+on uniform states (``si.isValid``, one at a time), the batched motion validator's states on random
+0.1-0.3 rad edges, and the reactive control step with the glue stick (``reactive_speed.py``).
 
     git worktree add /tmp/base HEAD~1
     python benchmarks/ab_calls.py --base /tmp/base [--rounds 9]
@@ -44,6 +44,7 @@ def load_versions(base: Path) -> dict:
         import ompl_handnet  # noqa: F401
         import ompl_handnet.learn.model  # noqa: F401
         import ompl_handnet.planning  # noqa: F401
+        import ompl_handnet.planning.ds  # noqa: F401
         import ompl_handnet.planning.problems  # noqa: F401
         import ompl_handnet.planning.scenefile  # noqa: F401
 
@@ -122,6 +123,16 @@ def calls(M: dict) -> dict:
             return len(batch)
         return run
 
+    glue = pl.HandValidityChecker(si, model, pl.Scene.glue_stick([0.0, -0.06, 0.165], [0, 0, 1]), 0.005, space=space)
+    home = problem.start
+    jitter = np.clip(home + np.random.default_rng(5).normal(0, 0.05, (200, hand.dof)), hand.lower, hand.upper)
+    reactive = M["ompl_handnet.planning.ds"].reactive_velocity
+
+    def glue_steps():  # benchmarks/reactive_speed.py's glue-stick control step
+        for q in jitter:
+            reactive(q[None], home, glue)
+        return len(jitter)
+
     def valid_calls():
         for st in states:
             si.isValid(st)
@@ -136,6 +147,7 @@ def calls(M: dict) -> dict:
         "batch 64, 48 points, gradient (per state)": batched(lambda Q: model.min_distance(Q, X48, grad=True, radii=r48)),
         "OMPL si.isValid, uniform, 4 spheres": valid_calls,
         "motion validator, 4 spheres (per state)": motions,
+        "reactive control step, glue stick (100 spheres)": glue_steps,
     }
 
 

@@ -19,7 +19,7 @@ import torch
 
 from .geometry import HandGeometry
 
-__all__ = ["BodySpheres", "SphereKinematics"]
+__all__ = ["BodySpheres", "SphereKinematics", "bounding_capsule", "segment_distances"]
 
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
 
@@ -84,6 +84,32 @@ def _segment_distances(V: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarra
     ss = float(s @ s)
     t = np.clip((V - a) @ s / ss, 0.0, 1.0) if ss > 0 else np.zeros(len(V))
     return np.linalg.norm(V - a - t[:, None] * s, axis=1)
+
+
+#: allowance (m) subtracted from :func:`segment_distances`: the closest points' parameters are found in
+#: float64 (near-parallel segments lose digits in the denominator; the distance along such a pair is
+#: flat, so the error stays far below this)
+SEGMENT_SLACK = 1e-7
+
+
+def segment_distances(a1: np.ndarray, b1: np.ndarray, a2: np.ndarray, b2: np.ndarray) -> np.ndarray:
+    """Lower bounds (m) of the distances between the segments ``[a1, b1]`` and ``[a2, b2]`` (``(..., 3)``
+    each, broadcast; a segment whose ends coincide is a point): the distance of the closest points
+    (Ericson, *Real-Time Collision Detection*, 5.1.9, vectorised) minus :data:`SEGMENT_SLACK`."""
+    d1, d2, w = b1 - a1, b2 - a2, a1 - a2
+    a, e = (d1 * d1).sum(-1), (d2 * d2).sum(-1)
+    b, c, f = (d1 * d2).sum(-1), (d1 * w).sum(-1), (d2 * w).sum(-1)
+    tiny = 1e-300
+    pt1, pt2 = a > tiny, e > tiny  # not points
+    den = a * e - b * b
+    s = np.where(pt1 & pt2 & (den > tiny), np.clip((b * f - c * e) / np.where(den > tiny, den, 1.0), 0.0, 1.0), 0.0)
+    t = np.where(pt2, (b * s + f) / np.where(pt2, e, 1.0), 0.0)
+    # t outside [0, 1] (or segment 2 a point): t clamped, s the closest point of segment 1 to that end
+    s = np.where(pt1 & ((t < 0.0) | ~pt2), np.clip(-c / np.where(pt1, a, 1.0), 0.0, 1.0),
+                 np.where(pt1 & (t > 1.0), np.clip((b - c) / np.where(pt1, a, 1.0), 0.0, 1.0), s))
+    t = np.where(pt1, np.clip(t, 0.0, 1.0), np.clip(f / np.where(pt2, e, 1.0), 0.0, 1.0) * pt2)
+    gap = w + d1 * s[..., None] - d2 * t[..., None]
+    return np.sqrt((gap * gap).sum(-1)) - SEGMENT_SLACK
 
 
 class BodySpheres:

@@ -176,3 +176,33 @@ def test_out_of_limit_is_allowed(gt):
     q = gt.hand.upper + 0.2
     assert not gt.hand.within_limits(q)
     assert np.isfinite(gt.self_distances(q)).all()
+
+
+def test_segment_distances_bound_the_closest_points_tightly(rng):
+    """The capsule pair bound of the exact self distances: never above the true distance between two
+    segments (found by minimising over both parameters), within a micron of it, for general, point,
+    parallel, collinear and nearly parallel pairs."""
+    from scipy.optimize import minimize
+
+    from ompl_handnet.bounds import segment_distances
+
+    n = 400
+    A1, B1, A2, B2 = (rng.normal(size=(n, 3)) * 0.05 for _ in range(4))
+    B1[:50] = A1[:50]  # a point and a segment
+    B2[50:100] = A2[50:100]
+    B1[100:130], B2[100:130] = A1[100:130], A2[100:130]  # two points
+    A2[130:200] = A1[130:200] + rng.normal(size=(70, 3)) * 0.01  # parallel
+    B2[130:200] = A2[130:200] + (B1[130:200] - A1[130:200]) * rng.uniform(-2, 2, (70, 1))
+    u = rng.uniform(-1, 2, (2, 50, 1))  # collinear
+    A2[200:250], B2[200:250] = A1[200:250] + (B1 - A1)[200:250] * u[0], A1[200:250] + (B1 - A1)[200:250] * u[1]
+    B2[250:300] = A2[250:300] + (B1 - A1)[250:300] + rng.normal(size=(50, 3)) * 1e-9  # nearly parallel
+    lb = segment_distances(A1, B1, A2, B2)
+    s = np.linspace(0, 1, 41)
+    for k in range(n):
+        d1, d2 = B1[k] - A1[k], B2[k] - A2[k]
+        f = lambda x: np.sum((A1[k] + d1 * x[0] - A2[k] - d2 * x[1]) ** 2)
+        grid = (((A1[k] + d1 * s[:, None])[:, None] - (A2[k] + d2 * s[:, None])[None]) ** 2).sum(-1)
+        i, j = np.unravel_index(grid.argmin(), grid.shape)
+        res = minimize(f, [s[i], s[j]], bounds=[(0, 1), (0, 1)], method="L-BFGS-B", options={"ftol": 1e-20, "gtol": 1e-14})
+        true = np.sqrt(min(res.fun, grid.min()))
+        assert true - 1e-6 <= lb[k] <= true, (k, lb[k], true)
