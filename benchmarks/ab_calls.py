@@ -13,7 +13,7 @@ on uniform states (``si.isValid``, one at a time), the batched motion validator'
 0.1-0.3 rad edges, and the reactive control step with the glue stick (``reactive_speed.py``).
 
     git worktree add /tmp/base HEAD~1
-    python benchmarks/ab_calls.py --base /tmp/base [--rounds 9]
+    python benchmarks/ab_calls.py --base /tmp/base [--rounds 9] [--paths 3]
 """
 from __future__ import annotations
 
@@ -44,7 +44,9 @@ def load_versions(base: Path) -> dict:
         import ompl_handnet  # noqa: F401
         import ompl_handnet.learn.model  # noqa: F401
         import ompl_handnet.planning  # noqa: F401
+        import ompl_handnet.planning.api  # noqa: F401
         import ompl_handnet.planning.ds  # noqa: F401
+        import ompl_handnet.planning.verify  # noqa: F401
         import ompl_handnet.planning.problems  # noqa: F401
         import ompl_handnet.planning.scenefile  # noqa: F401
 
@@ -69,8 +71,22 @@ def surface_points(scene, per_sphere: int = 12):
     return sp(scene, per_sphere)
 
 
-def calls(M: dict) -> dict:
-    """name -> fn() returning the number of states it timed, for one version's modules."""
+def certify_paths(M: dict, n: int) -> list:
+    """``n`` 16d_static paths as ``plan()`` returns them (RRTConnect, seeds 0..; unverified)."""
+    problem = M["ompl_handnet.planning.problems"].open_hand_to_fist()
+    paths, seed = [], 0
+    while len(paths) < n and seed < 4 * n:
+        r = M["ompl_handnet.planning.api"].plan(problem.start, problem.goal, problem.scene, planner="RRTConnect",
+                                                time_limit=2.0, d_safe=problem.d_safe, seed=seed, verify=False)
+        if r.solved:
+            paths.append(r.path)
+        seed += 1
+    return paths
+
+
+def calls(M: dict, paths: list) -> dict:
+    """name -> fn() returning the number of states it timed, for one version's modules (``paths``:
+    16-D paths to certify with ``verify_path``, timed per path)."""
     from ompl import base as ob
 
     pl, probs = M["ompl_handnet.planning"], M["ompl_handnet.planning.problems"]
@@ -138,7 +154,7 @@ def calls(M: dict) -> dict:
             si.isValid(st)
         return len(states)
 
-    return {
+    out = {
         "one state, self only": each(lambda q: model.min_distance(q)),
         "one state, 4 spheres": each(lambda q: model.min_distance(q, X4, radii=r4)),
         "one state, 48 points": each(lambda q: model.min_distance(q, X48, radii=r48)),
@@ -149,19 +165,36 @@ def calls(M: dict) -> dict:
         "motion validator, 4 spheres (per state)": motions,
         "reactive control step, glue stick (100 spheres)": glue_steps,
     }
+    if paths:
+        gt = M["ompl_handnet"].GroundTruth(hand, workers=0, progress=False)
+        verify = M["ompl_handnet.planning.verify"].verify_path
+
+        def certify():  # the exact certificate of plan()'s paths (benchmarks/verify_speed.py), per path
+            for P in paths:
+                verify(P, gt, problem.scene, method="certify")
+            return len(paths)
+
+        out["verify_path certify, 4 spheres (per path)"] = certify
+    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--base", type=Path, required=True, help="a checkout of the version to compare against")
     ap.add_argument("--rounds", type=int, default=9)
+    ap.add_argument("--paths", type=int, default=3, help="16d_static paths to certify (0: skip verify_path)")
     a = ap.parse_args()
+    from ompl import util as ou
+
+    ou.setLogLevel(ou.LOG_WARN)  # plan()'s solves
     sys.path.insert(0, str(ROOT / "benchmarks"))
     versions = load_versions(a.base)
+    use(versions["new"])
+    paths = certify_paths(versions["new"], a.paths) if a.paths else []  # the same paths for both
     fns = {}
     for name, mods in versions.items():
         use(mods)
-        fns[name] = calls(mods)
+        fns[name] = calls(mods, paths)
         for fn in fns[name].values():  # warm: compile or load the kernels
             fn()
     times: dict = {}

@@ -2,7 +2,8 @@
 
 Distances come from coal (GJK, EPA for penetration) between the convex hulls of
 :class:`~ompl_handnet.geometry.HandGeometry`; negative values are penetration depths. Results are the
-*exact* minimum over bodies: a cheap lower bound (bounding spheres between bodies, the hull's
+*exact* minimum over bodies: a cheap lower bound (between bodies the better of their bounding spheres'
+and their bounding capsules' distance, :func:`~ompl_handnet.bounds.segment_distances`; the hull's
 half-spaces for points) prunes the body pairs that cannot be the minimum, and only the others reach
 coal. GJK starts from its default guess on every call, so results do not depend on call order,
 batch split or worker count.
