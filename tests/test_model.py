@@ -239,6 +239,36 @@ def test_is_free_is_min_distance_above_d_safe_except_where_the_exact_bounds_prov
             model.is_free(Q[0], X, bad, radii=r)
 
 
+def test_big_numpy_batches_run_as_compiled_chunks(model, rng):
+    """Beyond compiled_max_rows a numpy batch on a CPU model runs as compiled chunks (over threads):
+    the answers of one call and of the torch path, within float32 rounding; a bad value in any chunk
+    still gets the general path's error."""
+    Q = model.hand.sample(300, rng)
+    X = points_near_hand(rng, 6)
+    r = np.full(6, 0.003)
+    one = model.min_distance(Q, X, grad=True, radii=r, precision="float32")
+    free = model.is_free(Q, X, 0.005, radii=r)
+    saved = model.compiled_max_rows
+    try:
+        model.compiled_max_rows = 64  # 5 chunks
+        chunked = model.min_distance(Q, X, grad=True, radii=r, precision="float32")
+        assert model._compiled_chunks(Q, X, r, False, True, None, 64) is not None  # the chunked path ran
+        np.testing.assert_array_equal(model.is_free(Q, X, 0.005, radii=r), free)
+        per_state = model.min_distance(Q, np.broadcast_to(X, (300, 6, 3)).copy(), radii=r, precision="float32")
+        bad = Q.copy()
+        bad[250, 3] = np.nan
+        with pytest.raises(ValueError, match="NaN"):
+            model.min_distance(bad, X, radii=r)
+        model.compiled_max_rows = 0  # torch
+        via_torch = model.min_distance(Q, X, grad=True, radii=r, precision="float32")
+    finally:
+        model.compiled_max_rows = saved
+    for a, b, c in zip(one, chunked, via_torch):  # float32 products round by batch size
+        np.testing.assert_allclose(b, a, atol=1e-6)
+        np.testing.assert_allclose(b, c, atol=1e-6)
+    np.testing.assert_allclose(per_state, one[0], atol=1e-6)
+
+
 def test_compiled_and_torch_paths_agree(model, rng):
     Q = model.hand.sample(50, rng)
     X = points_near_hand(rng, 10)

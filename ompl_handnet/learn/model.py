@@ -63,6 +63,20 @@ def _compiled():
 _COMPILED = None
 
 
+def _chunk_pool(threads: int):
+    """A thread pool of ``threads`` for :meth:`DistanceModel._compiled_chunks` (one per process and
+    size: a pool does not survive a fork)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    key = (os.getpid(), threads)
+    if key not in _POOLS:
+        _POOLS[key] = ThreadPoolExecutor(threads, thread_name_prefix="ompl_handnet-compiled")
+    return _POOLS[key]
+
+
+_POOLS: dict = {}
+
+
 def _check_metadata(path: Path, text: str) -> dict:
     """The weights file's metadata, checked for what :meth:`DistanceModel.load` reads."""
     try:
@@ -512,8 +526,14 @@ class DistanceModel:
                 return None
         prune = self.prune and self.spheres is not None
         G = len(self.hand.groups)
-        if B == 0 or B * (1 if prune else 1 + G * N) > self.compiled_max_rows or B * N * G > self.compiled_max_entries:
+        rows = 1 if prune else 1 + G * N  # network rows per state (pruned: about one)
+        if B == 0:
             return None
+        if B * rows > self.compiled_max_rows or B * N * G > self.compiled_max_entries:
+            if single or self.compiled_max_rows <= 0 or not self._compiled_beats_torch(precision, B * (2 if prune and N else rows)):
+                return None
+            step = max(1, min(self.compiled_max_rows // rows, self.compiled_max_entries // max(N * G, 1)))
+            return self._compiled_chunks(Q, X, radii, grad, prune, stop, step)
         # C-contiguous, aligned and writeable (carray): any other layout would compile anew
         out = _compiled().field_min_distance(self._packed, Q.reshape(1, -1) if single else Q, X, radii, grad, prune,
                                              self.limit_tolerance, stop)
@@ -524,6 +544,32 @@ class DistanceModel:
         if not grad:
             return float(out[0])
         return float(out[0][0]), out[1][0], None if out[2] is None else out[2][0]
+
+    def _compiled_beats_torch(self, precision: str | None, rows: int) -> bool:
+        """Whether a big numpy batch runs faster as compiled chunks than through torch: on a CPU model
+        unless bfloat16 would be used (AMX or AVX512-BF16 and "auto" at ``rows`` network rows).
+        Measured: 10,000 states + 1 point took 62 ms in compiled chunks against 154 ms in torch float32
+        (2 threads; 76 / 167 ms with gradients; AMD EPYC with AVX2, 2026-12-21)."""
+        if self.device.type != "cpu":
+            return False
+        precision = precision or self.precision
+        return not (precision == "auto" and _cpu_has_bf16() and rows >= self.bf16_min_rows)
+
+    def _compiled_chunks(self, Q, X, radii, grad: bool, prune: bool, stop, step: int):
+        """A big batch as compiled calls of ``step`` states, spread over torch's intra-op thread count
+        (the kernels release the GIL); the results concatenated. None if a chunk reports a bad value."""
+        f, comp = self._packed, _compiled()
+        per_state_x = X is not None and X.ndim == 3
+        parts = [(Q[s : s + step], X[s : s + step] if per_state_x else X) for s in range(0, len(Q), step)]
+        run = lambda part: comp.field_min_distance(f, part[0], part[1], radii, grad, prune, self.limit_tolerance, stop)
+        threads = min(torch.get_num_threads(), len(parts))
+        outs = list(_chunk_pool(threads).map(run, parts)) if threads > 1 else [run(p) for p in parts]
+        if any(type(o) is int for o in outs):
+            return None
+        if not grad:
+            return np.concatenate(outs)
+        return (np.concatenate([o[0] for o in outs]), np.concatenate([o[1] for o in outs]),
+                None if X is None else np.concatenate([o[2] for o in outs]))
 
     def _min_distance(self, Q, X, grad: bool, radii, precision: str | None, stop: float | None = None):
         precision = self.precision if precision is None else check_precision(precision)  # never stored: threads share the model
@@ -605,6 +651,8 @@ class DistanceModel:
     #: through one compiled call (:mod:`.compiled`): torch's per-operation overhead (~10 µs) dominates
     #: planner-sized batches. Crossover measured by ``benchmarks/query_speed.py --small``
     #: (docs/models.md, "Small batches"): compiled is faster at every size up to 4,096 states.
+    #: Bigger numpy batches on a CPU model run as compiled chunks of this size, over torch's thread
+    #: count, unless bfloat16 takes them (:meth:`_compiled_beats_torch`); 0 sends every query to torch.
     compiled_max_rows = 4096
     #: ... and at most this many (state, point, group) entries: the compiled call keeps a float64
     #: bound and a float32 distance per entry (2**21: 25 MB)
