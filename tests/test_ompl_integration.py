@@ -104,13 +104,16 @@ def test_checker_agrees_with_ground_truth(hand, model, gt, rng):
     assert (learned == exact).mean() >= 0.97
 
 
-@pytest.mark.parametrize("joints", [None, [0, 1, 2, 3, 12, 13, 14, 15]])
-def test_isvalid_is_the_batched_decision_state_by_state(hand, model, rng, joints):
+@pytest.mark.parametrize("joints,precision", [(None, "float32"), ([0, 1, 2, 3, 12, 13, 14, 15], "float32"),
+                                              (None, "bfloat16")])
+def test_isvalid_is_the_batched_decision_state_by_state(hand, model, rng, joints, precision):
     """OMPL's one-state isValid and the batched ``valid`` (checkMotion's) give the same answers, on
-    the whole hand and on a subspace (inactive joints from ``fixed``)."""
+    the whole hand and on a subspace (inactive joints from ``fixed``), in the compiled path and in
+    torch's (bfloat16)."""
     space = make_space(hand, joints=joints)
     si = ob.SpaceInformation(space.space)
-    chk = HandValidityChecker(si, model, Scene(points_near_hand(rng, 6), 0.004), 0.005, space=space)
+    chk = HandValidityChecker(si, model, Scene(points_near_hand(rng, 6), 0.004), 0.005, space=space,
+                              precision=precision)
     si.setStateValidityChecker(chk)
     si.setup()
     S = space.from_full(hand.sample(300, rng))

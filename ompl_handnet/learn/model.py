@@ -492,7 +492,8 @@ class DistanceModel:
         if out is None:
             with small_batch_threads(len(Q) if np.ndim(Q) == 2 else 1):
                 out = self._min_distance(Q, X, False, radii, precision, stop)
-        return out > stop
+        free = out > stop
+        return bool(free) if isinstance(free, np.bool_) else free  # one numpy state: a Python bool
 
     def _compiled_query(self, Q, X, grad: bool, radii, precision: str | None, stop: float | None = None):
         """:meth:`min_distance`'s fast path: float64 numpy arrays of the right shapes in a planner-sized

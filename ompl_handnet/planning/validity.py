@@ -131,7 +131,7 @@ class DistanceChecker(ob.StateValidityChecker):
                 return False
             self.state_checks += 1
             q = s.copy() if self.space.is_identity else self.space.expand(s[None])[0]  # the queries release the GIL
-            return self._one_free(q) is True  # a Python bool for OMPL
+            return bool(self._one_free(q))  # a Python bool for OMPL
         except Exception:  # never let an exception reach OMPL's C++ code
             self.errors += 1
             log.exception("isValid failed; the state is treated as invalid")
