@@ -118,13 +118,21 @@ def test_isvalid_is_the_batched_decision_state_by_state(hand, model, rng, joints
     si.setup()
     S = space.from_full(hand.sample(300, rng))
     st = si.allocState()
-    one = []
-    for s in S:
-        space.write(st, s)
-        one.append(chk.isValid(st))
+
+    def one_by_one():
+        out = []
+        for s in S:
+            space.write(st, s)
+            out.append(chk.isValid(st))
+        return np.array(out)
+
     batch = chk.valid(S)
-    np.testing.assert_array_equal(np.array(one), batch)
+    np.testing.assert_array_equal(one_by_one(), batch)
     assert 0 < batch.mean() < 1 and chk.errors == 0
+    chk.scene.set_points(chk.scene.points + 0.02)  # a moved cloud: the one-state call sees it
+    moved = chk.valid(S)
+    assert (moved != batch).any()
+    np.testing.assert_array_equal(one_by_one(), moved)
 
 
 def test_batched_motion_validator_matches_the_default(hand, model, rng):

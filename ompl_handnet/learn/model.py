@@ -495,6 +495,17 @@ class DistanceModel:
         free = out > stop
         return bool(free) if isinstance(free, np.bool_) else free  # one numpy state: a Python bool
 
+    def _free_one(self, q: np.ndarray, X3: np.ndarray | None, radii: np.ndarray | None, stop: float) -> bool | None:
+        """:meth:`is_free` of one state in float32, for a validity checker's per-state call, without the
+        argument checks (the checker prepared the arrays; the compiled call still checks the values):
+        ``q`` ``(dof,)``, ``X3`` ``(1, N, 3)`` or None, ``radii`` ``(N,)`` or None, all float64
+        C-contiguous, ``stop`` a float (m). None where :meth:`is_free` must answer (bad values, huge clouds)."""
+        if X3 is not None and X3.shape[1] * len(self.hand.groups) > self.compiled_max_entries:
+            return None
+        out = _compiled().field_min_distance(self._packed, q.reshape(1, -1), X3, radii, False,
+                                             self.prune and self.spheres is not None, self.limit_tolerance, stop)
+        return None if type(out) is int else bool(out[0] > stop)
+
     def _compiled_query(self, Q, X, grad: bool, radii, precision: str | None, stop: float | None = None):
         """:meth:`min_distance`'s fast path: float64 numpy arrays of the right shapes in a planner-sized
         batch, checked (finite, limits, radii) and computed in one compiled call. None when the general

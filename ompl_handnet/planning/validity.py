@@ -212,9 +212,29 @@ class HandValidityChecker(DistanceChecker):
 
     def _one_free(self, q: np.ndarray) -> bool:
         sc = self.scene
+        fast = self._prepared
+        if fast is None or fast[0] is not sc.points or fast[1] is not sc.radii:
+            fast = self._prepared = self._prepare(sc)
+        if fast[2]:
+            out = self.model._free_one(q, fast[3], fast[4], self.d_safe)
+            if out is not None:
+                return out
         if sc.empty:
             return self.model.is_free(q, None, self.d_safe, precision=self.precision)
         return self.model.is_free(q, sc.points, self.d_safe, radii=sc.radii, precision=self.precision)
+
+    _prepared = None  # (points, radii, usable, X3, radii) of the scene the one-state call last saw
+
+    def _prepare(self, sc: Scene) -> tuple:
+        """The scene's arrays as the model's one-state decision takes them, checked once per scene
+        update (a third of isValid's time went to per-call argument checks). Only views: a scene whose
+        arrays are edited in place is seen as it is now."""
+        plain = lambda a: isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.carray
+        if sc.empty:
+            return sc.points, sc.radii, self.precision != "bfloat16", None, None
+        usable = self.precision != "bfloat16" and plain(sc.points) and plain(sc.radii) and sc.points.ndim == 2 \
+            and sc.radii.shape == (len(sc.points),)
+        return sc.points, sc.radii, usable, sc.points[None] if usable else None, sc.radii if usable else None
 
     def _screen_distance(self, Q: np.ndarray) -> np.ndarray:
         X, r = self._pts()
