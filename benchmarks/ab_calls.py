@@ -2,7 +2,7 @@
 
 This machine's speed moves by up to 2x between runs minutes apart, so two separate runs of
 ``model_calls.py`` cannot show a 20 % change. Here a checkout of the old version (``--base``, e.g.
-``git worktree add /tmp/base <commit>``) and this working tree are imported side by side (their
+``git worktree add ../base <commit>``) and this working tree are imported side by side (their
 ``ompl_handnet`` modules swapped in ``sys.modules`` between rounds), and each round times every call
 in both. Reported: each version's median time and the median over rounds of the per-round ratio.
 
@@ -12,8 +12,8 @@ surface points, with and without gradient), per state at a batch of 64, and thro
 on uniform states (``si.isValid``, one at a time), the batched motion validator's states on random
 0.1-0.3 rad edges, and the reactive control step with the glue stick (``reactive_speed.py``).
 
-    git worktree add /tmp/base HEAD~1
-    python benchmarks/ab_calls.py --base /tmp/base [--rounds 9] [--paths 3]
+    git worktree add ../base HEAD~1
+    python benchmarks/ab_calls.py --base ../base [--rounds 9] [--paths 3]
 """
 from __future__ import annotations
 
@@ -64,13 +64,6 @@ def use(mods: dict) -> None:
     sys.modules.update(mods)
 
 
-def surface_points(scene, per_sphere: int = 12):
-    """The scene's spheres as surface points of radius 0 (as benchmarks/verify_speed.py)."""
-    from verify_speed import surface_points as sp  # benchmarks/verify_speed.py
-
-    return sp(scene, per_sphere)
-
-
 def certify_paths(M: dict, n: int) -> list:
     """``n`` 16d_static paths as ``plan()`` returns them (RRTConnect, seeds 0..; unverified)."""
     problem = M["ompl_handnet.planning.problems"].open_hand_to_fist()
@@ -88,6 +81,7 @@ def calls(M: dict, paths: list) -> dict:
     """name -> fn() returning the number of states it timed, for one version's modules (``paths``:
     16-D paths to certify with ``verify_path``, timed per path)."""
     from ompl import base as ob
+    from verify_speed import surface_points  # benchmarks/verify_speed.py
 
     pl, probs = M["ompl_handnet.planning"], M["ompl_handnet.planning.problems"]
     hand = M["ompl_handnet"].Hand.load("allegro_left")

@@ -22,15 +22,16 @@ import numpy as np
 
 from ompl_handnet import GroundTruth
 from ompl_handnet.learn.model import DistanceModel
+from ompl_handnet.learn.train import classification_metrics
 from ompl_handnet.planning.scenefile import load_scene
 from verify_speed import surface_points  # benchmarks/verify_speed.py
 
 
-def rates(free: np.ndarray, exact_free: np.ndarray) -> tuple[float, float]:
-    """(FP, FN) in % within each exact class."""
-    fp = 100.0 * (free & ~exact_free).sum() / max((~exact_free).sum(), 1)
-    fn = 100.0 * (~free & exact_free).sum() / max(exact_free.sum(), 1)
-    return fp, fn
+def rates(free: np.ndarray, d_exact: np.ndarray, d_safe: float) -> tuple[float, float]:
+    """(FP, FN) in % within each exact class (``classification_metrics``, the evaluation's definitions)
+    of decisions ``free`` against the exact ``d_min > d_safe``."""
+    m = classification_metrics(np.where(free, 1.0, -1.0)[:, None], (d_exact - d_safe)[:, None])
+    return 100.0 * m["fp"], 100.0 * m["fn"]
 
 
 def main() -> None:
@@ -57,10 +58,11 @@ def main() -> None:
     for name, X, r in (("4 spheres", p.scene.points, p.scene.radii), ("48 points", pts.points, pts.radii)):
         by_min = model.min_distance(Q, X, radii=r) > p.d_safe
         free = np.concatenate([model.is_free(Q[i : i + 64], X, p.d_safe, radii=r) for i in range(0, len(Q), 64)])
-        exact_free = np.atleast_1d(gt.min_distance(Q, X, r)) > p.d_safe
+        d_exact = np.atleast_1d(gt.min_distance(Q, X, r))
+        exact_free = d_exact > p.d_safe
         diff = free != by_min
-        fp_f, fn_f = rates(free, exact_free)
-        fp_m, fn_m = rates(by_min, exact_free)
+        fp_f, fn_f = rates(free, d_exact, p.d_safe)
+        fp_m, fn_m = rates(by_min, d_exact, p.d_safe)
         print(f"| {name} | {len(Q)} | {diff.sum()} ({100 * diff.mean():.2f} %) | {(exact_free[diff]).sum()} of {diff.sum()} | "
               f"{fp_f:.3f} / {fp_m:.3f} | {fn_f:.2f} / {fn_m:.2f} |")
 

@@ -234,9 +234,15 @@ def test_is_free_is_min_distance_above_d_safe_except_where_the_exact_bounds_prov
         assert (lb[b][rows[b] <= d_safe] > d_safe).all()
     np.testing.assert_array_equal(np.array([model.is_free(q, None, d_safe) for q in Q[:50]]),
                                   model.min_distance(Q[:50]) > d_safe)  # no points: the self decision
-    for bad in (float("nan"), float("inf"), "5 mm", None):
+    for bad in (float("nan"), float("inf"), "5 mm", None, -0.001):
         with pytest.raises(ValueError, match="d_safe"):
             model.is_free(Q[0], X, bad, radii=r)
+    with pytest.raises(ValueError, match="precision"):
+        model.is_free(Q[0], X, d_safe, radii=r, precision="float23")
+    with pytest.raises(ValueError):
+        model.is_free(Q[0, :15], X, d_safe, radii=r)  # a wrong shape
+    with pytest.raises(ValueError, match="NaN"):
+        model.is_free(np.full(16, np.nan), X, d_safe, radii=r)
 
 
 def test_big_numpy_batches_run_as_compiled_chunks(model, rng):

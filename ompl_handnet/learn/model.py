@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import os
 import threading
 from pathlib import Path
@@ -23,7 +22,7 @@ import numpy as np
 import torch
 
 from ..hand import Hand
-from ..validation import as_float_array, as_radii, check_within_limits
+from ..validation import as_float_array, as_margin, as_radii, check_within_limits
 from .networks import DistanceNet, PairNet, architecture, network_from_architecture
 from .threads import small_batch_threads
 
@@ -475,7 +474,7 @@ class DistanceModel:
             return self._min_distance(Q, X, grad, radii, precision)
 
     def is_free(self, Q, X=None, d_safe: float = 0.0, radii=None, precision: str | None = None):
-        """Whether ``d_min > d_safe`` (m): a bool for one state ``(16,)``, else ``(B,)`` bool (numpy,
+        """Whether ``d_min > d_safe`` (m, a finite margin >= 0): a bool for one state ``(16,)``, else ``(B,)`` bool (numpy,
         or torch on the input's device). What a validity checker asks, decided with early exits.
 
         A state's work ends at its first network value at or below ``d_safe`` (the other pair
@@ -485,9 +484,7 @@ class DistanceModel:
         network row would undershoot its exact bound to below ``d_safe``: there it is the exact
         geometry's "free" (measured by ``benchmarks/decision_agreement.py``).
         """
-        stop = float(d_safe) if isinstance(d_safe, (int, float, np.floating, np.integer)) else None
-        if stop is None or not math.isfinite(stop):
-            raise ValueError(f"d_safe must be a finite number (m), got {d_safe!r}")
+        stop = as_margin(d_safe, "d_safe")
         out = self._compiled_query(Q, X, False, radii, precision, stop)
         if out is None:
             with small_batch_threads(len(Q) if np.ndim(Q) == 2 else 1):

@@ -302,11 +302,9 @@ class RefinedValidityChecker(HandValidityChecker):
     def _min_distance(self, Q: np.ndarray) -> np.ndarray:
         return self._refine(Q, super()._min_distance(Q))
 
-    def _free(self, Q: np.ndarray) -> np.ndarray:  # from the refined distances, not the learned decision
-        return self._min_distance(Q) > self.d_safe
-
-    def _one_free(self, q: np.ndarray) -> bool:
-        return bool(self._min_distance(q[None])[0] > self.d_safe)
+    # validity from the refined distances, not the learned decision
+    _free = DistanceChecker._free
+    _one_free = DistanceChecker._one_free
 
     def _screen_distance(self, Q: np.ndarray) -> np.ndarray:
         return self._refine(Q, super()._screen_distance(Q))
