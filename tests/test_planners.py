@@ -70,8 +70,8 @@ def test_dsrrtstar_polls_the_termination_condition_inside_an_iteration(hand, mod
     ss.solve(0.3)
     assert "_stop" not in vars(p)
     calls = []
-    edge_clearance = p.edge_clearance
-    p.edge_clearance = lambda A, B: calls.append(len(A)) or edge_clearance(A, B)
+    edge_bounds = p.edge_bounds
+    p.edge_bounds = lambda A, B: calls.append(len(A)) or edge_bounds(A, B)
     p._stop = lambda: True  # as if the time ran out during the iteration
     Qn = p.nodes[:1] + 0.05
     dn, gn = chk.distances_and_gradients(Qn)
@@ -80,6 +80,85 @@ def test_dsrrtstar_polls_the_termination_condition_inside_an_iteration(hand, mod
     steps = p.counters.get("ds_steps", 0)
     assert p.ds_check(np.arange(min(5, len(p.nodes))), p.q_goal) is None
     assert p.counters.get("ds_steps", 0) == steps  # no DS step once the time is up
+
+
+def test_dsrrtstar_solves_by_the_ds_from_the_start_when_it_reaches_the_goal(hand, model, gt):
+    """Without an obstacle in the way the modulated DS from the start reaches the goal: the solve ends
+    there (one node, no sampling) with a path that verifies on the exact geometry."""
+    problem = middle_finger_2d()
+    far = Scene(np.array([[0.5, 0.5, 0.5]]), np.array([0.01]))  # a sphere out of the hand's reach
+    ss, si, space, chk = simple_setup(hand, model, problem)
+    chk.set_scene(far)
+    p = planning.make_planner("DSRRTstar", si, seed=0)
+    ss.setPlanner(p)
+    assert ss.solve(5.0).getStatus() == ob.PlannerStatus.EXACT_SOLUTION
+    assert len(p.nodes) == 1 and p.counters["ds_steps"] > 0 and "iterations" not in p.counters
+    check = verify_path(og.PathGeometric(ss.getSolutionPath()), gt, far, resolution=0.01, space=space)
+    assert check.collision_free
+
+
+def test_a_static_solve_decides_edges_and_an_online_one_measures_them(hand, model):
+    """edge_bounds: in a static solve the decision (above d_safe exactly where edges_valid holds, the
+    next float above d_safe: a lower bound of the clearance); online (after update/step) the learned
+    clearance itself, which a scene change's re-check needs."""
+    problem = open_hand_to_fist()
+    ss, si, space, chk = simple_setup(hand, model, problem)
+    p = planning.make_planner("DSRRTstar", si, seed=0)
+    ss.setPlanner(p)
+    ss.solve(10.0)
+    assert not p.online
+    rng = np.random.default_rng(0)
+    A = rng.uniform(space.lower, space.upper, (40, space.dim))
+    B = np.clip(A + rng.normal(0, 0.2, A.shape), space.lower, space.upper)
+    valid, clear = p.edges_valid(A, B), p.edge_clearance(A, B)
+    e = p.edge_bounds(A, B)
+    assert 0 < valid.sum() < len(A)
+    np.testing.assert_array_equal(e > chk.d_safe, valid)
+    assert np.all(e[valid] <= clear[valid]) and np.all(e[~valid] == chk.d_safe)
+    p.step(space.from_full(problem.start), problem.scene, dt=0.005)
+    assert p.online
+    np.testing.assert_array_equal(p.edge_bounds(A, B), clear)
+    ss.clear()  # a new static solve decides again
+    ss.solve(0.2)
+    assert not p.online
+
+
+def test_dynamic_prm_screens_by_decision_in_a_static_solve(hand, model):
+    """The coarse screen: in a static solve, d_safe where a screened state is not free and inf where
+    all are (screen_free); online the smallest screened distance."""
+    problem = open_hand_to_fist()
+    ss, si, space, chk = simple_setup(hand, model, problem)
+    p = planning.make_planner("DynamicPRMstar", si, seed=0, coarse_points=3)
+    ss.setPlanner(p)
+    ss.solve(10.0)
+    rng = np.random.default_rng(1)
+    A = rng.uniform(space.lower, space.upper, (50, space.dim))
+    B = np.clip(A + rng.normal(0, 0.3, A.shape), space.lower, space.upper)
+    t = np.arange(1, 4) / 4
+    S = (A[:, None] + t[None, :, None] * (B - A)[:, None]).reshape(-1, space.dim)
+    free = chk.screen_free(S).reshape(len(A), 3).all(axis=1)
+    static = p._coarse_check(A, B)
+    assert 0 < free.sum() < len(A)
+    np.testing.assert_array_equal(static, np.where(free, np.inf, chk.d_safe))
+    p.online = True
+    np.testing.assert_allclose(p._coarse_check(A, B), chk.screen(S).reshape(len(A), 3).min(axis=1))
+
+
+def test_dsrrtstar_integrates_from_the_nodes_nearest_the_goal(hand, model):
+    """A solution check integrates the DS from at most ``ds_nodes`` of the new nodes, those nearest
+    the goal."""
+    problem = open_hand_to_fist()
+    ss, si, space, chk = simple_setup(hand, model, problem)
+    p = planning.make_planner("DSRRTstar", si, seed=0, ds_nodes=5, ds_probability=1.0)
+    ss.setPlanner(p)
+    ss.solve(0.5)
+    seen = []
+    p.ds_check = lambda idx, q_goal, steps=None: seen.append(np.array(idx)) or None
+    p._pending = np.arange(min(len(p.nodes), 30))
+    p.solution_check(np.zeros(0, dtype=np.int64), p.q_goal, 1e-3, np.random.default_rng(0))
+    gap = np.linalg.norm(p.nodes[:30] - p.q_goal, axis=1)
+    assert len(seen) == 1 and len(seen[0]) == min(5, len(gap))
+    assert set(seen[0]) == set(np.argsort(gap, kind="stable")[:5])
 
 
 def test_bad_parameters_and_crash(hand, model):

@@ -94,6 +94,14 @@ class DistanceChecker(ob.StateValidityChecker):
     def _screen_distance(self, Q: np.ndarray) -> np.ndarray:
         return self._min_distance(Q)
 
+    def screen_free(self, S) -> np.ndarray:
+        """:meth:`valid` for screening (discarding candidates, never accepting them): in the
+        arithmetic of :meth:`screen`, bool ``(B,)``."""
+        return self._batched(np.atleast_2d(S), self._screen_free)
+
+    def _screen_free(self, Q: np.ndarray) -> np.ndarray:
+        return self._free(Q)
+
     def valid(self, S) -> np.ndarray:
         """``d_min > d_safe`` for each reduced state, bool ``(B,)`` (the learned checker decides it with
         early exits: :meth:`DistanceModel.is_free <ompl_handnet.learn.model.DistanceModel.is_free>`)."""
@@ -240,6 +248,10 @@ class HandValidityChecker(DistanceChecker):
         X, r = self._pts()
         return np.atleast_1d(self.model.min_distance(Q, X, radii=r, precision="auto"))
 
+    def _screen_free(self, Q: np.ndarray) -> np.ndarray:
+        X, r = self._pts()
+        return np.atleast_1d(self.model.is_free(Q, X, self.d_safe, radii=r, precision="auto"))
+
     def _distance_gradient(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         X, r = self._pts()
         d, g, _ = self.model.min_distance(Q, X, grad=True, radii=r, precision=self.precision)
@@ -308,6 +320,9 @@ class RefinedValidityChecker(HandValidityChecker):
 
     def _screen_distance(self, Q: np.ndarray) -> np.ndarray:
         return self._refine(Q, super()._screen_distance(Q))
+
+    def _screen_free(self, Q: np.ndarray) -> np.ndarray:
+        return self._screen_distance(Q) > self.d_safe
 
     def _distance_gradient(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         d, g = super()._distance_gradient(Q)

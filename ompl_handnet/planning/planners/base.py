@@ -138,6 +138,7 @@ class HandPlanner(ob.Planner):
     def clear(self):
         super().clear()
         self.counters = {}
+        self.online = False
 
     def _bind(self) -> None:
         """Take the checker (scene, d_safe, hand space) from the space information."""
@@ -167,6 +168,7 @@ class HandPlanner(ob.Planner):
             tol = float(goal.getThreshold()) if hasattr(goal, "getThreshold") else 1e-3
             t0 = time.perf_counter()
             self._stop = ptc
+            self.online = False  # a static solve: edges by decision (see edge_bounds)
             try:
                 path, exact = self._solve(np.asarray(starts[0]), q_goal, tol, ptc)
             finally:
@@ -226,6 +228,26 @@ class HandPlanner(ob.Planner):
             return np.zeros(0)
         S, first = self.edge_states(np.atleast_2d(A), np.atleast_2d(B))
         return np.minimum.reduceat(np.atleast_1d(self.checker.distances(S)), first)
+
+    #: set by the online planners' ``update``/``step`` and cleared by ``solve``: while False (a static
+    #: solve) :meth:`edge_bounds` decides edges with the checker's early exits instead of measuring
+    #: their clearance, which only a changing scene needs
+    online: bool = False
+
+    def edge_bounds(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """What the planners store per edge A[i] -> B[i] ``(M,)`` (m): a lower bound of its learned
+        clearance where it is valid (above ``d_safe``), an upper bound at most ``d_safe`` where not.
+
+        Online (:attr:`online`) the clearance itself (:meth:`edge_clearance`): a scene change then
+        re-checks only the edges whose bound it can push across ``d_safe``. In a static solve the
+        decision (:meth:`edges_valid`, 1.5-3x faster on point clouds: a state's work ends at its first
+        value at or below ``d_safe``, and point rows whose exact bound is above it never run) and the
+        loosest bounds, the next float above ``d_safe`` or ``d_safe``: the first scene change re-checks
+        every edge a plan uses."""
+        if self.online:
+            return self.edge_clearance(A, B)
+        d_safe = self.checker.d_safe
+        return np.where(self.edges_valid(A, B), np.nextafter(d_safe, np.inf), d_safe)
 
     def edges_valid(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
         """Validity of every straight edge A[i] -> B[i] (all interpolated states, one batched call)."""

@@ -70,6 +70,11 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     ds_speed: float = param(4.0, "rad/s, the DS speed cap (and the online speed along the tree)", low=0.0)
     alpha1: float = param(100.0, "1/m, the modulation's Γ scale: Γ = alpha1 (d - d_safe) + 1", low=0.0)
     rho: float = param(1.0, "the modulation's reactivity exponent", low=0.0, open_low=True)
+    ds_nodes: int = param(16, "most nodes (those nearest the goal) a solution check integrates from; 0: all new "
+                          "nodes", low=0)
+    ds_margin: float = param(0.001, "m, the DS integration aims this far outside d_safe", low=0.0)
+    ds_stall: float = param(0.05, "rad, a DS trajectory that comes less than this closer to the goal over 10 "
+                            "steps is dropped (0: never)", low=0.0)
     ds_connect: float = param(0.1, "rad, distance to the goal at which a DS trajectory is joined to it straight",
                               low=0.0)
     replan_time: float = param(0.02, "s of tree expansion online when a scene change left no path", low=0.0)
@@ -96,45 +101,76 @@ class DSRRTstar(VariableStepRRTstar):
         self.ds_candidates = np.zeros(0, dtype=np.int64)
         self.curves: dict[int, np.ndarray] = {}  # verified DS curves: node -> (k, dim), ending at the goal
 
-    def ds_check(self, idx: np.ndarray, q_goal: np.ndarray):
-        """Integrate the modulated DS from nodes ``idx``; return (node, trajectory) of the cheapest success."""
+    def ds_check(self, idx: np.ndarray, q_goal: np.ndarray, steps: int | None = None):
+        """Integrate the modulated DS from nodes ``idx`` for ``steps`` (default ``K``) steps, all
+        trajectories in one batched query per step; return (node, trajectory) of the cheapest one that
+        reaches the goal and verifies, or None.
+
+        The integration aims ``ds_margin`` outside d_safe (Γ = alpha1 (d - d_safe - ds_margin) + 1:
+        the modulated flow slides along its Γ = 1 surface, and explicit Euler steps on it cross d_safe
+        by rounding: on cloud16 most DS trajectories from the start died at 4.9-5.0 mm); a trajectory
+        that comes less than ``ds_stall`` rad closer to the goal over 10 steps has stalled at a local
+        minimum of the flow and is dropped (it would never reach the goal).
+        """
         if len(idx) == 0:
             return None
         s, t, d_safe = self.settings, self.tree, self.checker.d_safe
-        Q = t.q[idx].copy()
-        traj = [Q.copy()]
-        alive = np.ones(len(Q), dtype=bool)
-        reached = np.zeros(len(Q), dtype=bool)
-        for _ in range(s.K):
+        lo, hi = self.space.lower, self.space.upper
+        n, n_steps = len(idx), s.K if steps is None else steps
+        T = np.empty((n, n_steps + 1, len(q_goal)))  # T[i, :pos[i] + 1]: trajectory i's accepted states
+        T[:, 0] = t.q[idx]
+        pos = np.zeros(n, dtype=np.int64)
+        alive = np.ones(n, dtype=bool)
+        reached = np.zeros(n, dtype=bool)
+        window = 10
+        for _ in range(n_steps):
             live = np.flatnonzero(alive & ~reached)
             if len(live) == 0 or self._stop():
                 break
-            d, g = self.checker.distances_and_gradients(Q[live])
+            Q = T[live, pos[live]]
+            d, g = self.checker.distances_and_gradients(Q)
             d, g = np.atleast_1d(d), np.atleast_2d(g)
-            alive[live[d <= d_safe]] = False
-            f = nominal_velocity(Q[live], q_goal, s.ds_gain, s.ds_speed)
-            v = modulate(f, s.alpha1 * g, s.alpha1 * (d - d_safe) + 1.0, s.rho)
-            Qn = Q.copy()
-            Qn[live] = np.clip(Q[live] + v * s.dt, self.space.lower, self.space.upper)
-            Q = Qn
-            traj.append(Q.copy())
-            reached |= alive & (np.linalg.norm(Q - q_goal, axis=1) <= s.ds_connect)
             self.counters["ds_steps"] = self.counters.get("ds_steps", 0) + len(live)
+            ok = d > d_safe
+            alive[live[~ok]] = False
+            live, Q, d, g = live[ok], Q[ok], d[ok], g[ok]
+            f = nominal_velocity(Q, q_goal, s.ds_gain, s.ds_speed)
+            v = modulate(f, s.alpha1 * g, s.alpha1 * (d - d_safe - s.ds_margin) + 1.0, s.rho)
+            p1 = pos[live] + 1
+            T[live, p1] = np.clip(Q + v * s.dt, lo, hi)
+            pos[live] = p1
+            gap = np.linalg.norm(T[live, p1] - q_goal, axis=1)
+            reached[live] = gap <= s.ds_connect
+            if s.ds_stall > 0:
+                old = p1 >= window
+                w = live[old]
+                before = np.linalg.norm(T[w, p1[old] - window] - q_goal, axis=1)
+                alive[w[(before - gap[old] < s.ds_stall) & ~reached[w]]] = False
         cand = np.flatnonzero(reached & alive)
         if len(cand) == 0:
             return None
-        T = np.stack(traj, axis=1)  # (n, K+1, dim)
         best, best_path = None, None
         for c in cand[np.argsort(t.cost[idx[cand]])]:  # cheapest first; stop at the first verified one
-            k = int(np.argmax(np.linalg.norm(T[c] - q_goal, axis=1) <= s.ds_connect))
-            curve = np.concatenate([T[c, 1 : k + 1], q_goal[None]])
-            if self.edges_valid(np.concatenate([T[c, :1], curve[:-1]]), curve).all():
+            Tc = T[c, : pos[c] + 1]
+            k = int(np.argmax(np.linalg.norm(Tc - q_goal, axis=1) <= s.ds_connect))
+            curve = np.concatenate([Tc[1 : k + 1], q_goal[None]])
+            if self.edges_valid(np.concatenate([Tc[:1], curve[:-1]]), curve).all():
                 best, best_path = idx[c], curve
                 break
         self.ds_candidates = np.unique(np.r_[self.ds_candidates, idx[cand]])
         if best is not None:
             self.curves[int(best)] = best_path
         return None if best is None else (best, best_path)
+
+    def root_check(self, q_goal: np.ndarray, tol: float):
+        """The DS from the start, before any sampling: where the modulated DS alone reaches the goal
+        (half of regrasp8's and dynamic16's train problems), that is the path, in one integration.
+        Its horizon is ``K`` steps more than the straight line takes at ``ds_speed`` (``K`` steps
+        reach 2 rad; starts are up to 4 rad from their goals)."""
+        s = self.settings
+        gap = float(np.linalg.norm(self.tree.q[self.tree.root] - q_goal))
+        return self.ds_check(np.array([self.tree.root]), q_goal,
+                             s.K + int(np.ceil(gap / max(s.ds_speed * s.dt, 1e-9))))
 
     def solution_check(self, new_idx: np.ndarray, q_goal: np.ndarray, tol: float, rng):
         """Algorithm 2, with probability ``ds_probability`` per iteration, on every node added since
@@ -144,6 +180,9 @@ class DSRRTstar(VariableStepRRTstar):
         if rng.random() >= self.settings.ds_probability:
             return None
         idx, self._pending = self._pending, np.zeros(0, dtype=np.int64)
+        if self.settings.ds_nodes and len(idx) > self.settings.ds_nodes:  # the nodes nearest the goal
+            gap = np.linalg.norm(self.tree.q[idx] - q_goal, axis=1)
+            idx = idx[np.argsort(gap, kind="stable")[: self.settings.ds_nodes]]
         return self.ds_check(idx, q_goal)
 
     def _solve(self, q_start, q_goal, tol, ptc):
@@ -203,6 +242,7 @@ class TreeExecutor:
         counts: nodes that changed state, edges marked unknown, cut, reconnected."""
         t, s, p = self.tree, self.settings, self.planner
         chk, d_safe = self.checker, self.checker.d_safe
+        p.online = True  # from now on edges keep their clearances (HandPlanner.edge_bounds)
         shift = p.scene_shift(scene)
         chk.set_scene(scene)
         p.snapshot_scene(scene)
@@ -344,6 +384,7 @@ class TreeExecutor:
         """
         t0 = time.perf_counter()
         t, s, p = self.tree, self.settings, self.planner
+        p.online = True
         x, single = self.space.check(q_actual, "q_actual")
         if not single:
             raise ValueError(f"q_actual must be one state of shape ({self.space.dim},)")

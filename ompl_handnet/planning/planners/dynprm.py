@@ -174,12 +174,17 @@ class DynamicPRMstar(HandPlanner):
         self.counters["edges"] = int(len(rm.keys))
 
     def _coarse_check(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
-        """Smallest distance (m) at ``coarse_points`` evenly spaced interior states of each edge
-        ``(M,)`` (one batched screening query, see ``checker.screen``): an edge it finds invalid is
-        dropped, one it passes is still checked in full before a path uses it."""
+        """An upper bound (m) of each edge's clearance ``(M,)`` from ``coarse_points`` evenly spaced
+        interior states (one batched screening query, see ``checker.screen``): an edge it puts at or
+        below ``d_safe`` is dropped, one it passes is still checked in full before a path uses it.
+        Online the smallest screened distance; in a static solve the decision (``screen_free``) and
+        ``d_safe`` or inf, the bounds :meth:`~.base.HandPlanner.edge_bounds` explains."""
         c = self.settings.coarse_points
         t = np.arange(1, c + 1) / (c + 1)
         S = (A[:, None, :] + t[None, :, None] * (B - A)[:, None, :]).reshape(-1, A.shape[1])
+        if not self.online:
+            free = np.atleast_1d(self.checker.screen_free(S)).reshape(len(A), -1).all(axis=1)
+            return np.where(free, np.inf, self.checker.d_safe)
         return np.atleast_1d(self.checker.screen(S)).reshape(len(A), -1).min(axis=1)
 
     def _require_roadmap(self) -> Roadmap:
@@ -265,7 +270,7 @@ class DynamicPRMstar(HandPlanner):
             todo = entry_edge[entry[unknown]]
             if len(todo) == 0:
                 return P[chain]
-            ed[todo] = self.edge_clearance(P[a[todo]], P[b[todo]])
+            ed[todo] = self.edge_bounds(P[a[todo]], P[b[todo]])
             bad = entry[unknown][ed[todo] <= d_safe]
             G.data[bad] = G.data[twin[bad]] = np.inf
             self.counters["edges_checked"] = self.counters.get("edges_checked", 0) + len(todo)
@@ -276,6 +281,7 @@ class DynamicPRMstar(HandPlanner):
         Returns counts: nodes moved, edges marked unchecked."""
         rm, s = self._require_roadmap(), self.settings
         t0 = time.perf_counter()
+        self.online = True  # from now on edges keep their clearances (edge_bounds)
         shift = self.scene_shift(scene)
         self.checker.set_scene(scene)
         self.snapshot_scene(scene)
@@ -313,6 +319,7 @@ class DynamicPRMstar(HandPlanner):
         path; without a path, the evasive command of :func:`~ompl_handnet.planning.ds.evasive_velocity`."""
         t0 = time.perf_counter()
         self._require_roadmap()
+        self.online = True
         x, single = self.space.check(q_actual, "q_actual")
         if not single:
             raise ValueError(f"q_actual must be one state of shape ({self.space.dim},)")

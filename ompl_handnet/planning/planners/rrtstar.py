@@ -168,7 +168,7 @@ class VariableStepRRTstar(HandPlanner):
             chunks = [plans[k][0][s0:s1] for k in open_]
             A = np.concatenate([self.tree.q[c] for c in chunks])
             B = np.concatenate([np.repeat(Qn[k][None], len(c), axis=0) for k, c in zip(open_, chunks)])
-            clear = np.split(self.edge_clearance(A, B), np.cumsum([len(c) for c in chunks])[:-1])
+            clear = np.split(self.edge_bounds(A, B), np.cumsum([len(c) for c in chunks])[:-1])
             for k, c, e in zip(open_, chunks, clear):
                 v = e > d_safe
                 if v.any():
@@ -199,7 +199,7 @@ class VariableStepRRTstar(HandPlanner):
         """Rewire ``(new node i, node j, |q_i - q_j|)`` where the path through ``i`` is cheaper: one
         batched check of every rewiring edge; never makes a node its own ancestor."""
         t, d_safe = self.tree, self.checker.d_safe
-        ci = self.edge_clearance(t.q[[i for i, _, _ in rewire]], t.q[[j for _, j, _ in rewire]])
+        ci = self.edge_bounds(t.q[[i for i, _, _ in rewire]], t.q[[j for _, j, _ in rewire]])
         for (i, j, dij), e in zip(rewire, ci):
             if e <= d_safe or t.cost[i] + dij >= t.cost[j] or t.is_ancestor(j, i):
                 continue
@@ -207,6 +207,11 @@ class VariableStepRRTstar(HandPlanner):
             t.parent[j], t.edge_d[j] = i, e
             t.propagate(j, delta)
             self.counters["rewires"] = self.counters.get("rewires", 0) + 1
+
+    def root_check(self, q_goal: np.ndarray, tol: float):
+        """The solution check of the tree's root before the first iteration: ``(node, curve)`` or
+        None (here none: the start is never within the goal's tolerance of a problem worth solving)."""
+        return None
 
     def solution_check(self, new_idx: np.ndarray, q_goal: np.ndarray, tol: float, rng):
         """``(node, curve)`` when a new node is within ``tol`` of the goal (the cheapest), else None."""
@@ -231,6 +236,10 @@ class VariableStepRRTstar(HandPlanner):
         if not self.checker.valid(q_start[None])[0]:
             return None, False
         self._node_budget = self.settings.i_max
+        hit = self.root_check(q_goal, tol)
+        if hit is not None:
+            self.hit = hit
+            return self._solution_path(hit), True
         while not ptc():
             if len(self.tree) >= self._node_budget:  # the node budget never ends a solve: it grows (x2) until the ptc
                 self._node_budget *= 2
