@@ -161,6 +161,43 @@ def test_dsrrtstar_integrates_from_the_nodes_nearest_the_goal(hand, model):
     assert set(seen[0]) == set(np.argsort(gap, kind="stable")[:5])
 
 
+def test_admit_follows_the_checkers_decision(hand, model):
+    """admit: a state whose learned distance is within d_safe is valid where the checker's decision
+    (isValid's) says so, its distance then the next float above d_safe; others keep theirs."""
+    problem = open_hand_to_fist()
+    ss, si, space, chk = simple_setup(hand, model, problem)
+    p = planning.make_planner("DSRRTstar", si)
+    p._bind()
+    Q = np.random.default_rng(2).uniform(space.lower, space.upper, (200, space.dim))
+    d = chk.distances(Q)
+    ok, d2 = p.admit(Q, d)
+    np.testing.assert_array_equal(ok, (d > chk.d_safe) | chk.valid(Q))
+    np.testing.assert_array_equal(d2[d > chk.d_safe], d[d > chk.d_safe])
+    chk.valid = lambda S: np.ones(len(S), dtype=bool)  # a decision that admits everything
+    ok, d2 = p.admit(Q, d)
+    low = d <= chk.d_safe
+    assert ok.all() and low.any() and np.all(d2[low] == np.nextafter(chk.d_safe, np.inf))
+
+
+@pytest.mark.parametrize("name", SOLVERS)
+def test_paper_planners_solve_where_only_the_decision_admits_states(hand, model, gt, name):
+    """regrasp8's test problem 1: the fixed fingers' learned distance to the held rod is within d_safe
+    in every configuration, and isValid (is_free: the exact capsule bounds prove those rows clear)
+    admits start and goal. The paper planners judge their nodes the same way and solve it."""
+    from ompl_handnet.planning.scenefile import load_scene
+    from ompl_handnet.suite.generate import load_index, suite_path
+
+    folder = suite_path("regrasp8/test")
+    problem = load_scene(folder / load_index(folder)["problems"][1]["file"], validate=False)
+    ss, si, space, chk = simple_setup(hand, model, problem)
+    s = space.from_full(problem.start)
+    assert chk.distances(s) <= chk.d_safe and chk.valid(s[None])[0]
+    ss.setPlanner(planning.make_planner(name, si, seed=0))
+    assert ss.solve(20.0).getStatus() == ob.PlannerStatus.EXACT_SOLUTION
+    check = verify_path(og.PathGeometric(ss.getSolutionPath()), gt, problem.scene, space=space)
+    assert check.collision_free
+
+
 def test_bad_parameters_and_crash(hand, model):
     problem = middle_finger_2d()
     ss, si, space, chk = simple_setup(hand, model, problem)

@@ -229,6 +229,23 @@ class HandPlanner(ob.Planner):
         S, first = self.edge_states(np.atleast_2d(A), np.atleast_2d(B))
         return np.minimum.reduceat(np.atleast_1d(self.checker.distances(S)), first)
 
+    def admit(self, Q: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Validity of reduced states ``Q`` ``(B, dim)`` whose learned distances ``d`` ``(B,)`` (m) the
+        planner has: ``d > d_safe``, and where not, the checker's decision (:meth:`valid`), which
+        admits a state whose exact bounds prove clear the rows the network puts within ``d_safe``
+        (``is_free``) -- so the planners judge states as OMPL's own do through ``isValid``. Returns
+        ``(ok (B,), d)`` with the admitted distances raised to the next float above ``d_safe``."""
+        d_safe = self.checker.d_safe
+        ok = d > d_safe
+        low = np.flatnonzero(~ok)
+        if len(low):
+            yes = low[np.asarray(self.checker.valid(Q[low]), dtype=bool)]
+            if len(yes):
+                ok[yes] = True
+                d = np.array(d, dtype=float)
+                d[yes] = np.nextafter(d_safe, np.inf)
+        return ok, d
+
     #: set by the online planners' ``update``/``step`` and cleared by ``solve``: while False (a static
     #: solve) :meth:`edge_bounds` decides edges with the checker's early exits instead of measuring
     #: their clearance, which only a changing scene needs

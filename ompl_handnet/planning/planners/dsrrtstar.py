@@ -104,7 +104,7 @@ class DSRRTstar(VariableStepRRTstar):
     def ds_check(self, idx: np.ndarray, q_goal: np.ndarray, steps: int | None = None):
         """Integrate the modulated DS from nodes ``idx`` for ``steps`` (default ``K``) steps, all
         trajectories in one batched query per step; return (node, trajectory) of the cheapest one that
-        reaches the goal and verifies, or None.
+        reaches the goal and verifies, or None. A state is valid as for the tree (``admit``).
 
         The integration aims ``ds_margin`` outside d_safe (Γ = alpha1 (d - d_safe - ds_margin) + 1:
         the modulated flow slides along its Γ = 1 surface, and explicit Euler steps on it cross d_safe
@@ -131,7 +131,7 @@ class DSRRTstar(VariableStepRRTstar):
             d, g = self.checker.distances_and_gradients(Q)
             d, g = np.atleast_1d(d), np.atleast_2d(g)
             self.counters["ds_steps"] = self.counters.get("ds_steps", 0) + len(live)
-            ok = d > d_safe
+            ok, d = self.admit(Q, d)
             alive[live[~ok]] = False
             live, Q, d, g = live[ok], Q[ok], d[ok], g[ok]
             f = nominal_velocity(Q, q_goal, s.ds_gain, s.ds_speed)

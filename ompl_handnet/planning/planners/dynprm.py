@@ -144,8 +144,14 @@ class DynamicPRMstar(HandPlanner):
             moved[idx] = True
         m = np.flatnonzero(moved)
         if len(m):
-            rm.d[m] = np.atleast_1d(self.checker.distances(rm.q[m]))
+            rm.d[m] = self._node_distances(rm.q[m])
         return m
+
+    def _node_distances(self, Q: np.ndarray) -> np.ndarray:
+        """The nodes' learned distances ``(B,)`` (m), raised above d_safe where the checker's decision
+        admits the state (:meth:`~.base.HandPlanner.admit`; on regrasp8 the fixed fingers' learned
+        distance to the held rod is below d_safe in every configuration, which ``isValid`` admits)."""
+        return self.admit(Q, np.atleast_1d(self.checker.distances(Q)))[1]
 
     def _add_samples(self, n: int) -> None:
         """Draw ``n`` samples and add them in chunks of about :data:`_CHUNK_S` seconds of checking each,
@@ -158,7 +164,7 @@ class DynamicPRMstar(HandPlanner):
             left = n - done
             c = min(left, _FIRST_CHUNK) if self._per_state is None else int(np.clip(_CHUNK_S / self._per_state, 1, left))
             t0 = time.perf_counter()
-            d = np.atleast_1d(self.checker.distances(S[done : done + c]))
+            d = self._node_distances(S[done : done + c])
             new = self.roadmap.add_nodes(S[done : done + c], d)
             self._settle(new[d < self.settings.update_band])
             self._per_state = (time.perf_counter() - t0) / c
@@ -285,7 +291,7 @@ class DynamicPRMstar(HandPlanner):
         shift = self.scene_shift(scene)
         self.checker.set_scene(scene)
         self.snapshot_scene(scene)
-        rm.d[:] = np.atleast_1d(self.checker.distances(rm.q))
+        rm.d[:] = self._node_distances(rm.q)
         d_safe = self.checker.d_safe
         # online, only the nodes the obstacles pushed below the target move (out): pulling others in
         # as well would re-open all their edges at every step

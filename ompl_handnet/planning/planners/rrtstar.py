@@ -128,7 +128,7 @@ class VariableStepRRTstar(HandPlanner):
         Qn = t.q[near] + step[:, None] * direction
         dn, gn = self.checker.distances_and_gradients(Qn)
         dn, gn = np.atleast_1d(dn), np.atleast_2d(gn)
-        ok = dn > self.checker.d_safe
+        ok, dn = self.admit(Qn, dn)
         new_idx = self._insert(Qn[ok], dn[ok], gn[ok], near[ok])
         self.counters["iterations"] = self.counters.get("iterations", 0) + 1
         self.counters["nodes"] = len(t)
@@ -233,8 +233,11 @@ class VariableStepRRTstar(HandPlanner):
         self._rng = np.random.default_rng(self.settings.seed)
         self.q_goal, self.tol = q_goal.copy(), tol
         self._init_tree(q_start)
-        if not self.checker.valid(q_start[None])[0]:
+        t = self.tree
+        ok, d = self.admit(q_start[None], t.d[[t.root]])
+        if not ok[0]:
             return None, False
+        t.d[t.root] = d[0]
         self._node_budget = self.settings.i_max
         hit = self.root_check(q_goal, tol)
         if hit is not None:
