@@ -54,8 +54,10 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     until 0.4 rad from the goal, so one check reaches up to 2 rad. (With the authors' gain 2 and cap
     2 the exponential approach covers only ~0.3 rad in K dt = 0.5 s, and 4 of 6 seeds of the 16-D
     problem exhausted 1,000 nodes; with these, 9 of 9 solved, median 5.5 s.) ``ds_probability`` 0.3
-    (the paper: 10 %): the check runs in that fraction of iterations, on every node added since the
-    last one.
+    (the paper: 10 %): the check runs in that fraction of iterations, from the ``ds_nodes`` (16)
+    nodes nearest the goal among those added since the last one; ``ds_margin`` (1 mm) and
+    ``ds_stall`` (0.05 rad per 10 steps) keep the integration off d_safe and drop stalled
+    trajectories (ds_check). These three were chosen on the train splits (docs/planners.md).
 
     The safety filter (``safety_filter``, ``barrier_rate``): no distance of the hand (each self pair,
     each group to the obstacles) may fall faster than the rate allows, whichever distance is the
