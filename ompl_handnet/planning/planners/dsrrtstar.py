@@ -167,12 +167,17 @@ class DSRRTstar(VariableStepRRTstar):
     def root_check(self, q_goal: np.ndarray, tol: float):
         """The DS from the start, before any sampling: where the modulated DS alone reaches the goal
         (half of regrasp8's and dynamic16's train problems), that is the path, in one integration.
-        Its horizon is ``K`` steps more than the straight line takes at ``ds_speed`` (``K`` steps
-        reach 2 rad; starts are up to 4 rad from their goals)."""
+        Its horizon is :meth:`ds_horizon` (``K`` steps reach 2 rad; starts are up to 4 rad from their
+        goals)."""
+        root = np.array([self.tree.root])
+        return self.ds_check(root, q_goal, self.ds_horizon(root, q_goal))
+
+    def ds_horizon(self, idx: np.ndarray, q_goal: np.ndarray) -> int:
+        """DS steps for a check from nodes ``idx`` that must reach the goal however far they are:
+        ``K`` more than the farthest one's straight line takes at ``ds_speed``."""
         s = self.settings
-        gap = float(np.linalg.norm(self.tree.q[self.tree.root] - q_goal))
-        return self.ds_check(np.array([self.tree.root]), q_goal,
-                             s.K + int(np.ceil(gap / max(s.ds_speed * s.dt, 1e-9))))
+        gap = float(np.linalg.norm(self.tree.q[idx] - q_goal, axis=1).max(initial=0.0))
+        return s.K + int(np.ceil(gap / max(s.ds_speed * s.dt, 1e-9)))
 
     def solution_check(self, new_idx: np.ndarray, q_goal: np.ndarray, tol: float, rng):
         """Algorithm 2, with probability ``ds_probability`` per iteration, on every node added since
@@ -349,7 +354,7 @@ class TreeExecutor:
                     return k, curves[k]
         conn = np.flatnonzero((t.d > d_safe) & np.isfinite(t.cost))
         near = conn[np.argsort(np.linalg.norm(t.q[conn] - self.q_goal, axis=1))[: self.settings.replan_nodes]]
-        hit = p.ds_check(near, self.q_goal)
+        hit = p.ds_check(near, self.q_goal, p.ds_horizon(near, self.q_goal))  # from the robot too: to the goal
         while True:
             if hit is not None and self._confirm_path(hit[0]):
                 return hit
