@@ -8,7 +8,7 @@ runs each, ``--time-limit`` s per run. Success = an exact solution that verifies
 
 Prints (and writes with ``--out``) one row per combination: success per family and overall, the
 median solve time of the successful runs and the median time with failures counted at the limit
-(the figure the ranking uses after success). The test splits are never read here: they are for
+(the figure the ranking uses after success); then that median per family. The test splits are never read here: they are for
 reporting (``ompl-handnet benchmark benchmarks/configs/suite_<family>.cfg``).
 """
 from __future__ import annotations
@@ -86,7 +86,8 @@ def main(argv=None) -> int:
                    success={f: np.mean([ok for ok, _ in res[f]]) for f in families},
                    overall=float(np.mean([ok for ok, _ in allr])),
                    median_ok=statistics.median(ok_t) if ok_t else float("nan"),
-                   median_capped=statistics.median([t if ok else a.time_limit for ok, t in allr]))
+                   median_capped=statistics.median([t if ok else a.time_limit for ok, t in allr]),
+                   family_capped={f: statistics.median([t if ok else a.time_limit for ok, t in res[f]]) for f in families})
         rows.append(row)
         print(row["params"], f"success {row['overall']:.2f}", f"median {row['median_ok']:.3f} s",
               f"capped {row['median_capped']:.3f} s", flush=True)
@@ -99,6 +100,10 @@ def main(argv=None) -> int:
     for r in rows:
         lines.append(f"| {r['params']} | " + " | ".join(f"{r['success'][f]:.2f}" for f in families)
                      + f" | {r['overall']:.2f} | {r['median_ok']:.3f} | {r['median_capped']:.3f} |")
+    lines += ["", "Median time per family (s), failures at the limit:", "",
+              "| parameters | " + " | ".join(families) + " |", "|---|" + "---|" * len(families)]
+    for r in rows:
+        lines.append(f"| {r['params']} | " + " | ".join(f"{r['family_capped'][f]:.3f}" for f in families) + " |")
     text = "\n".join(lines) + "\n"
     print(text)
     if a.out:

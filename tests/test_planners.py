@@ -149,18 +149,46 @@ def test_dynamic_prm_screens_by_decision_in_a_static_solve(hand, model):
 def test_dsrrtstar_integrates_from_the_nodes_nearest_the_goal(hand, model):
     """A solution check integrates the DS from at most ``ds_nodes`` of the new nodes, those nearest
     the goal."""
-    problem = open_hand_to_fist()
-    ss, si, space, chk = simple_setup(hand, model, problem)
-    p = planning.make_planner("DSRRTstar", si, seed=0, ds_nodes=5, ds_probability=1.0)
-    ss.setPlanner(p)
-    ss.solve(0.5)
+    ss, p, space = _grown_tree(hand, model)
+    p.ds_nodes, p.ds_probability = 5, 1.0
     seen = []
     p.ds_check = lambda idx, q_goal, steps=None: seen.append(np.array(idx)) or None
-    p._pending = np.arange(min(len(p.nodes), 30))
+    assert len(p.nodes) >= 30
+    p._pending = np.arange(30)
     p.solution_check(np.zeros(0, dtype=np.int64), p.q_goal, 1e-3, np.random.default_rng(0))
     gap = np.linalg.norm(p.nodes[:30] - p.q_goal, axis=1)
-    assert len(seen) == 1 and len(seen[0]) == min(5, len(gap))
+    assert len(seen) == 1 and len(seen[0]) == 5
     assert set(seen[0]) == set(np.argsort(gap, kind="stable")[:5])
+
+
+def _grown_tree(hand, model, iterations: int = 4):
+    """(ss, DSRRTstar, space): a 16-D tree of a few iterations from 16d_static's start, grown without a
+    time limit or a DS check (a solve may end at its first DS check, before there is a tree)."""
+    problem = open_hand_to_fist()
+    ss, si, space, chk = simple_setup(hand, model, problem)
+    p = planning.make_planner("DSRRTstar", si, seed=0, ds_probability=0.0)
+    ss.setPlanner(p)
+    p._bind()
+    p._batch, p._rng, p.q_goal = 64, np.random.default_rng(0), space.from_full(problem.goal)
+    p._init_tree(space.from_full(problem.start))
+    for _ in range(iterations):
+        p.iterate(p._rng, p.q_goal, 1e-3)
+    return ss, p, space
+
+
+def test_choose_parent_is_the_first_valid_candidate_in_cost_order(hand, model):
+    """Whatever the rounds of the batched check, each new state's parent is its first candidate (in
+    cost order) whose edge is valid, and -1 where none is."""
+    ss, p, space = _grown_tree(hand, model)
+    rng = np.random.default_rng(3)
+    near = rng.integers(0, len(p.nodes), 40)
+    Qn = np.clip(p.nodes[near] + rng.normal(0, 0.3, (40, space.dim)), space.lower, space.upper)
+    plans = p._parent_plans(Qn, near)
+    parent, _ = p._choose_parents(Qn, plans)
+    for q, (cands, _), par in zip(Qn, plans, parent):
+        ok = p.edges_valid(p.nodes[cands], np.repeat(q[None], len(cands), axis=0))
+        assert par == (cands[np.argmax(ok)] if ok.any() else -1)
+    assert (parent >= 0).any() and len({len(c) for c, _ in plans}) > 1
 
 
 def test_admit_follows_the_checkers_decision(hand, model):
