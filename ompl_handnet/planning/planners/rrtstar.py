@@ -153,14 +153,15 @@ class VariableStepRRTstar(HandPlanner):
 
     def _choose_parents(self, Qn: np.ndarray, plans) -> tuple[np.ndarray, np.ndarray]:
         """``(parent, edge clearance)`` per new state (parent -1: none valid), the candidate edges of
-        all new states checked together in rounds of 2, 6, 16, ... (the cheapest parent is usually
-        valid): one batched check for all still open states per round."""
+        all new states checked together in rounds of 1, 2, 6, 18, ... candidates (the cheapest
+        parent is valid for 95-99 % of new states): one batched check for all still open states per
+        round. The parent is the first valid candidate in cost order, whatever the rounds."""
         d_safe, m = self.checker.d_safe, self.settings.max_parents
         parent = np.full(len(Qn), -1)
         pclear = np.zeros(len(Qn))
-        bounds = [0, 2]
+        bounds = [0, 1]
         while bounds[-1] < m:
-            bounds.append(min(m, 4 * bounds[-1] - 2 if bounds[-1] > 2 else 8))
+            bounds.append(min(m, 3 * bounds[-1]))
         for s0, s1 in zip(bounds[:-1], bounds[1:]):
             open_ = [k for k in range(len(Qn)) if parent[k] < 0 and len(plans[k][0]) > s0]
             if not open_ or (s0 and self._stop()):  # out of time: the states without a parent yet are dropped
