@@ -2,8 +2,9 @@
 ``solve``, and :class:`TreeExecutor`, its online loop on the same tree.
 
 The tree grows as in :mod:`~ompl_handnet.planning.planners.rrtstar` (batched samples, the variable
-step, choose-parent and rewiring). The solution check integrates the modulated DS from the new nodes
-for ``K`` steps of ``dt``; a node whose DS trajectory stays valid and ends within ``ds_connect`` of
+step, choose-parent and rewiring). Before any sampling the modulated DS is integrated from the start
+(:meth:`DSRRTstar.root_check`); then the solution check integrates it from the new nodes nearest the
+goal for ``K`` steps of ``dt``; a node whose DS trajectory stays valid and ends within ``ds_connect`` of
 the goal (then joined by a checked straight segment) yields a path: tree path to the node, DS
 curve, goal.
 
@@ -180,8 +181,8 @@ class DSRRTstar(VariableStepRRTstar):
         return s.K + int(np.ceil(gap / max(s.ds_speed * s.dt, 1e-9)))
 
     def solution_check(self, new_idx: np.ndarray, q_goal: np.ndarray, tol: float, rng):
-        """Algorithm 2, with probability ``ds_probability`` per iteration, on every node added since
-        the last check. (Earlier DS candidates are not re-integrated here: in a static scene their DS
+        """Algorithm 2, with probability ``ds_probability`` per iteration, from the ``ds_nodes`` nodes
+        nearest the goal among those added since the last check. (Earlier DS candidates are not re-integrated here: in a static scene their DS
         trajectories are the same; after a scene change the executor re-checks them.)"""
         self._pending = np.r_[self._pending, new_idx].astype(np.int64)
         if rng.random() >= self.settings.ds_probability:
