@@ -244,6 +244,10 @@ def test_bad_input(hand, model, right_hand):
     with pytest.raises(ValueError, match="NaN"):
         chk.distances(np.full(16, np.nan))
     with pytest.raises(ValueError, match="shape"):
+        chk.screen_free(np.zeros((3, 15)))
+    with pytest.raises(ValueError, match="NaN"):
+        chk.screen_free(np.full(16, np.nan))
+    with pytest.raises(ValueError, match="shape"):
         space.write(si.allocState(), np.zeros(3))
     s = si.allocState()
     space._buffer.write(s, np.full(16, np.nan))  # a NaN state reaching the callback from OMPL

@@ -32,7 +32,10 @@ def test_each_parameter_is_declared_once_with_a_doc_and_checked(name):
 def test_ranges_are_checked():
     S = PYTHON_PLANNERS["DSRRTstar"].Settings
     for bad, match in (({"goal_bias": 1.5}, "goal_bias' must be <= 1"), ({"dq_u": 0.0}, "dq_u' must be > 0"),
-                       ({"i_max": 0}, "i_max' must be >= 1"), ({"safety_filter": 1}, "true or false")):
+                       ({"i_max": 0}, "i_max' must be >= 1"), ({"safety_filter": 1}, "true or false"),
+                       ({"ds_margin": float("nan")}, "ds_margin' must be finite"),
+                       ({"ds_nodes": 2.5}, "ds_nodes' must be an integer"), ({"ds_stall": -1}, "ds_stall' must be >= 0"),
+                       ({"ds_node": 16}, "has no parameters")):
         with pytest.raises(ValueError, match=match):
             S.from_params(bad, "DSRRTstar")
     assert S.from_params({"dq_u": 1, "batch": 16.0}).dq_u == 1.0  # int for a float, integral float for an int

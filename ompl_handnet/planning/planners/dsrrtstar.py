@@ -35,6 +35,8 @@ from .settings import OnlineSettings, param
 
 __all__ = ["DSRRTstar", "DSRRTstarSettings", "TreeExecutor", "StepResult"]
 
+_STALL_WINDOW = 10  # DS steps over which a trajectory must come ds_stall closer to the goal
+
 
 @dataclass(frozen=True, kw_only=True)
 class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
@@ -112,8 +114,8 @@ class DSRRTstar(VariableStepRRTstar):
         The integration aims ``ds_margin`` outside d_safe (Γ = alpha1 (d - d_safe - ds_margin) + 1:
         the modulated flow slides along its Γ = 1 surface, and explicit Euler steps on it cross d_safe
         by rounding: on cloud16 most DS trajectories from the start died at 4.9-5.0 mm); a trajectory
-        that comes less than ``ds_stall`` rad closer to the goal over 10 steps has stalled at a local
-        minimum of the flow and is dropped (it would never reach the goal).
+        that comes less than ``ds_stall`` rad closer to the goal over :data:`_STALL_WINDOW` steps has
+        stalled at a local minimum of the flow and is dropped (it would never reach the goal).
         """
         if len(idx) == 0:
             return None
@@ -125,7 +127,6 @@ class DSRRTstar(VariableStepRRTstar):
         pos = np.zeros(n, dtype=np.int64)
         alive = np.ones(n, dtype=bool)
         reached = np.zeros(n, dtype=bool)
-        window = 10
         for _ in range(n_steps):
             live = np.flatnonzero(alive & ~reached)
             if len(live) == 0 or self._stop():
@@ -145,9 +146,9 @@ class DSRRTstar(VariableStepRRTstar):
             gap = np.linalg.norm(T[live, p1] - q_goal, axis=1)
             reached[live] = gap <= s.ds_connect
             if s.ds_stall > 0:
-                old = p1 >= window
+                old = p1 >= _STALL_WINDOW
                 w = live[old]
-                before = np.linalg.norm(T[w, p1[old] - window] - q_goal, axis=1)
+                before = np.linalg.norm(T[w, p1[old] - _STALL_WINDOW] - q_goal, axis=1)
                 alive[w[(before - gap[old] < s.ds_stall) & ~reached[w]]] = False
         cand = np.flatnonzero(reached & alive)
         if len(cand) == 0:
