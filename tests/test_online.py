@@ -131,3 +131,115 @@ def test_safety_filter_keeps_the_hand_out_of_an_arriving_obstacle(hand, model, g
         f(s0, np.zeros(3), dt)
     with pytest.raises(ValueError, match="dt must be"):
         f(s0, v, 0.0)
+
+
+def test_tree_keep_drops_nodes_and_remaps_parents():
+    """Tree.keep: the kept nodes in order, parents renumbered, a kept node whose parent is dropped
+    becomes a detached root; the root must stay."""
+    from ompl_handnet.planning.planners.tree import Tree
+
+    t = Tree(2)
+    t.reset(np.zeros(2), 0.01, np.zeros(2))
+    t.add(np.array([[1.0, 0], [2, 0], [0, 1], [0, 2]]), np.array([0, 1, 0, 3]), np.array([1.0, 2, 1, 2]),
+          np.full(4, 0.01), np.zeros((4, 2)), np.full(4, 0.02))
+    t.reroot(1)  # the root is no longer node 0
+    remap = t.keep(np.array([True, True, False, False, True]))
+    np.testing.assert_array_equal(remap, [0, 1, -1, -1, 2])
+    assert t.root == 1 and len(t) == 3
+    np.testing.assert_array_equal(t.q, [[0, 0], [1, 0], [0, 2]])
+    np.testing.assert_array_equal(t.parent, [1, -1, -1])  # node 4's parent (3) was dropped: detached
+    assert t.edge_d[2] == np.inf
+    with pytest.raises(ValueError, match="root"):
+        t.keep(np.array([True, False, True]))
+
+
+def _solved_2d(hand, model, **params):
+    p = middle_finger_2d()
+    ss, si, space, chk = _setup(hand, model, p)
+    planner = planning.make_planner("DSRRTstar", si, seed=1, **params)
+    ss.setPlanner(planner)
+    assert ss.solve(20.0).getStatus() == ob.PlannerStatus.EXACT_SOLUTION
+    return p, space, planner
+
+
+def test_online_replanning_keeps_its_budget_and_grows_the_tree(hand, model):
+    """Online, the DS integration, the reconnection and the expansion poll the step's budget
+    (``replan_time``); the expansion runs at least one iteration whatever the DS took, and a DS
+    integration cut by the budget goes on at the next replanning. Outside the online calls nothing
+    is left of the budget."""
+    problem, space, p = _solved_2d(hand, model)
+    s = space.from_full(problem.start)
+    goal_tip = hand.fk(problem.goal, ["link_7.0_tip"])[0, :3, 3]
+    blocked = Scene(np.vstack([problem.scene.points, goal_tip]), np.r_[problem.scene.radii, 0.01], t=0.0)
+    p.replan_time = 0.0  # the budget is gone before the DS starts
+    it0 = p.counters.get("iterations", 0)
+    r = p.step(s, blocked, dt=0.005)
+    assert not r.feasible
+    assert p.counters["iterations"] == it0 + 1  # the one iteration
+    run = p.executor._ds_run
+    assert run is not None and not run.done and run.pos.max() == 1  # one step, then cut: it goes on next time
+    r = p.step(s, blocked, dt=0.005)
+    assert run.pos.max() == 2 or p.executor._ds_run is not run  # one DS step per replanning at least
+    assert "_stop" not in vars(p)
+
+
+def test_a_ds_integration_in_slices_equals_one_integration(hand, model):
+    """DSRun: advanced in slices (a budget per control step) it ends where one integration ends."""
+    from ompl_handnet.planning.planners.dsrrtstar import DSRun
+
+    problem, space, p = _solved_2d(hand, model)
+    idx = np.arange(min(6, len(p.nodes)))
+    steps = p.ds_horizon(idx, p.q_goal)
+    whole = DSRun(p, idx, p.q_goal, steps)
+    assert whole.advance(lambda: False) and whole.done
+    sliced, calls = DSRun(p, idx, p.q_goal, steps), [0]
+
+    def every_third():
+        calls[0] += 1
+        return calls[0] % 3 == 0
+
+    slices = 1
+    while not sliced.advance(every_third):
+        slices += 1
+    assert slices > 1
+    for name in ("pos", "alive", "reached"):
+        np.testing.assert_array_equal(getattr(sliced, name), getattr(whole, name))
+    for i, n in enumerate(whole.pos):  # each trajectory's accepted states
+        np.testing.assert_array_equal(sliced.T[i, : n + 1], whole.T[i, : n + 1])
+
+
+def test_online_tree_at_its_budget_drops_detached_subtrees(hand, model):
+    """At the node budget online the subtrees cut off from the root are dropped (curves and pending
+    nodes renumbered); the connected tree is kept as it was."""
+    problem, space, p = _solved_2d(hand, model)
+    ex, t = p.executor, p.tree
+    assert len(t) > 4
+    child = int(np.flatnonzero(t.parent == t.root)[0])
+    t.cut(np.array([child]))
+    t.recompute_costs()
+    keep = np.isfinite(t.cost)
+    kept_q, kept_cost = t.q[keep].copy(), t.cost[keep].copy()
+    p.curves = {int(k): np.zeros((1, space.dim)) for k in np.flatnonzero(keep)[:2]}
+    ex._make_room()
+    assert len(t) == keep.sum() and np.isfinite(t.cost).all()
+    np.testing.assert_array_equal(t.q, kept_q)
+    np.testing.assert_allclose(t.cost, kept_cost)
+    assert all(0 <= k < len(t) for k in p.curves) and len(p.curves) == 2
+    assert p.counters["online_prunes"] == 1
+
+
+def test_the_robot_waits_before_a_detour(hand, model):
+    """When the plan followed is blocked and the new one is 1.5x as long, the robot holds (the evasive
+    command) for ``wait_time``, then takes the detour."""
+    problem, space, p = _solved_2d(hand, model, wait_time=0.0175)
+    s = space.from_full(problem.start)
+    r = p.step(s, problem.scene, dt=0.005)
+    assert r.feasible
+    ex = p.executor
+    ex._cost = 0.1  # as if the plan followed had been 0.1 rad long
+    held = []
+    for k in range(8):
+        problem.scene.set_points(problem.scene.points, t=0.005 * (k + 1))
+        r = p.step(s, problem.scene, dt=0.005)
+        held.append(not r.feasible)
+    assert held[:4] == [True] * 4 and not held[4]  # 0.0175 s at 0.005 s per step: 4 steps, then the detour

@@ -94,7 +94,7 @@ def test_dsrrtstar_solves_by_the_ds_from_the_start_when_it_reaches_the_goal(hand
     assert ss.solve(5.0).getStatus() == ob.PlannerStatus.EXACT_SOLUTION
     assert len(p.nodes) == 1 and p.counters["ds_steps"] > 0 and "iterations" not in p.counters
     gap = np.linalg.norm(p.nodes[0] - p.q_goal)  # its horizon: K more than the straight line takes
-    assert p.ds_horizon(np.array([0]), p.q_goal) == p.K + int(np.ceil(gap / (p.ds_speed * p.dt)))
+    assert p.ds_horizon(np.array([0]), p.q_goal)[0] == p.K + int(np.ceil(gap / (p.ds_speed * p.dt)))
     check = verify_path(og.PathGeometric(ss.getSolutionPath()), gt, far, resolution=0.01, space=space)
     assert check.collision_free
 

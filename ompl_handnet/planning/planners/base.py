@@ -8,6 +8,7 @@ interrupt (:mod:`ompl_handnet.interrupts`) and ``PlannerStatus.ABORT``.
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from dataclasses import dataclass
@@ -187,6 +188,20 @@ class HandPlanner(ob.Planner):
             return status("ABORT")
 
     # -------------------------------------------------------------- helpers
+    @contextlib.contextmanager
+    def deadline(self, t_end: float):
+        """Within the block, :attr:`_stop` holds once ``time.perf_counter() >= t_end`` (s): the online
+        loops' time budgets, polled where a solve polls its termination condition."""
+        before = self.__dict__.get("_stop")
+        self._stop = lambda: time.perf_counter() >= t_end
+        try:
+            yield
+        finally:
+            if before is None:
+                del self._stop
+            else:
+                self._stop = before
+
     def _admissible(self, s: np.ndarray) -> bool:
         """A reduced state inside the joint limits (the space's bounds) and valid for the checker."""
         inside = bool(np.all((s >= self.space.lower) & (s <= self.space.upper)))

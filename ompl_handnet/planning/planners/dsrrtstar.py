@@ -14,6 +14,9 @@ the obstacles' motion can have invalidated is re-evaluated in one batch, as are 
 edges are cut and the detached subtrees reconnected; ``step`` takes the robot's joints and the
 current scene and returns the next waypoint and velocity: along the modulated DS when the best DS
 node is the root, else towards the next tree node, re-rooting the tree as the robot reaches it.
+Online work keeps the step's budget ``replan_time`` (a DS integration that needs more goes on at the
+next step; the tree grows by at least one iteration), the tree at its node budget drops the subtrees
+cut off from the root, and the robot waits up to ``wait_time`` before it takes a detour.
 
 Which edges are re-checked: an edge's stored clearance (its smallest distance over the checked
 states) is a lower bound that the obstacles' motion lowers by at most their largest displacement (a
@@ -23,6 +26,7 @@ in one batch. Bounds of unchecked edges are lowered, so the test stays sound ove
 """
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass
 
@@ -33,9 +37,11 @@ from .base import CONTROL_PERIOD_S, StepResult
 from .rrtstar import VariableStepRRTstar, VariableStepRRTstarSettings
 from .settings import OnlineSettings, param
 
-__all__ = ["DSRRTstar", "DSRRTstarSettings", "TreeExecutor", "StepResult"]
+__all__ = ["DSRRTstar", "DSRRTstarSettings", "DSRun", "TreeExecutor", "StepResult"]
 
 _STALL_WINDOW = 10  # DS steps over which a trajectory must come ds_stall closer to the goal
+_DETOUR = 1.5  # a new plan this many times the length of the one followed is a detour (wait_time)
+_DS_SHARE = 0.5  # of the online replanning budget for the DS integration (TreeExecutor._find_plan)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -85,6 +91,11 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     replan_time: float = param(0.02, "s of tree expansion online when a scene change left no path", low=0.0)
     replan_nodes: int = param(32, "connected nodes (closest to the goal) whose DS is re-integrated on replanning",
                               low=0)
+    eager_rows: int = param(5_000, "network rows (states x (1 + 5 points)) up to which edges that may have become "
+                            "invalid are re-checked at once after a scene change, else lazily (when a plan uses "
+                            "them)", low=0)
+    wait_time: float = param(0.25, "s the robot holds (evading) before it takes a detour 1.5x as long as the plan "
+                             "a moving obstacle blocked", low=0.0)
     reroot_tol: float = param(0.02, "rad, the robot has reached the next tree node", low=0.0)
 
 
@@ -103,13 +114,14 @@ class DSRRTstar(VariableStepRRTstar):
     # -------------------------------------------------------------- DS solution check (Algorithm 2)
     def _init_tree(self, q0: np.ndarray) -> None:
         super()._init_tree(q0)
-        self.ds_candidates = np.zeros(0, dtype=np.int64)
         self.curves: dict[int, np.ndarray] = {}  # verified DS curves: node -> (k, dim), ending at the goal
 
-    def ds_check(self, idx: np.ndarray, q_goal: np.ndarray, steps: int | None = None):
-        """Integrate the modulated DS from nodes ``idx`` for ``steps`` (default ``K``) steps, all
-        trajectories in one batched query per step; return (node, trajectory) of the cheapest one that
-        reaches the goal and verifies, or None. A state is valid as for the tree (``admit``).
+    def ds_check(self, idx: np.ndarray, q_goal: np.ndarray, steps=None):
+        """Integrate the modulated DS from nodes ``idx`` for ``steps`` (default ``K``; an int or one
+        per node) steps, all trajectories in one batched query per step; return (node, trajectory)
+        of the cheapest one that reaches the goal and verifies, or None. A state is valid as for the
+        tree (``admit``). The integration is a :class:`DSRun` (the online loop spreads one over
+        several control steps); it stops early when the planner's ``_stop`` holds.
 
         The integration aims ``ds_margin`` outside d_safe (Γ = alpha1 (d - d_safe - ds_margin) + 1:
         the modulated flow slides along its Γ = 1 surface, and explicit Euler steps on it cross d_safe
@@ -119,52 +131,9 @@ class DSRRTstar(VariableStepRRTstar):
         """
         if len(idx) == 0:
             return None
-        s, t, d_safe = self.settings, self.tree, self.checker.d_safe
-        lo, hi = self.space.lower, self.space.upper
-        n, n_steps = len(idx), s.K if steps is None else steps
-        T = np.empty((n, n_steps + 1, len(q_goal)))  # T[i, :pos[i] + 1]: trajectory i's accepted states
-        T[:, 0] = t.q[idx]
-        pos = np.zeros(n, dtype=np.int64)
-        alive = np.ones(n, dtype=bool)
-        reached = np.zeros(n, dtype=bool)
-        for _ in range(n_steps):
-            live = np.flatnonzero(alive & ~reached)
-            if len(live) == 0 or self._stop():
-                break
-            Q = T[live, pos[live]]
-            d, g = self.checker.distances_and_gradients(Q)
-            d, g = np.atleast_1d(d), np.atleast_2d(g)
-            self.counters["ds_steps"] = self.counters.get("ds_steps", 0) + len(live)
-            ok, d = self.admit(Q, d)
-            alive[live[~ok]] = False
-            live, Q, d, g = live[ok], Q[ok], d[ok], g[ok]
-            f = nominal_velocity(Q, q_goal, s.ds_gain, s.ds_speed)
-            v = modulate(f, s.alpha1 * g, s.alpha1 * (d - d_safe - s.ds_margin) + 1.0, s.rho)
-            p1 = pos[live] + 1
-            T[live, p1] = np.clip(Q + v * s.dt, lo, hi)
-            pos[live] = p1
-            gap = np.linalg.norm(T[live, p1] - q_goal, axis=1)
-            reached[live] = gap <= s.ds_connect
-            if s.ds_stall > 0:
-                old = p1 >= _STALL_WINDOW
-                w = live[old]
-                before = np.linalg.norm(T[w, p1[old] - _STALL_WINDOW] - q_goal, axis=1)
-                alive[w[(before - gap[old] < s.ds_stall) & ~reached[w]]] = False
-        cand = np.flatnonzero(reached & alive)
-        if len(cand) == 0:
-            return None
-        best, best_path = None, None
-        for c in cand[np.argsort(t.cost[idx[cand]])]:  # cheapest first; stop at the first verified one
-            Tc = T[c, : pos[c] + 1]
-            k = int(np.argmax(np.linalg.norm(Tc - q_goal, axis=1) <= s.ds_connect))
-            curve = np.concatenate([Tc[1 : k + 1], q_goal[None]])
-            if self.edges_valid(np.concatenate([Tc[:1], curve[:-1]]), curve).all():
-                best, best_path = idx[c], curve
-                break
-        self.ds_candidates = np.unique(np.r_[self.ds_candidates, idx[cand]])
-        if best is not None:
-            self.curves[int(best)] = best_path
-        return None if best is None else (best, best_path)
+        run = DSRun(self, idx, q_goal, self.settings.K if steps is None else steps)
+        run.advance(self._stop)
+        return run.finish()
 
     def root_check(self, q_goal: np.ndarray, tol: float):
         """The DS from the start, before any sampling: where the modulated DS alone reaches the goal
@@ -174,12 +143,12 @@ class DSRRTstar(VariableStepRRTstar):
         root = np.array([self.tree.root])
         return self.ds_check(root, q_goal, self.ds_horizon(root, q_goal))
 
-    def ds_horizon(self, idx: np.ndarray, q_goal: np.ndarray) -> int:
-        """DS steps for a check from nodes ``idx`` that must reach the goal however far they are:
-        ``K`` more than the farthest one's straight line takes at ``ds_speed``."""
+    def ds_horizon(self, idx: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
+        """``(n,)`` DS steps for a check from nodes ``idx`` that must reach the goal however far they
+        are: ``K`` more than each one's straight line takes at ``ds_speed``."""
         s = self.settings
-        gap = float(np.linalg.norm(self.tree.q[idx] - q_goal, axis=1).max(initial=0.0))
-        return s.K + int(np.ceil(gap / max(s.ds_speed * s.dt, 1e-9)))
+        gap = np.linalg.norm(self.tree.q[idx] - q_goal, axis=1)
+        return s.K + np.ceil(gap / max(s.ds_speed * s.dt, 1e-9)).astype(np.int64)
 
     def solution_check(self, new_idx: np.ndarray, q_goal: np.ndarray, tol: float, rng):
         """Algorithm 2, with probability ``ds_probability`` per iteration, from the ``ds_nodes`` nodes
@@ -215,6 +184,81 @@ class DSRRTstar(VariableStepRRTstar):
         return self._require_executor().step(q_actual, scene, dt)
 
 
+class DSRun:
+    """One batched integration of the modulated DS from tree nodes ``idx`` towards ``q_goal``, for
+    ``steps`` (an int or ``(n,)``, one horizon per node) steps of ``dt``: :meth:`advance` integrates
+    until every trajectory has reached the goal, died or run out of steps, or until ``stop()``
+    holds, and can be called again to go on (the online loop spreads one integration over several
+    control steps: the states integrated before a scene change are checked again by
+    :meth:`finish`); :meth:`finish` verifies the trajectories that reached the goal, cheapest first.
+    See :meth:`DSRRTstar.ds_check`."""
+
+    def __init__(self, planner: "DSRRTstar", idx: np.ndarray, q_goal: np.ndarray, steps):
+        self.planner, self.q_goal = planner, q_goal
+        self.idx = np.asarray(idx, dtype=np.int64)
+        n = len(self.idx)
+        self.steps = np.broadcast_to(np.asarray(steps, dtype=np.int64), (n,)).copy()
+        self.T = np.empty((n, int(self.steps.max(initial=0)) + 1, len(q_goal)))  # T[i, :pos[i] + 1]: accepted states
+        self.T[:, 0] = planner.tree.q[self.idx]
+        self.pos = np.zeros(n, dtype=np.int64)
+        self.alive = np.ones(n, dtype=bool)
+        self.reached = np.zeros(n, dtype=bool)
+
+    @property
+    def done(self) -> bool:
+        """Every trajectory has reached the goal, died or run out of steps."""
+        return not np.any(self.alive & ~self.reached & (self.pos < self.steps))
+
+    def advance(self, stop, min_steps: int = 0) -> bool:
+        """Integrate until :attr:`done` or ``stop()`` (polled after the first ``min_steps`` steps);
+        returns :attr:`done`."""
+        p, T, pos, alive, reached = self.planner, self.T, self.pos, self.alive, self.reached
+        s, d_safe, q_goal = p.settings, p.checker.d_safe, self.q_goal
+        lo, hi = p.space.lower, p.space.upper
+        for taken in itertools.count():
+            live = np.flatnonzero(alive & ~reached & (pos < self.steps))
+            if len(live) == 0 or (taken >= min_steps and stop()):
+                return len(live) == 0
+            Q = T[live, pos[live]]
+            d, g = p.checker.distances_and_gradients(Q)
+            d, g = np.atleast_1d(d), np.atleast_2d(g)
+            p.counters["ds_steps"] = p.counters.get("ds_steps", 0) + len(live)
+            ok, d = p.admit(Q, d)
+            alive[live[~ok]] = False
+            live, Q, d, g = live[ok], Q[ok], d[ok], g[ok]
+            f = nominal_velocity(Q, q_goal, s.ds_gain, s.ds_speed)
+            v = modulate(f, s.alpha1 * g, s.alpha1 * (d - d_safe - s.ds_margin) + 1.0, s.rho)
+            p1 = pos[live] + 1
+            T[live, p1] = np.clip(Q + v * s.dt, lo, hi)
+            pos[live] = p1
+            gap = np.linalg.norm(T[live, p1] - q_goal, axis=1)
+            reached[live] = gap <= s.ds_connect
+            if s.ds_stall > 0:
+                old = p1 >= _STALL_WINDOW
+                w = live[old]
+                before = np.linalg.norm(T[w, p1[old] - _STALL_WINDOW] - q_goal, axis=1)
+                alive[w[(before - gap[old] < s.ds_stall) & ~reached[w]]] = False
+
+    def finish(self):
+        """``(node, curve)`` of the cheapest trajectory that reached the goal and whose states and
+        segments (then a straight one to the goal) are valid now, or None; stored in the planner's
+        ``curves``. Nodes cut off from the root since the start are skipped."""
+        p, q_goal, s = self.planner, self.q_goal, self.planner.settings
+        t = p.tree
+        cand = np.flatnonzero(self.reached & self.alive)
+        cand = cand[self.idx[cand] < len(t)]
+        cand = cand[np.isfinite(t.cost[self.idx[cand]])]
+        for c in cand[np.argsort(t.cost[self.idx[cand]], kind="stable")]:  # cheapest first; the first verified one
+            Tc = self.T[c, : self.pos[c] + 1]
+            k = int(np.argmax(np.linalg.norm(Tc - q_goal, axis=1) <= s.ds_connect))
+            curve = np.concatenate([Tc[1 : k + 1], q_goal[None]])
+            if p.edges_valid(np.concatenate([Tc[:1], curve[:-1]]), curve).all():
+                node = int(self.idx[c])
+                p.curves[node] = curve
+                return node, curve
+        return None
+
+
 class TreeExecutor:
     """The online loop of :class:`DSRRTstar` on its tree (Algorithm 1, lines 2-8, and Algorithm 3):
     scene updates, replanning (stored DS curves, the DS from the nodes nearest the goal, then tree
@@ -229,6 +273,8 @@ class TreeExecutor:
         self.q_goal = planner.q_goal
         self.plan = plan  # (node, DS curve) or None
         self._scene_version = self.checker.scene.version
+        self._ds_run: DSRun | None = None  # an online DS integration that goes on at the next replanning
+        self._cost, self._waited = np.inf, 0.0  # the plan followed (its length, rad) and s waited for it
         planner.snapshot_scene(self.checker.scene)
 
     @property
@@ -249,6 +295,7 @@ class TreeExecutor:
         subtrees reconnected to the cheapest valid parents (batched, up to 3 rounds). The current plan
         is dropped (:meth:`step` re-checks its curve and tree path before searching anew). Returns
         counts: nodes that changed state, edges marked unknown, cut, reconnected."""
+        t0 = time.perf_counter()
         t, s, p = self.tree, self.settings, self.planner
         chk, d_safe = self.checker, self.checker.d_safe
         p.online = True  # from now on edges keep their clearances (HandPlanner.edge_bounds)
@@ -287,7 +334,8 @@ class TreeExecutor:
             detached = detached[near <= s.rewire_radius]
         else:
             detached = detached[:0]
-        rec = self._reconnect(np.unique(np.r_[cut, back, detached]))
+        with p.deadline(t0 + s.replan_time):  # the reconnection's later rounds wait for a later update
+            rec = self._reconnect(np.unique(np.r_[cut, back, detached]))
         self.plan = None
         p.curves = {k: c for k, c in p.curves.items() if np.isfinite(t.cost[k])}
         info = dict(flipped=int(len(flipped)), unknown=int(len(risky)), cut=int(len(cut)), reconnected=rec)
@@ -298,11 +346,14 @@ class TreeExecutor:
     def _reconnect(self, roots: np.ndarray, rounds: int = 3) -> int:
         """Attach the detached subtrees whose roots are ``roots`` (free nodes without a parent) to
         connected, free parents (the first valid of the 8 cheapest within ``rewire_radius``); one
-        batched edge check per round. Subtrees that stay detached are retried when a later update
-        changes their state."""
+        batched edge check per round; rounds after the first stop when the planner's ``_stop``
+        holds (online: the update's budget). Subtrees that stay detached are retried when a later
+        update changes their state, and dropped when the tree reaches its node budget online."""
         t, d_safe, done = self.tree, self.checker.d_safe, 0
         roots = np.asarray(roots, dtype=np.int64)
-        for _ in range(rounds):
+        for r in range(rounds):
+            if r and self.planner._stop():
+                break
             free = t.d > d_safe
             orphans = roots[free[roots] & (t.parent[roots] < 0) & ~np.isfinite(t.cost[roots])]
             conn = np.flatnonzero(free & np.isfinite(t.cost))
@@ -333,9 +384,12 @@ class TreeExecutor:
     # -------------------------------------------------------------- replanning
     def _find_plan(self, budget: float):
         """A (node, DS curve) pair whose tree path and curve are valid: the stored curves first (one
-        batched check), then the DS from the connected nodes nearest the goal, then tree expansion for
-        ``budget`` seconds."""
-        t_end = time.perf_counter() + budget  # a soft budget: the iteration running at t_end completes
+        batched check), then the DS from the robot and the connected nodes nearest the goal, then tree
+        expansion until ``budget`` seconds have passed (at least one iteration). The DS integration
+        gets :data:`_DS_SHARE` of the budget per call; one that needs more goes on at the next call
+        (on dynamic16 every trajectory from the tree's nodes can run into the same moving obstacle, and
+        an integration of 30 ms at every control step left no time to grow the tree past it)."""
+        t0 = time.perf_counter()
         t, p, d_safe = self.tree, self.planner, self.checker.d_safe
         if not (t.d[t.root] > d_safe):
             return None
@@ -354,15 +408,43 @@ class TreeExecutor:
                     del curves[k]
                 elif np.isfinite(t.cost[k]) and self._confirm_path(k):
                     return k, curves[k]
-        conn = np.flatnonzero((t.d > d_safe) & np.isfinite(t.cost))
-        near = conn[np.argsort(np.linalg.norm(t.q[conn] - self.q_goal, axis=1))[: self.settings.replan_nodes]]
-        hit = p.ds_check(near, self.q_goal, p.ds_horizon(near, self.q_goal))  # from the robot too: to the goal
-        while True:
-            if hit is not None and self._confirm_path(hit[0]):
-                return hit
-            if time.perf_counter() >= t_end or len(t) >= p._node_budget:  # online: time and tree size
-                return None
-            hit = p.iterate(p._rng, self.q_goal, p.tol)
+        if self._ds_run is None:  # from the robot (the root) and the connected nodes nearest the goal
+            conn = np.flatnonzero((t.d > d_safe) & np.isfinite(t.cost) & (np.arange(len(t)) != t.root))
+            near = conn[np.argsort(np.linalg.norm(t.q[conn] - self.q_goal, axis=1))[: self.settings.replan_nodes]]
+            near = np.r_[t.root, near]
+            self._ds_run = DSRun(p, near, self.q_goal, p.ds_horizon(near, self.q_goal))
+        hit = None
+        with p.deadline(t0 + _DS_SHARE * budget):
+            if self._ds_run.advance(p._stop, min_steps=1):  # it progresses at every call
+                hit, self._ds_run = self._ds_run.finish(), None
+        with p.deadline(t0 + budget):
+            iterated = False
+            while True:
+                if hit is not None and self._confirm_path(hit[0]):
+                    return hit
+                if iterated and p._stop():  # at least one iteration, whatever the DS took
+                    return None
+                if len(t) >= p._node_budget:
+                    self._make_room()
+                hit, iterated = p.iterate(p._rng, self.q_goal, p.tol), True
+
+    def _make_room(self) -> None:
+        """Online, at the node budget: drop the subtrees cut off from the root (they are what the
+        obstacles' motion left behind); where that frees less than a quarter of the budget, the budget
+        doubles (the issue's rule: a budget never ends the search)."""
+        t, p = self.tree, self.planner
+        remap = t.keep(np.isfinite(t.cost))
+        p.curves = {int(remap[k]): c for k, c in p.curves.items() if remap[k] >= 0}
+        p._pending = remap[p._pending][remap[p._pending] >= 0]
+        self._ds_run = None
+        if len(t) > 0.75 * p._node_budget:
+            p._node_budget *= 2
+        self.counters["online_prunes"] = self.counters.get("online_prunes", 0) + 1
+
+    def _plan_cost(self, node: int, curve: np.ndarray) -> float:
+        """rad, the length of a plan: the tree path to ``node``, then ``curve``."""
+        q = np.concatenate([self.tree.q[node][None], curve])
+        return float(self.tree.cost[node] + np.linalg.norm(np.diff(q, axis=0), axis=1).sum())
 
     def _confirm_path(self, k: int) -> bool:
         """Check the unknown edges on the tree path to node ``k`` (one batch). Invalid ones are cut
@@ -404,6 +486,12 @@ class TreeExecutor:
         replanned = self.plan is None
         if replanned:
             self.plan = self._find_plan(s.replan_time)
+            if self.plan is not None:
+                cost = self._plan_cost(*self.plan)
+                if cost > _DETOUR * self._cost and self._waited < s.wait_time:  # wait for the obstacle to pass
+                    self.plan, self._waited = None, self._waited + dt
+                else:
+                    self._cost, self._waited = cost, 0.0
         if self.plan is None:  # no feasible path: evade (Algorithm 3 stays; an obstacle may be arriving)
             v, w = p.command(x, evasive_velocity(x[None], self.checker)[0], dt)  # up to the joints' velocity limits
             return StepResult(False, w, v, None, time.perf_counter() - t0, replanned)
@@ -412,8 +500,8 @@ class TreeExecutor:
         if len(idx) == 1:  # the DS node is the root: follow the modulated DS from where the robot is
             d, g = self.checker.distances_and_gradients(x[None])
             f = nominal_velocity(x[None], self.q_goal, s.ds_gain, s.ds_speed)
-            v = modulate(f, s.alpha1 * np.atleast_2d(g), s.alpha1 * (np.atleast_1d(d) - self.checker.d_safe) + 1.0,
-                         s.rho)[0]
+            gamma = s.alpha1 * (np.atleast_1d(d) - self.checker.d_safe - s.ds_margin) + 1.0  # as the DS check aims
+            v = modulate(f, s.alpha1 * np.atleast_2d(g), gamma, s.rho)[0]
             path = np.concatenate([x[None], curve])
         else:
             e = t.q[idx[1]] - x

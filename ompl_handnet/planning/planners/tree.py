@@ -57,6 +57,17 @@ class Columns:
     def clear(self) -> None:
         self._n = 0
 
+    def keep_rows(self, mask: np.ndarray) -> np.ndarray:
+        """Keep only the rows where ``mask`` ``(n,)``, in order; returns each old row's new index
+        ``(n,)``, -1 where dropped."""
+        old = np.flatnonzero(mask)
+        remap = np.full(self._n, -1, dtype=np.int64)
+        remap[old] = np.arange(len(old))
+        for c in self._cols.values():
+            c[: len(old)] = c[old]
+        self._n = len(old)
+        return remap
+
 
 class Tree(Columns):
     """A rooted tree of ``dim``-dimensional configurations.
@@ -139,6 +150,20 @@ class Tree(Columns):
         not recomputed (call :meth:`recompute_costs`)."""
         self.parent[idx] = -1
         self.edge_d[idx] = np.inf
+
+    def keep(self, mask: np.ndarray) -> np.ndarray:
+        """Keep only the nodes where ``mask`` ``(n,)`` (the root among them); a kept node whose parent
+        is dropped becomes a detached subtree's root. Returns each old node's new index ``(n,)``, -1
+        where dropped."""
+        if not mask[self.root]:
+            raise ValueError("the root must be kept")
+        remap = self.keep_rows(mask)
+        parent = self.parent
+        has = parent >= 0
+        parent[has] = remap[parent[has]]
+        self.edge_d[parent < 0] = np.inf
+        self.root = int(remap[self.root])
+        return remap
 
     def reroot(self, c: int) -> None:
         """Make ``c`` (a child of the root) the root: the edge between them is reversed."""
