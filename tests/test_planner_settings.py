@@ -35,7 +35,10 @@ def test_ranges_are_checked():
                        ({"i_max": 0}, "i_max' must be >= 1"), ({"safety_filter": 1}, "true or false"),
                        ({"ds_margin": float("nan")}, "ds_margin' must be finite"),
                        ({"ds_nodes": 2.5}, "ds_nodes' must be an integer"), ({"ds_stall": -1}, "ds_stall' must be >= 0"),
-                       ({"ds_node": 16}, "has no parameters")):
+                       ({"ds_node": 16}, "has no parameters"),
+                       ({"wait_time": float("nan")}, "wait_time' must be finite"),
+                       ({"wait_time": [0.1, 0.2]}, "wait_time' must be a number"),
+                       ({"wait_tme": 0.1}, "has no parameters"), ({"eager_rows": -1}, "eager_rows' must be >= 0")):
         with pytest.raises(ValueError, match=match):
             S.from_params(bad, "DSRRTstar")
     assert S.from_params({"dq_u": 1, "batch": 16.0}).dq_u == 1.0  # int for a float, integral float for an int

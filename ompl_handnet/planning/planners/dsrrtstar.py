@@ -135,6 +135,15 @@ class DSRRTstar(VariableStepRRTstar):
         run.advance(self._stop)
         return run.finish()
 
+    def ds_velocity(self, Q: np.ndarray, d: np.ndarray, g: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
+        """``(B, dim)`` rad/s, the modulated DS at states ``Q`` ``(B, dim)`` with learned distances ``d``
+        ``(B,)`` (m) and gradients ``g`` ``(B, dim)`` (m/rad): the nominal DS to ``q_goal`` modulated
+        with Γ = alpha1 (d - d_safe - ds_margin) + 1 (what the DS check integrates and the robot
+        follows)."""
+        s = self.settings
+        f = nominal_velocity(Q, q_goal, s.ds_gain, s.ds_speed)
+        return modulate(f, s.alpha1 * g, s.alpha1 * (d - self.checker.d_safe - s.ds_margin) + 1.0, s.rho)
+
     def root_check(self, q_goal: np.ndarray, tol: float):
         """The DS from the start, before any sampling: where the modulated DS alone reaches the goal
         (half of regrasp8's and dynamic16's train problems), that is the path, in one integration.
@@ -213,7 +222,7 @@ class DSRun:
         """Integrate until :attr:`done` or ``stop()`` (polled after the first ``min_steps`` steps);
         returns :attr:`done`."""
         p, T, pos, alive, reached = self.planner, self.T, self.pos, self.alive, self.reached
-        s, d_safe, q_goal = p.settings, p.checker.d_safe, self.q_goal
+        s, q_goal = p.settings, self.q_goal
         lo, hi = p.space.lower, p.space.upper
         for taken in itertools.count():
             live = np.flatnonzero(alive & ~reached & (pos < self.steps))
@@ -226,8 +235,7 @@ class DSRun:
             ok, d = p.admit(Q, d)
             alive[live[~ok]] = False
             live, Q, d, g = live[ok], Q[ok], d[ok], g[ok]
-            f = nominal_velocity(Q, q_goal, s.ds_gain, s.ds_speed)
-            v = modulate(f, s.alpha1 * g, s.alpha1 * (d - d_safe - s.ds_margin) + 1.0, s.rho)
+            v = p.ds_velocity(Q, d, g, q_goal)
             p1 = pos[live] + 1
             T[live, p1] = np.clip(Q + v * s.dt, lo, hi)
             pos[live] = p1
@@ -246,7 +254,6 @@ class DSRun:
         p, q_goal, s = self.planner, self.q_goal, self.planner.settings
         t = p.tree
         cand = np.flatnonzero(self.reached & self.alive)
-        cand = cand[self.idx[cand] < len(t)]
         cand = cand[np.isfinite(t.cost[self.idx[cand]])]
         for c in cand[np.argsort(t.cost[self.idx[cand]], kind="stable")]:  # cheapest first; the first verified one
             Tc = self.T[c, : self.pos[c] + 1]
@@ -395,8 +402,7 @@ class TreeExecutor:
             return None
         curves = p.curves
         keys = [k for k in curves if np.isfinite(t.cost[k]) and t.d[k] > d_safe]
-        total = {k: t.cost[k] + np.linalg.norm(np.diff(np.concatenate([t.q[k][None], curves[k]]), axis=0),
-                                               axis=1).sum() for k in keys}
+        total = {k: self._plan_cost(k, curves[k]) for k in keys}
         keys.sort(key=total.get)
         for c0 in range(0, len(keys), 4):  # cheapest first, 4 curves per batched check
             chunk = keys[c0 : c0 + 4]
@@ -499,9 +505,7 @@ class TreeExecutor:
         idx = t.path_indices(node)
         if len(idx) == 1:  # the DS node is the root: follow the modulated DS from where the robot is
             d, g = self.checker.distances_and_gradients(x[None])
-            f = nominal_velocity(x[None], self.q_goal, s.ds_gain, s.ds_speed)
-            gamma = s.alpha1 * (np.atleast_1d(d) - self.checker.d_safe - s.ds_margin) + 1.0  # as the DS check aims
-            v = modulate(f, s.alpha1 * np.atleast_2d(g), gamma, s.rho)[0]
+            v = p.ds_velocity(x[None], np.atleast_1d(d), np.atleast_2d(g), self.q_goal)[0]  # as the DS check integrates
             path = np.concatenate([x[None], curve])
         else:
             e = t.q[idx[1]] - x
