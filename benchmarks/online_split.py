@@ -3,7 +3,9 @@
 of the problem's ``dt`` through ``planner.step(q, scene)``, the robot moved to each command, as the
 replanning benchmark (``ompl_handnet/benchmark/dynamic.py``) drives it; goal reached = within 0.05 rad
 at the end. Prints per problem whether the goal was reached and the commands the checker found
-invalid, then the count and the latency median / 90th percentile / max. No exact geometry here (the
+invalid, then the count, the median step at which the goal was first reached (inf counts a run that
+never reached it), the mean final distance to the goal (rad; less noisy than the count, which the
+step budget's timing moves by one or two between runs) and the latency median / 90th percentile / max. No exact geometry here (the
 benchmark's ``replanning`` table has the exact checks): this is for comparing settings quickly.
 
     python benchmarks/online_split.py DSRRTstar --split train --problems 10
@@ -43,7 +45,7 @@ def main(argv=None) -> int:
     params = {k: _value(v) for k, v in (p.split("=", 1) for p in a.param)}
     hand, model = Hand.load("allegro_left"), DistanceModel.load("allegro_left")
     folder = suite_path(f"{a.family}/{a.split}")
-    reached, latency = 0, []
+    reached, latency, gaps, arrival = 0, [], [], []
     for entry in load_index(folder)["problems"][: a.problems]:
         p = load_scene(folder / entry["file"], validate=False)
         ss, space, chk = make_setup(hand, p.start, p.goal, p.scene, p.d_safe, p.joints, model, 0.03)
@@ -52,19 +54,24 @@ def main(argv=None) -> int:
         interrupts.solve(ss, 5.0)
         q, goal, dt = space.from_full(p.start), space.from_full(p.goal), p.motion.dt
         scene = Scene(p.scene.points, p.scene.radii, t=0.0)
-        invalid = 0
+        invalid, first = 0, None
         for k in range(1, a.steps + 1):
             scene.set_points(p.scene_at(k).points, t=k * dt)
             r = planner.step(q, scene, dt=dt)
             latency.append(r.latency)
             q = r.waypoint
             invalid += not chk.valid(q[None])[0]
+            if first is None and np.linalg.norm(q - goal) <= 0.05:
+                first = k
         gap = float(np.linalg.norm(q - goal))
         reached += gap <= 0.05
-        print(entry["file"], "goal" if gap <= 0.05 else f"not reached ({gap:.2f} rad)", f"invalid commands {invalid}",
-              flush=True)
+        gaps.append(gap)
+        arrival.append(first if first is not None else np.inf)
+        print(entry["file"], f"goal (step {first})" if gap <= 0.05 else f"not reached ({gap:.2f} rad)",
+              f"invalid commands {invalid}", flush=True)
         del planner, ss
-    print(f"{a.planner} {params or '(defaults)'} on {a.family}/{a.split}: goal {reached}/{a.problems}, latency median "
+    print(f"{a.planner} {params or '(defaults)'} on {a.family}/{a.split}: goal {reached}/{a.problems} (median step of "
+          f"arrival {np.median(arrival):.0f}, mean final gap {np.mean(gaps):.2f} rad), latency median "
           f"{np.median(latency) * 1e3:.1f} ms, p90 {np.percentile(latency, 90) * 1e3:.1f} ms, max {max(latency) * 1e3:.1f} ms")
     return 0
 

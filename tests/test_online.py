@@ -243,3 +243,66 @@ def test_the_robot_waits_before_a_detour(hand, model):
         r = p.step(s, problem.scene, dt=0.005)
         held.append(not r.feasible)
     assert held[:4] == [True] * 4 and not held[4]  # 0.0175 s at 0.005 s per step: 4 steps, then the detour
+
+
+def test_tree_reroot_at_a_node_that_is_not_a_child_of_the_root():
+    """Tree.reroot at a node further along (the robot went on along a plan whose tree path was cut):
+    the node leaves its parent, the old root hangs from it by an edge of unknown clearance (NaN)."""
+    from ompl_handnet.planning.planners.tree import Tree
+
+    t = Tree(2)
+    t.reset(np.zeros(2), 0.01, np.zeros(2))
+    t.add(np.array([[1.0, 0], [2, 0], [3, 0]]), np.array([0, 1, 2]), np.array([1.0, 2, 3]),
+          np.full(3, 0.01), np.zeros((3, 2)), np.full(3, 0.02))
+    t.reroot(2)
+    assert t.root == 2 and t.parent[2] == -1 and t.parent[0] == 2 and np.isnan(t.edge_d[0])
+    np.testing.assert_array_equal(t.parent, [2, 0, -1, 2])  # node 1 stays under the old root
+    np.testing.assert_allclose(t.cost, [2, 3, 0, 1])
+    t.reroot(2)  # the root itself: nothing changes
+    assert t.root == 2 and np.isnan(t.edge_d[0])
+
+
+def test_the_robot_goes_on_along_a_blocked_plan_up_to_the_obstacle(hand, model):
+    """With the goal blocked, the robot goes on along the last plan (valid commands, at most
+    ``ds_speed``) and stops short of the obstacle; with ``approach`` 0 it only evades."""
+    problem, space, p = _solved_2d(hand, model)
+    s = space.from_full(problem.start)
+    r = p.step(s, problem.scene, dt=0.005)
+    assert r.feasible
+    plan = r.path
+    goal_tip = hand.fk(problem.goal, ["link_7.0_tip"])[0, :3, 3]
+    blocked = Scene(np.vstack([problem.scene.points, goal_tip]), np.r_[problem.scene.radii, 0.01], t=0.0)
+    chk, q, moved = p.checker, r.waypoint, []
+    for k in range(60):
+        blocked.set_points(blocked.points, t=0.005 * (k + 1))
+        r = p.step(q, blocked, dt=0.005)
+        assert not r.feasible and chk.valid(r.waypoint[None])[0]
+        assert np.linalg.norm(r.waypoint - q) <= p.ds_speed * 0.005 + 1e-9
+        moved.append(float(np.linalg.norm(r.waypoint - q)))
+        q = r.waypoint
+    assert moved[0] > 0  # it went on
+    assert moved[-1] < 1e-6  # and stopped: at the obstacle, not through it
+    A, B = plan[:-1], plan[1:]  # on the plan: its distance to the polyline
+    u = np.clip(np.einsum("ki,ki->k", q - A, B - A) / np.maximum(np.einsum("ki,ki->k", B - A, B - A), 1e-12), 0, 1)
+    assert np.min(np.linalg.norm(A + u[:, None] * (B - A) - q, axis=1)) < 0.01  # (the safety filter bends it a little)
+    assert chk.distances(q[None])[0] > p.checker.d_safe
+    p.approach = 0.0  # only the evasive command: inside its band (10 mm above d_safe) it pushes out
+    r2 = p.step(q, blocked, dt=0.005)
+    np.testing.assert_allclose(r2.velocity, evasive_velocity(q[None], chk)[0], atol=1e-6)
+
+
+def test_the_root_moves_to_the_robot_when_an_obstacle_took_its_state(hand, model):
+    """Between tree nodes, when the root's state became invalid and the robot's is not, replanning
+    starts from the robot: the root moves there."""
+    problem, space, p = _solved_2d(hand, model)
+    s = space.from_full(problem.start)
+    t = p.tree
+    x = s + 0.01
+    assert p.checker.valid(x[None])[0]
+    p.executor.plan = None
+    t.d[t.root] = -1.0  # as if an obstacle had taken the root's state
+    p.step(x, None, dt=0.005)
+    np.testing.assert_allclose(t.q[t.root], x)
+    assert t.d[t.root] > p.checker.d_safe and p.counters["root_moves"] == 1
+
+

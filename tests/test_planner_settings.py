@@ -38,7 +38,8 @@ def test_ranges_are_checked():
                        ({"ds_node": 16}, "has no parameters"),
                        ({"wait_time": float("nan")}, "wait_time' must be finite"),
                        ({"wait_time": [0.1, 0.2]}, "wait_time' must be a number"),
-                       ({"wait_tme": 0.1}, "has no parameters"), ({"eager_rows": -1}, "eager_rows' must be >= 0")):
+                       ({"wait_tme": 0.1}, "has no parameters"), ({"eager_rows": -1}, "eager_rows' must be >= 0"),
+                       ({"approach": -0.1}, "approach' must be >= 0"), ({"approach": float("inf")}, "approach' must be finite")):
         with pytest.raises(ValueError, match=match):
             S.from_params(bad, "DSRRTstar")
     assert S.from_params({"dq_u": 1, "batch": 16.0}).dq_u == 1.0  # int for a float, integral float for an int

@@ -16,7 +16,8 @@ current scene and returns the next waypoint and velocity: along the modulated DS
 node is the root, else towards the next tree node, re-rooting the tree as the robot reaches it.
 Online work keeps the step's budget ``replan_time`` (a DS integration that needs more goes on at the
 next step; the tree grows by at least one iteration), the tree at its node budget drops the subtrees
-cut off from the root, and the robot waits up to ``wait_time`` before it takes a detour.
+cut off from the root, the robot waits up to ``wait_time`` before it takes a detour, and while no path
+is known it goes on along the last plan up to the obstacle that blocks it (``approach``).
 
 Which edges are re-checked: an edge's stored clearance (its smallest distance over the checked
 states) is a lower bound that the obstacles' motion lowers by at most their largest displacement (a
@@ -33,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..ds import evasive_velocity, modulate, nominal_velocity
-from .base import CONTROL_PERIOD_S, StepResult
+from .base import CONTROL_PERIOD_S, StepResult, follow_path
 from .rrtstar import VariableStepRRTstar, VariableStepRRTstarSettings
 from .settings import OnlineSettings, param
 
@@ -42,6 +43,8 @@ __all__ = ["DSRRTstar", "DSRRTstarSettings", "DSRun", "TreeExecutor", "StepResul
 _STALL_WINDOW = 10  # DS steps over which a trajectory must come ds_stall closer to the goal
 _DETOUR = 1.5  # a new plan this many times the length of the one followed is a detour (wait_time)
 _DS_SHARE = 0.5  # of the online replanning budget for the DS integration (TreeExecutor._find_plan)
+_APPROACH_RES = 0.02  # rad between the states of a blocked plan checked before the robot goes on along it
+_APPROACH_BAND = 0.003  # m above d_safe the robot keeps while it goes on (3 control steps of a 0.2 m/s obstacle)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -96,6 +99,9 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
                             "them)", low=0)
     wait_time: float = param(0.25, "s the robot holds (evading) before it takes a detour 1.5x as long as the plan "
                              "a moving obstacle blocked", low=0.0)
+    approach: float = param(0.5, "rad along the last plan, once a moving obstacle blocked it, that are checked "
+                            "for the robot to go on up to the obstacle (0: it holds where the plan was lost)",
+                            low=0.0)
     reroot_tol: float = param(0.02, "rad, the robot has reached the next tree node", low=0.0)
 
 
@@ -282,6 +288,9 @@ class TreeExecutor:
         self._scene_version = self.checker.scene.version
         self._ds_run: DSRun | None = None  # an online DS integration that goes on at the next replanning
         self._cost, self._waited = np.inf, 0.0  # the plan followed (its length, rad) and s waited for it
+        # the last plan followed, ahead of the robot: (K, dim) states and their tree nodes (-1: a DS
+        # curve's state, or a node since dropped); the robot goes on along it while it is blocked
+        self._held: tuple[np.ndarray, np.ndarray] | None = None
         planner.snapshot_scene(self.checker.scene)
 
     @property
@@ -442,6 +451,9 @@ class TreeExecutor:
         remap = t.keep(np.isfinite(t.cost))
         p.curves = {int(remap[k]): c for k, c in p.curves.items() if remap[k] >= 0}
         p._pending = remap[p._pending][remap[p._pending] >= 0]
+        if self._held is not None:
+            pts, ids = self._held
+            self._held = pts, np.where(ids >= 0, remap[np.maximum(ids, 0)], -1)
         self._ds_run = None
         if len(t) > 0.75 * p._node_budget:
             p._node_budget *= 2
@@ -490,6 +502,8 @@ class TreeExecutor:
             self.update(scene)
         self._scene_version = self.checker.scene.version
         replanned = self.plan is None
+        if replanned and not (t.d[t.root] > self.checker.d_safe):
+            self._root_to_robot(x, t0 + s.replan_time)
         if replanned:
             self.plan = self._find_plan(s.replan_time)
             if self.plan is not None:
@@ -498,24 +512,92 @@ class TreeExecutor:
                     self.plan, self._waited = None, self._waited + dt
                 else:
                     self._cost, self._waited = cost, 0.0
-        if self.plan is None:  # no feasible path: evade (Algorithm 3 stays; an obstacle may be arriving)
-            v, w = p.command(x, evasive_velocity(x[None], self.checker)[0], dt)  # up to the joints' velocity limits
-            return StepResult(False, w, v, None, time.perf_counter() - t0, replanned)
+        if self.plan is None:  # no feasible path: go on up to the obstacle, else evade (Algorithm 3 stays)
+            out = self._approach(x, dt)
+            if out is None:
+                out = p.command(x, evasive_velocity(x[None], self.checker)[0], dt)  # up to the joints' velocity limits
+            return StepResult(False, out[1], out[0], None, time.perf_counter() - t0, replanned)
         node, curve = self.plan
         idx = t.path_indices(node)
         if len(idx) == 1:  # the DS node is the root: follow the modulated DS from where the robot is
             d, g = self.checker.distances_and_gradients(x[None])
             v = p.ds_velocity(x[None], np.atleast_1d(d), np.atleast_2d(g), self.q_goal)[0]  # as the DS check integrates
             path = np.concatenate([x[None], curve])
+            self._held = curve, np.full(len(curve), -1)
         else:
             e = t.q[idx[1]] - x
             dist = float(np.linalg.norm(e))
             v = e / max(dist, 1e-12) * min(s.ds_speed, dist / dt)
             path = np.concatenate([x[None], t.q[idx[1:]], curve])
+            self._held = path[1:], np.r_[idx[1:], np.full(len(curve), -1)]
             if dist <= s.reroot_tol:
                 t.reroot(idx[1])
         v, w = p.command(x, v, dt)
-        if len(idx) == 1:  # the root moves with the robot; its edges are re-checked at the next update
-            t.q[t.root] = w
-            t.edge_d[t.parent == t.root] = -np.inf
+        if len(idx) == 1:
+            self._root_follows(w)
         return StepResult(True, w, v, path, time.perf_counter() - t0, replanned)
+
+    def _root_to_robot(self, x: np.ndarray, t_end: float) -> None:
+        """The root's state is in collision while the robot, on its way to the next node, is not (a
+        moving obstacle took the state it left; then no plan can start there): the root moves to the
+        robot, its edges become unknown (checked when a plan uses them), and the detached subtrees
+        nearest it are reattached (:meth:`_reconnect`, until ``t_end``)."""
+        t, d_safe = self.tree, self.checker.d_safe
+        d = float(np.atleast_1d(self.checker.distances(x[None]))[0])
+        if not d > d_safe:
+            return
+        t.q[t.root], t.d[t.root] = x, d
+        t.edge_d[t.parent == t.root] = np.nan
+        detached = np.flatnonzero((t.parent < 0) & (t.d > d_safe) & (np.arange(len(t)) != t.root))
+        near = detached[np.argsort(np.linalg.norm(t.q[detached] - x, axis=1))[: self.settings.replan_nodes]]
+        with self.planner.deadline(t_end):
+            self._reconnect(near)
+        self.counters["root_moves"] = self.counters.get("root_moves", 0) + 1
+
+    def _approach(self, x: np.ndarray, dt: float):
+        """``(velocity, next state)`` along the last plan while no path is known, or None (hold).
+
+        A moving obstacle that blocks the plan for part of its period blocks every plan part of the
+        time: waiting where the plan was lost, the robot never gets past it (dynamic16: a sphere
+        oscillating 2 cm across the path). So it goes on along the plan, at ``ds_speed``, as far as
+        the plan's states ``approach`` rad ahead (every :data:`_APPROACH_RES` rad, one batched query)
+        keep :data:`_APPROACH_BAND` above d_safe, holds there, and passes the obstacle when it has
+        moved away; where an obstacle near the hand approaches (the evasive command with that band
+        is not zero) it evades instead (None). Tree nodes it passes become the root (:meth:`Tree.reroot`), as when it follows a
+        plan; between DS states the root moves with it."""
+        s, t, p, chk = self.settings, self.tree, self.planner, self.checker
+        if self._held is None or s.approach <= 0:
+            return None
+        pts, ids = self._held
+        P = np.concatenate([x[None], pts])
+        arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
+        ahead = min(arc[-1], s.approach)
+        a = np.linspace(0.0, ahead, int(np.ceil(ahead / _APPROACH_RES)) + 1)  # arc lengths of the states checked
+        i = np.clip(np.searchsorted(arc, a, side="right") - 1, 0, len(P) - 2)
+        S = P[i] + (P[i + 1] - P[i]) * ((a - arc[i]) / np.maximum(arc[i + 1] - arc[i], 1e-12))[:, None]
+        bad = np.flatnonzero(~(np.atleast_1d(chk.distances(S)) > chk.d_safe + _APPROACH_BAND))
+        reach = a[-1] if len(bad) == 0 else a[bad[0] - 1] if bad[0] > 0 else 0.0
+        if np.any(evasive_velocity(x[None], chk, band=_APPROACH_BAND)[0]):
+            return None
+        if reach <= 1e-9:  # at the obstacle: hold there (the evasive command's band would pull it back)
+            return np.zeros_like(x), x.copy()
+        target = follow_path(x, P, min(s.ds_speed * dt, reach))
+        v, w = p.command(x, (target - x) / dt, dt)
+        # the states passed: the last tree node among them becomes the root
+        passed = np.flatnonzero(arc[1:] <= np.linalg.norm(w - x) + s.reroot_tol)
+        nodes = ids[passed]
+        nodes = nodes[(nodes >= 0) & (t.d[np.maximum(nodes, 0)] > chk.d_safe)]
+        if len(nodes):
+            t.reroot(int(nodes[-1]))
+        pts, ids = pts[len(passed):], ids[len(passed):]
+        self._held = (pts, ids) if len(pts) else None
+        if not len(ids) or ids[0] < 0:  # heading for a DS state
+            self._root_follows(w)
+        return v, w
+
+    def _root_follows(self, w: np.ndarray) -> None:
+        """Along a DS curve the root moves with the robot to ``w`` ``(dim,)``; its edges are
+        re-checked at the next update."""
+        t = self.tree
+        t.q[t.root] = w
+        t.edge_d[t.parent == t.root] = -np.inf

@@ -166,9 +166,14 @@ class Tree(Columns):
         return remap
 
     def reroot(self, c: int) -> None:
-        """Make ``c`` (a child of the root) the root: the edge between them is reversed."""
+        """Make ``c`` the root. A child of the root: the edge between them is reversed. Any other node
+        (the robot went on along a plan whose tree path the obstacles cut): ``c`` leaves its parent
+        and the old root hangs from it by an edge of unknown clearance (NaN: checked when a plan
+        uses it)."""
         old = self.root
-        self.parent[old], self.edge_d[old] = c, self.edge_d[c]
+        if c == old:
+            return
+        self.parent[old], self.edge_d[old] = c, self.edge_d[c] if self.parent[c] == old else np.nan
         self.parent[c], self.edge_d[c] = -1, np.inf
         self.root = c
         self.recompute_costs()
