@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..ds import evasive_velocity, modulate, nominal_velocity
+from ..verify import densify
 from .base import CONTROL_PERIOD_S, StepResult, follow_path
 from .rrtstar import VariableStepRRTstar, VariableStepRRTstarSettings
 from .settings import OnlineSettings, param
@@ -547,7 +548,7 @@ class TreeExecutor:
         if not d > d_safe:
             return
         t.q[t.root], t.d[t.root] = x, d
-        t.edge_d[t.parent == t.root] = np.nan
+        t.edge_d[t.parent == t.root] = np.nan  # not -inf (_root_follows): this step's update is done, a plan comes next
         detached = np.flatnonzero((t.parent < 0) & (t.d > d_safe) & (np.arange(len(t)) != t.root))
         near = detached[np.argsort(np.linalg.norm(t.q[detached] - x, axis=1))[: self.settings.replan_nodes]]
         with self.planner.deadline(t_end):
@@ -563,22 +564,21 @@ class TreeExecutor:
         the plan's states ``approach`` rad ahead (every :data:`_APPROACH_RES` rad, one batched query)
         keep :data:`_APPROACH_BAND` above d_safe, holds there, and passes the obstacle when it has
         moved away; where an obstacle near the hand approaches (the evasive command with that band
-        is not zero) it evades instead (None). Tree nodes it passes become the root (:meth:`Tree.reroot`), as when it follows a
-        plan; between DS states the root moves with it."""
+        is not zero) it evades instead (None). Tree nodes it passes become the root
+        (:meth:`Tree.reroot`), as when it follows a plan; between DS states the root moves with it."""
         s, t, p, chk = self.settings, self.tree, self.planner, self.checker
         if self._held is None or s.approach <= 0:
+            return None
+        if np.any(evasive_velocity(x[None], chk, band=_APPROACH_BAND)[0]):
             return None
         pts, ids = self._held
         P = np.concatenate([x[None], pts])
         arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
-        ahead = min(arc[-1], s.approach)
-        a = np.linspace(0.0, ahead, int(np.ceil(ahead / _APPROACH_RES)) + 1)  # arc lengths of the states checked
-        i = np.clip(np.searchsorted(arc, a, side="right") - 1, 0, len(P) - 2)
-        S = P[i] + (P[i + 1] - P[i]) * ((a - arc[i]) / np.maximum(arc[i + 1] - arc[i], 1e-12))[:, None]
+        ahead = min(arc[-1], s.approach)  # the plan's first `approach` rad, every _APPROACH_RES rad
+        S = densify(np.concatenate([P[arc < ahead], follow_path(x, P, ahead)[None]]), _APPROACH_RES)
+        a = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(S, axis=0), axis=1))]  # their arc lengths
         bad = np.flatnonzero(~(np.atleast_1d(chk.distances(S)) > chk.d_safe + _APPROACH_BAND))
         reach = a[-1] if len(bad) == 0 else a[bad[0] - 1] if bad[0] > 0 else 0.0
-        if np.any(evasive_velocity(x[None], chk, band=_APPROACH_BAND)[0]):
-            return None
         if reach <= 1e-9:  # at the obstacle: hold there (the evasive command's band would pull it back)
             return np.zeros_like(x), x.copy()
         target = follow_path(x, P, min(s.ds_speed * dt, reach))
