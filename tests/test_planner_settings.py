@@ -41,7 +41,10 @@ def test_ranges_are_checked():
                        ({"wait_tme": 0.1}, "has no parameters"), ({"eager_rows": -1}, "eager_rows' must be >= 0"),
                        ({"approach": -0.1}, "approach' must be >= 0"), ({"approach": float("inf")}, "approach' must be finite"),
                        ({"approach": float("nan")}, "approach' must be finite"),
-                       ({"approach": [0.1, 0.2]}, "approach' must be a number"), ({"aproach": 0.5}, "has no parameters")):
+                       ({"approach": [0.1, 0.2]}, "approach' must be a number"), ({"aproach": 0.5}, "has no parameters"),
+                       ({"bidirectional_dim": -1}, "bidirectional_dim' must be >= 0"),
+                       ({"bidirectional_dim": 2.5}, "bidirectional_dim' must be an integer"),
+                       ({"connect_edges": 0}, "connect_edges' must be >= 1")):
         with pytest.raises(ValueError, match=match):
             S.from_params(bad, "DSRRTstar")
     assert S.from_params({"dq_u": 1, "batch": 16.0}).dq_u == 1.0  # int for a float, integral float for an int

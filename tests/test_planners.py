@@ -161,6 +161,34 @@ def test_dsrrtstar_integrates_from_the_nodes_nearest_the_goal(hand, model):
     assert set(seen[0]) == set(np.argsort(gap, kind="stable")[:5])
 
 
+def test_dsrrtstar_joins_a_goal_tree_and_grafts_it(hand, model, gt):
+    """Up to ``bidirectional_dim`` a second tree grows from the goal; a join grafts it onto the start
+    tree: one tree, every node connected, every edge valid and its stored clearance above d_safe,
+    costs those from the root, the goal a node of it, the path verified on the exact geometry.
+    (The DS checks are off: only the join can solve.)"""
+    problem = middle_finger_2d()
+    ss, si, space, chk = simple_setup(hand, model, problem)
+    p = planning.make_planner("DSRRTstar", si, seed=0, ds_probability=0.0)
+    p.root_check = lambda q_goal, tol: None
+    ss.setPlanner(p)
+    assert ss.solve(10.0) and ss.haveExactSolutionPath()
+    assert p.counters["joins"] == 1 and p.goal_tree is None
+    t, d_safe = p.tree, chk.d_safe
+    assert np.isfinite(t.cost).all() and (t.parent >= 0).sum() == len(t) - 1
+    child = np.flatnonzero(t.parent >= 0)
+    assert p.edges_valid(t.q[t.parent[child]], t.q[child]).all() and (t.edge_d[child] > d_safe).all()
+    cost = t.cost.copy()
+    t.recompute_costs()
+    np.testing.assert_allclose(t.cost, cost)
+    node, curve = p.hit
+    np.testing.assert_array_equal(t.q[node], p.q_goal)
+    assert p.counters["goal_tree_nodes"] > 1 and len(t) > p.counters["goal_tree_nodes"]
+    check = verify_path(og.PathGeometric(ss.getSolutionPath()), gt, problem.scene, space=space)
+    assert check.valid
+    p16 = planning.make_planner("DSRRTstar", simple_setup(hand, model, open_hand_to_fist())[1])
+    assert p16.bidirectional_dim == 8 < p16.getSpaceInformation().getStateDimension()  # 16-D: one tree
+
+
 def _grown_tree(hand, model, iterations: int = 4):
     """(ss, DSRRTstar, space): a 16-D tree of a few iterations from 16d_static's start, grown without a
     time limit or a DS check (a solve may end at its first DS check, before there is a tree)."""

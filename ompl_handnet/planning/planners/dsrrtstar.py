@@ -78,6 +78,8 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     """
 
     batch: int = param(0, "samples per iteration; 0: by the problem's dimension (16 up to 8-D, 64 above)", low=0)
+    bidirectional_dim: int = param(8, "problems of at most this many dimensions also grow a tree from the goal, "
+                                   "joined to the start tree (VariableStepRRTstarSettings; 0: never)", low=0)
     ds_probability: float = param(0.3, "probability of running the DS solution check in an iteration", low=0.0, high=1.0)
     K: int = param(50, "DS integration steps of the solution check", low=0)
     dt: float = param(0.01, "s per DS integration step", low=0.0)
@@ -182,6 +184,8 @@ class DSRRTstar(VariableStepRRTstar):
     def _solve(self, q_start, q_goal, tol, ptc):
         self.executor = None
         path, exact = super()._solve(q_start, q_goal, tol, ptc)
+        if self.hit is not None:  # a join with the goal tree: the plan's "curve" is the goal itself
+            self.curves.setdefault(int(self.hit[0]), self.hit[1])
         self.executor = TreeExecutor(self, self.hit)
         return path, exact
 

@@ -34,6 +34,12 @@ class TreeSettings(PlannerSettings):
     rewire_radius: float = param(1.0, "rad, near-node radius for choose-parent, rewiring and (online) reattaching "
                                  "detached subtrees", low=0.0, open_low=True)
     max_parents: int = param(24, "candidate parents checked (cheapest first) before a new node is dropped", low=1)
+    bidirectional_dim: int = param(0, "problems of at most this many dimensions also grow a tree from the goal (the "
+                                   "same batched growth, biased towards the start) and join new nodes of either tree "
+                                   "to the other's nearest ones; on a join the goal tree is grafted onto the start "
+                                   "tree (0: never)", low=0)
+    connect_edges: int = param(8, "with a goal tree (bidirectional_dim): most joining edges (shortest first, each "
+                               "at most rewire_radius) checked per iteration", low=1)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -69,6 +75,7 @@ class VariableStepRRTstar(HandPlanner):
     def clear(self):
         super().clear()
         self.tree = None
+        self.goal_tree = None
         self.hit = None
 
     tree: Tree | None = None
@@ -108,13 +115,35 @@ class VariableStepRRTstar(HandPlanner):
         return S
 
     def iterate(self, rng, q_goal: np.ndarray, tol: float):
-        """One iteration: sample, extend by the variable step, insert, solution check.
-        Returns ``(node, curve)`` on success (the path: tree path to ``node``, then ``curve``), else None."""
+        """One iteration: sample, extend by the variable step, insert, solution check; with a goal tree
+        (``bidirectional_dim``, a static solve) the new nodes are joined to it, then it grows the same
+        way and its new nodes are joined to this tree. Returns ``(node, curve)`` on success (the path:
+        tree path to ``node``, then ``curve``), else None."""
+        new_idx = self._extend(rng, q_goal)
+        hit = self.solution_check(new_idx, q_goal, tol, rng) if len(new_idx) else None
+        gt = self.goal_tree
+        if hit is None and gt is not None:
+            hit = self._join(new_idx, from_goal=False)
+            if hit is None:
+                self.tree, start_tree = gt, self.tree  # the same growth on the goal tree, towards the start
+                try:
+                    new_g = self._extend(rng, start_tree.q[start_tree.root])
+                finally:
+                    self.tree = start_tree
+                self.counters["goal_tree_nodes"] = len(gt)
+                hit = self._join(new_g, from_goal=True)
+        self.counters["nodes"] = len(self.tree)
+        return hit
+
+    def _extend(self, rng, q_target: np.ndarray) -> np.ndarray:
+        """Grow :attr:`tree` by one batch of samples (biased towards ``q_target``): extend the nearest
+        nodes by the variable step, insert with choose-parent and rewiring. Returns the new nodes."""
         t = self.tree
-        S = np.unique(self._sample(rng, q_goal), axis=0)  # goal samples would extend one node many times
+        none = np.zeros(0, dtype=np.int64)
+        S = np.unique(self._sample(rng, q_target), axis=0)  # goal samples would extend one node many times
         free = np.flatnonzero((t.d > self.checker.d_safe) & np.isfinite(t.cost))
         if len(free) == 0:
-            return None
+            return none
         dist = np.linalg.norm(S[:, None, :] - t.q[None, free], axis=2)
         near = free[dist.argmin(axis=1)]
         vec = S - t.q[near]
@@ -122,7 +151,7 @@ class VariableStepRRTstar(HandPlanner):
         keep = gap > 1e-9
         near, vec, gap = near[keep], vec[keep], gap[keep]
         if len(near) == 0:
-            return None
+            return none
         direction = vec / gap[:, None]
         step = self._variable_step(near, direction, gap)
         Qn = t.q[near] + step[:, None] * direction
@@ -131,10 +160,62 @@ class VariableStepRRTstar(HandPlanner):
         ok, dn = self.admit(Qn, dn)
         new_idx = self._insert(Qn[ok], dn[ok], gn[ok], near[ok])
         self.counters["iterations"] = self.counters.get("iterations", 0) + 1
-        self.counters["nodes"] = len(t)
-        if not new_idx:
+        return np.asarray(new_idx, dtype=np.int64)
+
+    # -------------------------------------------------------------- the goal tree
+    goal_tree: Tree | None = None  #: the static solve's tree from the goal (``bidirectional_dim``), None otherwise
+
+    def _join(self, new_idx: np.ndarray, from_goal: bool):
+        """Join new nodes ``new_idx`` of one tree (the goal tree when ``from_goal``) to the other's
+        nearest free, connected nodes: the ``connect_edges`` shortest pairs within ``rewire_radius``,
+        one batched edge check; the valid edge of the cheapest start-to-goal path wins and the goal
+        tree is grafted onto the start tree there (:meth:`_graft`). Returns the hit ``(goal node,
+        goal)`` or None."""
+        s, d_safe = self.settings, self.checker.d_safe
+        a_tree, b_tree = (self.goal_tree, self.tree) if from_goal else (self.tree, self.goal_tree)
+        if len(new_idx) == 0:
             return None
-        return self.solution_check(np.asarray(new_idx), q_goal, tol, rng)
+        new_idx = new_idx[a_tree.d[new_idx] > d_safe]
+        cand = np.flatnonzero((b_tree.d > d_safe) & np.isfinite(b_tree.cost))
+        if len(new_idx) == 0 or len(cand) == 0:
+            return None
+        D = np.linalg.norm(a_tree.q[new_idx][:, None] - b_tree.q[cand][None], axis=2)
+        near = D.argmin(axis=1)
+        gap = D[np.arange(len(new_idx)), near]
+        pick = np.flatnonzero(gap <= s.rewire_radius)
+        pick = pick[np.argsort(gap[pick], kind="stable")][: s.connect_edges]
+        if len(pick) == 0:
+            return None
+        ia, ib = new_idx[pick], cand[near[pick]]
+        e = self.edge_bounds(a_tree.q[ia], b_tree.q[ib])
+        self.counters["join_edges"] = self.counters.get("join_edges", 0) + len(pick)
+        good = np.flatnonzero(e > d_safe)
+        if len(good) == 0:
+            return None
+        total = a_tree.cost[ia[good]] + gap[pick[good]] + b_tree.cost[ib[good]]
+        k = good[np.argmin(total)]
+        a, b = (ib[k], ia[k]) if from_goal else (ia[k], ib[k])  # (start-tree node, goal-tree node)
+        goal_node = self._graft(int(a), int(b), float(e[k]))
+        self.counters["joins"] = self.counters.get("joins", 0) + 1
+        return goal_node, self.tree.q[goal_node][None].copy()
+
+    def _graft(self, a: int, b: int, edge_d: float) -> int:
+        """Hang the goal tree from start-tree node ``a`` by its node ``b`` (the edge's clearance
+        ``edge_d``): ``b`` becomes the goal tree's root (the edges on its path to the goal reverse),
+        every goal-tree node joins the start tree, costs from the start. Returns the goal's node in
+        the start tree; the goal tree is gone."""
+        g, t = self.goal_tree, self.tree
+        parent, edge = g.parent.copy(), g.edge_d.copy()
+        chain = g.path_indices(b)  # goal root ... b
+        for child, par in zip(chain[:-1], chain[1:]):  # reverse: each node's parent is the next towards b
+            parent[child], edge[child] = par, g.edge_d[par]
+        off = len(t)
+        parent = np.where(parent >= 0, parent + off, -1)
+        parent[b], edge[b] = a, edge_d
+        t.add(g.q, parent, np.full(len(g), np.inf), g.d, g.grad, edge)
+        t.recompute_costs()
+        self.goal_tree = None
+        return off + g.root
 
     def _parent_plans(self, Qn: np.ndarray, near: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per new state: its candidate parents (connected, collision-free, within ``rewire_radius``,
@@ -244,17 +325,32 @@ class VariableStepRRTstar(HandPlanner):
         if hit is not None:
             self.hit = hit
             return self._solution_path(hit), True
-        while not ptc():
-            if len(self.tree) >= self._node_budget:  # the node budget never ends a solve: it grows (x2) until the ptc
-                self._node_budget *= 2
-                self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
-            hit = self.iterate(self._rng, q_goal, tol)
-            if hit is not None:
-                self.hit = hit
-                return self._solution_path(hit), True
+        self.goal_tree = self._make_goal_tree(q_goal) if self.space.dim <= self.settings.bidirectional_dim else None
+        try:
+            while not ptc():
+                if len(self.tree) >= self._node_budget:  # the node budget never ends a solve: it grows (x2) until the ptc
+                    self._node_budget *= 2
+                    self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
+                hit = self.iterate(self._rng, q_goal, tol)
+                if hit is not None:
+                    self.hit = hit
+                    return self._solution_path(hit), True
+        finally:
+            self.goal_tree = None  # only a static solve grows it; online the start tree (grafted or not) grows alone
         # no solution: the node closest to the goal, as an approximate path
         best = int(np.argmin(np.linalg.norm(self.tree.q - q_goal, axis=1)))
         return self.tree.path(best), False
+
+    def _make_goal_tree(self, q_goal: np.ndarray) -> Tree | None:
+        """The goal tree's root, or None where the planner's validity does not admit the goal."""
+        d, g = self.checker.distances_and_gradients(q_goal[None])
+        d = np.asarray(d, dtype=float).reshape(-1)
+        ok, d = self.admit(q_goal[None], d)
+        if not ok[0]:
+            return None
+        gt = Tree(len(q_goal))
+        gt.reset(q_goal, float(d[0]), np.asarray(g, dtype=float).reshape(-1))
+        return gt
 
     def _solution_path(self, hit) -> np.ndarray:
         node, curve = hit
