@@ -79,6 +79,22 @@ def test_planners_command_lists_the_parameters(capsys):
     assert main(["planners", "NoSuch"]) == 2
 
 
+def test_hang_adopts_a_detached_subtree_through_any_of_its_nodes():
+    """Tree.hang: the detached subtree 3-4-5 hangs from node 2 by its node 5; the edges on 5's path to
+    the subtree's old root reverse and keep their clearances; a connected node cannot be hung."""
+    t = Tree(1)
+    t.reset(np.zeros(1), 0.01, np.zeros(1))
+    t.add(np.array([[1.0], [2.0], [5.0], [4.0], [3.0]]), np.array([0, 1, -1, 3, 4]), np.zeros(5),
+          np.full(5, 0.02), np.zeros((5, 1)), np.array([0.011, 0.012, np.inf, 0.034, 0.045]))
+    t.hang(5, 2, 0.025)
+    t.recompute_costs()
+    assert list(t.parent) == [-1, 0, 1, 4, 5, 2] and t.path_indices(3) == [0, 1, 2, 5, 4, 3]
+    np.testing.assert_allclose(t.edge_d[[3, 4, 5]], [0.034, 0.045, 0.025])  # edge 3-4, 4-5, 5-2
+    np.testing.assert_allclose(t.cost, [0, 1, 2, 5, 4, 3])
+    with pytest.raises(ValueError, match="connected to the root"):
+        t.hang(4, 1, 0.02)
+
+
 def test_tree_grows_by_doubling_and_keeps_its_structure():
     t = Tree(2, capacity=2)
     t.reset(np.zeros(2), 0.01, np.ones(2))

@@ -38,8 +38,8 @@ class TreeSettings(PlannerSettings):
                                    "same batched growth, biased towards the start) and join new nodes of either tree "
                                    "to the other's nearest ones; on a join the goal tree is grafted onto the start "
                                    "tree (0: never)", low=0)
-    connect_edges: int = param(8, "with a goal tree (bidirectional_dim): most joining edges (shortest first, each "
-                               "at most rewire_radius) checked per iteration", low=1)
+    connect_edges: int = param(8, "most joining edges (shortest first, each at most rewire_radius) checked per "
+                               "iteration to the goal tree (bidirectional_dim)", low=1)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -61,6 +61,18 @@ class PRRTstarSettings(TreeSettings):
     rgd_steps: int = param(3, "randomized gradient descent steps per sample", low=0)
     rgd_step: float = param(0.05, "rad per descent step", low=0.0)
     d_star: float = param(0.02, "m, the repulsive potential acts below this distance", low=0.0)
+
+
+def nearest_pairs(A: np.ndarray, B: np.ndarray, radius: float, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The edges worth checking to join two node sets: each state of ``A`` ``(n, dim)`` paired with
+    its nearest of ``B`` ``(m, dim)``; of the pairs at most ``radius`` apart the ``k`` shortest.
+    Returns ``(rows of A, rows of B, lengths)``, shortest first."""
+    D = np.linalg.norm(A[:, None] - B[None], axis=2)
+    near = D.argmin(axis=1)
+    gap = D[np.arange(len(A)), near]
+    i = np.flatnonzero(gap <= radius)
+    i = i[np.argsort(gap[i], kind="stable")][:k]
+    return i, near[i], gap[i]
 
 
 class VariableStepRRTstar(HandPlanner):
@@ -179,20 +191,16 @@ class VariableStepRRTstar(HandPlanner):
         cand = np.flatnonzero((b_tree.d > d_safe) & np.isfinite(b_tree.cost))
         if len(new_idx) == 0 or len(cand) == 0:
             return None
-        D = np.linalg.norm(a_tree.q[new_idx][:, None] - b_tree.q[cand][None], axis=2)
-        near = D.argmin(axis=1)
-        gap = D[np.arange(len(new_idx)), near]
-        pick = np.flatnonzero(gap <= s.rewire_radius)
-        pick = pick[np.argsort(gap[pick], kind="stable")][: s.connect_edges]
-        if len(pick) == 0:
+        i, j, gap = nearest_pairs(a_tree.q[new_idx], b_tree.q[cand], s.rewire_radius, s.connect_edges)
+        if len(i) == 0:
             return None
-        ia, ib = new_idx[pick], cand[near[pick]]
+        ia, ib = new_idx[i], cand[j]
         e = self.edge_bounds(a_tree.q[ia], b_tree.q[ib])
-        self.counters["join_edges"] = self.counters.get("join_edges", 0) + len(pick)
+        self.counters["join_edges"] = self.counters.get("join_edges", 0) + len(i)
         good = np.flatnonzero(e > d_safe)
         if len(good) == 0:
             return None
-        total = a_tree.cost[ia[good]] + gap[pick[good]] + b_tree.cost[ib[good]]
+        total = a_tree.cost[ia[good]] + gap[good] + b_tree.cost[ib[good]]
         k = good[np.argmin(total)]
         a, b = (ib[k], ia[k]) if from_goal else (ia[k], ib[k])  # (start-tree node, goal-tree node)
         goal_node = self._graft(int(a), int(b), float(e[k]))
@@ -205,14 +213,9 @@ class VariableStepRRTstar(HandPlanner):
         every goal-tree node joins the start tree, costs from the start. Returns the goal's node in
         the start tree; the goal tree is gone."""
         g, t = self.goal_tree, self.tree
-        parent, edge = g.parent.copy(), g.edge_d.copy()
-        chain = g.path_indices(b)  # goal root ... b
-        for child, par in zip(chain[:-1], chain[1:]):  # reverse: each node's parent is the next towards b
-            parent[child], edge[child] = par, g.edge_d[par]
         off = len(t)
-        parent = np.where(parent >= 0, parent + off, -1)
-        parent[b], edge[b] = a, edge_d
-        t.add(g.q, parent, np.full(len(g), np.inf), g.d, g.grad, edge)
+        t.add(g.q, np.where(g.parent >= 0, g.parent + off, -1), np.full(len(g), np.inf), g.d, g.grad, g.edge_d)
+        t.hang(off + b, a, edge_d)
         t.recompute_costs()
         self.goal_tree = None
         return off + g.root

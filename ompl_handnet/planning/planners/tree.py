@@ -151,6 +151,19 @@ class Tree(Columns):
         self.parent[idx] = -1
         self.edge_d[idx] = np.inf
 
+    def hang(self, b: int, a: int, edge_d: float) -> None:
+        """Hang the detached subtree that holds node ``b`` from node ``a`` by the edge ``a -> b``
+        (clearance ``edge_d`` m): ``b`` becomes that subtree's root first (the edges on its path to
+        the old subtree root reverse, each keeping its clearance). Costs are not recomputed (call
+        :meth:`recompute_costs`)."""
+        chain = self.path_indices(b)  # the subtree's root ... b
+        if chain[0] == self.root:
+            raise ValueError(f"node {b} is connected to the root: only a detached subtree can be hung")
+        parent, edge = self.parent, self.edge_d
+        old = edge[chain[1:]].copy()
+        parent[chain[:-1]], edge[chain[:-1]] = chain[1:], old  # each node's parent: the next one towards b
+        parent[b], edge[b] = a, edge_d
+
     def keep(self, mask: np.ndarray) -> np.ndarray:
         """Keep only the nodes where ``mask`` ``(n,)`` (the root among them); a kept node whose parent
         is dropped becomes a detached subtree's root. Returns each old node's new index ``(n,)``, -1
