@@ -204,6 +204,36 @@ def test_refined_checker_is_exact_near_the_margin(hand, model, gt, rng):
         RefinedValidityChecker(si, model, gt, problem.scene, problem.d_safe, space=space, band=float("nan"))
 
 
+def test_learned_checker_decides_exactly_near_the_start_and_goal(hand, model, gt):
+    """random16 train problem 5's start is free on the exact geometry (5.8 mm, d_safe 5 mm) and refused
+    by the model (3.9 mm): the learned checker of ``make_setup`` accepts it (its exact decision near
+    the endpoints), isValid and the batched call alike, while refused states further than the radius
+    stay refused; the plain checker refuses the start. Bad endpoints are refused with a clear error."""
+    from ompl_handnet.planning.api import make_setup
+    from ompl_handnet.planning.scenefile import load_scene
+    from ompl_handnet.suite.generate import suite_path
+
+    p = load_scene(suite_path("random16/train") / "problem_0005.toml", validate=False)
+    sc = p.scene_at(0)
+    ss, space, chk = make_setup(hand, p.start, p.goal, sc, p.d_safe, p.joints, model, groundtruth=gt)
+    s0 = space.from_full(p.start)
+    plain = HandValidityChecker(ss.getSpaceInformation(), model, sc, p.d_safe, space=space)
+    assert chk.distances(s0) < p.d_safe < gt.min_distance(p.start, sc.points, sc.radii)
+    assert not plain.valid(s0[None])[0] and not plain.isValid(space.new_state(ss.getSpaceInformation(), s0))
+    assert chk.valid(s0[None])[0] and chk.isValid(space.new_state(ss.getSpaceInformation(), s0))
+    assert chk.endpoint_exact == 2
+    rng = np.random.default_rng(0)
+    S = np.clip(s0 + rng.normal(0, 0.5, (400, space.dim)), space.lower, space.upper)
+    far = np.linalg.norm(space.expand(S)[:, None] - chk._endpoints[None], axis=2).min(axis=1) > 0.25
+    refused = ~plain.valid(S)
+    assert (refused & far).any()
+    np.testing.assert_array_equal(chk.valid(S)[far], plain.valid(S)[far])  # the model's answer away from them
+    with pytest.raises(ValueError, match="endpoints must be finite"):
+        chk.decide_endpoints_exactly(np.zeros((2, 3)), gt)
+    with pytest.raises(ValueError, match="radius"):
+        chk.decide_endpoints_exactly(space.expand(s0[None]), gt, radius=-1.0)
+
+
 def test_small_batches_run_torch_on_one_thread(model):
     """Planner-sized queries run on one torch intra-op thread (robust on a busy machine), restored after."""
     import torch

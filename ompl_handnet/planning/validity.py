@@ -214,11 +214,63 @@ class HandValidityChecker(DistanceChecker):
         X, r = self._pts()
         return np.atleast_1d(self.model.min_distance(Q, X, radii=r, precision=self.precision))
 
+    # ------------------------------------------------------------------ exact near the start and goal
+    endpoint_radius = 0.0  #: rad; 0: no exact decisions (see :meth:`decide_endpoints_exactly`)
+    _endpoints = None  # (k, dof) full configurations
+    _endpoint_truth = None  # a GroundTruth, or a callable that loads one
+    endpoint_exact = 0  #: states decided by the ground truth near the endpoints
+
+    def decide_endpoints_exactly(self, endpoints, groundtruth, radius: float = 0.25) -> None:
+        """Where the model refuses a state within ``radius`` rad (L2, full configuration) of one of
+        ``endpoints`` ``(k, dof)`` (the problem's start and goal, full configurations, rad), the exact
+        geometry decides it. The model errs low by up to ~3 mm near ``d_safe`` (docs/models.md), and a
+        start or goal free by less than that on the exact geometry was refused by every learned
+        planner (regrasp8_s1_0003; random16 train problem 5: start learned 3.9 mm, exact 5.8 mm, d_safe
+        5 mm); 0.25 rad is about what a finger needs to gain 3 mm where ``|∂d/∂q|`` is 0.012 m/rad.
+        Only refused states near an endpoint cost an exact query; the model's answers elsewhere,
+        its distances and gradients stay as they are. ``groundtruth``: a GroundTruth of the same
+        hand, or a callable returning one (loaded at the first such state)."""
+        from ..validation import as_number
+
+        self.endpoint_radius = as_number(radius, "radius")
+        if self.endpoint_radius < 0:
+            raise ValueError(f"radius must be >= 0, got {radius!r}")
+        E = np.asarray(endpoints, dtype=float)
+        if E.ndim != 2 or E.shape[1] != self.space.hand.dof or not np.isfinite(E).all():
+            raise ValueError(f"endpoints must be finite full configurations of shape (k, {self.space.hand.dof}), "
+                             f"got {E.shape}")
+        self._endpoints, self._endpoint_truth = E.copy(), groundtruth
+
+    def _near_endpoints_exact(self, Q: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """``ok`` ``(B,)`` with the refused states near an endpoint decided on the exact geometry."""
+        if self._endpoints is None or self.endpoint_radius <= 0 or ok.all():
+            return ok
+        no = np.flatnonzero(~ok)
+        gap = np.linalg.norm(Q[no][:, None] - self._endpoints[None], axis=2).min(axis=1)
+        near = no[gap <= self.endpoint_radius]
+        if len(near) == 0:
+            return ok
+        gt = self._endpoint_truth
+        if callable(gt) and not hasattr(gt, "min_distance"):
+            gt = self._endpoint_truth = gt()
+        X, r = self._pts()
+        ok = np.array(ok, dtype=bool)
+        ok[near] = np.atleast_1d(gt.min_distance(Q[near], X, r)) > self.d_safe
+        self.endpoint_exact += len(near)
+        return ok
+
     def _free(self, Q: np.ndarray) -> np.ndarray:
         X, r = self._pts()
-        return np.atleast_1d(self.model.is_free(Q, X, self.d_safe, radii=r, precision=self.precision))
+        ok = np.atleast_1d(self.model.is_free(Q, X, self.d_safe, radii=r, precision=self.precision))
+        return self._near_endpoints_exact(Q, ok)
 
     def _one_free(self, q: np.ndarray) -> bool:
+        out = self._one_free_learned(q)
+        if out or self._endpoints is None:
+            return bool(out)
+        return bool(self._near_endpoints_exact(q[None], np.zeros(1, dtype=bool))[0])
+
+    def _one_free_learned(self, q: np.ndarray) -> bool:
         sc = self.scene
         fast = self._prepared
         if fast is None or fast[0] is not sc.points or fast[1] is not sc.radii:
@@ -250,7 +302,8 @@ class HandValidityChecker(DistanceChecker):
 
     def _screen_free(self, Q: np.ndarray) -> np.ndarray:
         X, r = self._pts()
-        return np.atleast_1d(self.model.is_free(Q, X, self.d_safe, radii=r, precision="auto"))
+        ok = np.atleast_1d(self.model.is_free(Q, X, self.d_safe, radii=r, precision="auto"))
+        return self._near_endpoints_exact(Q, ok)
 
     def _distance_gradient(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         X, r = self._pts()
