@@ -6,7 +6,11 @@ both on the same states and says where the dispatch should switch: microseconds 
 one thread, with and without gradients, for three obstacle sets of the shipped 16d_static problem:
 none (self-collision only), its 4 spheres, and the same spheres as 48 surface points. States: the
 straight start-goal path plus N(0, 0.1 rad) noise, clipped to the limits (where planners query).
-Also the largest difference between the two paths' answers (m).
+Also the largest difference between the two paths' distances (m), the states where it exceeds 1e-6 m
+and the largest difference of their gradients: the pruning of the compiled call uses float64 capsule
+bounds, torch's float32 ones lowered by a rounding guard (~0.03 mm at 14 mm), so where a network row
+predicts below its own bound by less than the guard, torch keeps the row and the compiled call drops it
+(the pruning's promise holds for both: never below the unpruned answer), and with it the gradient.
 
     python benchmarks/small_batch.py [--repeats 7] [--max-batch 4096]
 """
@@ -52,8 +56,9 @@ def main() -> None:
 
     print(f"# small_batch: µs per state (median of {a.repeats}), compiled / torch float32, 1 thread; "
           f"dispatch now: compiled up to {model.compiled_max_rows} states\n")
-    print("| obstacles | batch | compiled | torch | compiled +grad | torch +grad | faster | max |Δd| (m) |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| obstacles | batch | compiled | torch | compiled +grad | torch +grad | faster | max |Δd| (m) | states with "
+          "|Δd| > 1e-6 m | max |Δ∂d/∂q| (m/rad) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for name, (X, r) in scenes.items():
         for B in (s for s in SIZES if s <= a.max_batch):
             Q = pool[rng.choice(len(pool), B, replace=False)]
@@ -63,10 +68,12 @@ def main() -> None:
                 for comp in (True, False):
                     t[grad, comp] = median_seconds(lambda: run(Q, X, r, grad, comp), reps) / B * 1e6
             dc, dt = run(Q, X, r, True, True), run(Q, X, r, True, False)
-            diff = max(float(np.abs(u - v).max()) for u, v in zip(dc, dt) if u is not None)
+            diff = float(np.abs(dc[0] - dt[0]).max())  # the distances
+            off = int(np.sum(np.abs(dc[0] - dt[0]) > 1e-6))
+            gdiff = float(np.abs(dc[1] - dt[1]).max())  # ∂d/∂q: differs wholly where the minimum's row differs
             faster = "compiled" if t[True, True] < t[True, False] else "torch"
             print(f"| {name} | {B} | {t[False, True]:.1f} | {t[False, False]:.1f} | {t[True, True]:.1f} | "
-                  f"{t[True, False]:.1f} | {faster} | {diff:.1e} |")
+                  f"{t[True, False]:.1f} | {faster} | {diff:.1e} | {off} | {gdiff:.1e} |")
 
 
 if __name__ == "__main__":
