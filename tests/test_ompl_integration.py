@@ -228,10 +228,17 @@ def test_learned_checker_decides_exactly_near_the_start_and_goal(hand, model, gt
     refused = ~plain.valid(S)
     assert (refused & far).any()
     np.testing.assert_array_equal(chk.valid(S)[far], plain.valid(S)[far])  # the model's answer away from them
-    with pytest.raises(ValueError, match="endpoints must be finite"):
+    ends = space.expand(s0[None])
+    with pytest.raises(ValueError, match=r"endpoints must have shape \(16,\) or \(B, 16\)"):
         chk.decide_endpoints_exactly(np.zeros((2, 3)), gt)
-    with pytest.raises(ValueError, match="radius"):
-        chk.decide_endpoints_exactly(space.expand(s0[None]), gt, radius=-1.0)
+    with pytest.raises(ValueError, match="endpoints contains NaN"):
+        chk.decide_endpoints_exactly(np.where(np.arange(16) == 3, np.nan, ends), gt)
+    for bad, match in ((-1.0, "radius must be >= 0"), (float("nan"), "radius must be finite"),
+                       ([0.1, 0.2], "radius must be a number")):
+        with pytest.raises(ValueError, match=match):
+            chk.decide_endpoints_exactly(ends, gt, radius=bad)
+    with pytest.raises(TypeError):
+        chk.decide_endpoints_exactly(ends, gt, raduis=0.25)  # a misspelt keyword
 
 
 def test_small_batches_run_torch_on_one_thread(model):

@@ -44,6 +44,8 @@ def test_ranges_are_checked():
                        ({"approach": [0.1, 0.2]}, "approach' must be a number"), ({"aproach": 0.5}, "has no parameters"),
                        ({"bidirectional_dim": -1}, "bidirectional_dim' must be >= 0"),
                        ({"bidirectional_dim": 2.5}, "bidirectional_dim' must be an integer"),
+                       ({"bidirectional_dim": float("nan")}, "bidirectional_dim' must be"),
+                       ({"bidirectional_dims": 8}, "has no parameters"),
                        ({"connect_edges": 0}, "connect_edges' must be >= 1")):
         with pytest.raises(ValueError, match=match):
             S.from_params(bad, "DSRRTstar")

@@ -26,7 +26,7 @@ import math
 import numpy as np
 from ompl import base as ob
 
-from ..validation import as_margin
+from ..validation import as_configurations, as_margin, as_number
 from .. import interrupts
 from .scene import Scene
 from .space import HandSpace, StateBuffer
@@ -230,15 +230,11 @@ class HandValidityChecker(DistanceChecker):
         Only refused states near an endpoint cost an exact query; the model's answers elsewhere,
         its distances and gradients stay as they are. ``groundtruth``: a GroundTruth of the same
         hand, or a callable returning one (loaded at the first such state)."""
-        from ..validation import as_number
-
-        self.endpoint_radius = as_number(radius, "radius")
-        if self.endpoint_radius < 0:
-            raise ValueError(f"radius must be >= 0, got {radius!r}")
-        E = np.asarray(endpoints, dtype=float)
-        if E.ndim != 2 or E.shape[1] != self.space.hand.dof or not np.isfinite(E).all():
-            raise ValueError(f"endpoints must be finite full configurations of shape (k, {self.space.hand.dof}), "
-                             f"got {E.shape}")
+        r = as_number(radius, "radius")
+        if r < 0:
+            raise ValueError(f"radius must be >= 0 (rad), got {r}")
+        E, _ = as_configurations(endpoints, self.space.hand.dof, "endpoints")
+        self.endpoint_radius = r
         self._endpoints, self._endpoint_truth = E.copy(), groundtruth
 
     def _near_endpoints_exact(self, Q: np.ndarray, ok: np.ndarray) -> np.ndarray:

@@ -100,10 +100,23 @@ class VariableStepRRTstar(HandPlanner):
 
     # -------------------------------------------------------------- tree growth
     def _init_tree(self, q0: np.ndarray) -> None:
-        d, g = self.checker.distances_and_gradients(q0[None])
-        self.tree = Tree(len(q0))
-        self.tree.reset(q0, float(np.asarray(d, dtype=float).reshape(-1)[0]), np.asarray(g, dtype=float).reshape(-1))
+        self.tree = self._rooted_tree(q0)
         self._pending = np.zeros(0, dtype=np.int64)  # nodes not yet checked for a solution
+
+    def _rooted_tree(self, q: np.ndarray) -> Tree:
+        """A tree of one node, ``q`` ``(dim,)``, with its learned distance and gradient."""
+        d, g = self.checker.distances_and_gradients(q[None])
+        t = Tree(len(q))
+        t.reset(q, float(np.asarray(d, dtype=float).reshape(-1)[0]), np.asarray(g, dtype=float).reshape(-1))
+        return t
+
+    def _admit_root(self, t: Tree) -> bool:
+        """Whether the planner's validity (:meth:`admit`) takes ``t``'s root; its distance raised as
+        ``admit`` raises it."""
+        ok, d = self.admit(t.q[[t.root]], t.d[[t.root]])
+        if ok[0]:
+            t.d[t.root] = d[0]
+        return bool(ok[0])
 
     def _step_bounds(self) -> tuple[float, float, float]:
         """``(alpha2, dq_l, dq_u)`` of the variable step."""
@@ -185,10 +198,7 @@ class VariableStepRRTstar(HandPlanner):
         goal)`` or None."""
         s, d_safe = self.settings, self.checker.d_safe
         a_tree, b_tree = (self.goal_tree, self.tree) if from_goal else (self.tree, self.goal_tree)
-        if len(new_idx) == 0:
-            return None
-        new_idx = new_idx[a_tree.d[new_idx] > d_safe]
-        cand = np.flatnonzero((b_tree.d > d_safe) & np.isfinite(b_tree.cost))
+        cand = np.flatnonzero((b_tree.d > d_safe) & np.isfinite(b_tree.cost))  # new nodes are free: admitted
         if len(new_idx) == 0 or len(cand) == 0:
             return None
         i, j, gap = nearest_pairs(a_tree.q[new_idx], b_tree.q[cand], s.rewire_radius, s.connect_edges)
@@ -318,11 +328,8 @@ class VariableStepRRTstar(HandPlanner):
         self._rng = np.random.default_rng(self.settings.seed)
         self.q_goal, self.tol = q_goal.copy(), tol
         self._init_tree(q_start)
-        t = self.tree
-        ok, d = self.admit(q_start[None], t.d[[t.root]])
-        if not ok[0]:
+        if not self._admit_root(self.tree):
             return None, False
-        t.d[t.root] = d[0]
         self._node_budget = self.settings.i_max
         hit = self.root_check(q_goal, tol)
         if hit is not None:
@@ -346,14 +353,8 @@ class VariableStepRRTstar(HandPlanner):
 
     def _make_goal_tree(self, q_goal: np.ndarray) -> Tree | None:
         """The goal tree's root, or None where the planner's validity does not admit the goal."""
-        d, g = self.checker.distances_and_gradients(q_goal[None])
-        d = np.asarray(d, dtype=float).reshape(-1)
-        ok, d = self.admit(q_goal[None], d)
-        if not ok[0]:
-            return None
-        gt = Tree(len(q_goal))
-        gt.reset(q_goal, float(d[0]), np.asarray(g, dtype=float).reshape(-1))
-        return gt
+        gt = self._rooted_tree(q_goal)
+        return gt if self._admit_root(gt) else None
 
     def _solution_path(self, hit) -> np.ndarray:
         node, curve = hit
