@@ -227,15 +227,21 @@ class HandValidityChecker(DistanceChecker):
         start or goal free by less than that on the exact geometry was refused by every learned
         planner (regrasp8_s1_0003; random16 train problem 5: start learned 3.9 mm, exact 5.8 mm, d_safe
         5 mm); 0.25 rad is about what a finger needs to gain 3 mm where ``|∂d/∂q|`` is 0.012 m/rad.
-        Only refused states near an endpoint cost an exact query; the model's answers elsewhere,
-        its distances and gradients stay as they are. ``groundtruth``: a GroundTruth of the same
+        Only the endpoints the model itself refuses (in the scene set now) are taken, and only refused
+        states near them cost an exact query; the model's answers elsewhere, its distances and
+        gradients stay as they are. ``groundtruth``: a GroundTruth of the same
         hand, or a callable returning one (loaded at the first such state)."""
         r = as_number(radius, "radius")
         if r < 0:
             raise ValueError(f"radius must be >= 0 (rad), got {r}")
         E, _ = as_configurations(endpoints, self.space.hand.dof, "endpoints")
+        X, rad = self._pts()
+        refused = ~np.atleast_1d(self.model.is_free(E, X, self.d_safe, radii=rad, precision=self.precision))
         self.endpoint_radius = r
-        self._endpoints, self._endpoint_truth = E.copy(), groundtruth
+        # only around the endpoints the model refuses in the scene of now: near accepted ones the exact
+        # queries bought nothing and cost (random16 train problem 4: 785 states, 1.6 s of a 1.75 s solve)
+        self._endpoints = E[refused].copy() if refused.any() else None
+        self._endpoint_truth = groundtruth
 
     def _near_endpoints_exact(self, Q: np.ndarray, ok: np.ndarray) -> np.ndarray:
         """``ok`` ``(B,)`` with the refused states near an endpoint decided on the exact geometry."""
