@@ -96,8 +96,8 @@ def _ground_truth(hand: str):
 def make_setup(hand: Hand, start, goal, scene: Scene, d_safe: float, joints=None, model=None, resolution: float = 0.03,
                *, checker: str = "learned", groundtruth=None):
     """``(ss, space, chk)``: an ``og.SimpleSetup`` over ``joints`` (the others fixed at ``start``) with our
-    checker (``"learned"``: the model, exact where it refuses a state within 0.25 rad of the start or goal
-    (:meth:`~.validity.HandValidityChecker.decide_endpoints_exactly`); ``"exact"``: the ground truth; ``"refined"``: the model, exact within
+    checker (``"learned"``: the model, exact where it refuses a state within 0.25 rad of a start or goal it
+    refuses (:meth:`~.validity.HandValidityChecker.decide_endpoints_exactly`); ``"exact"``: the ground truth; ``"refined"``: the model, exact within
     3 mm of ``d_safe`` (:class:`~.validity.RefinedValidityChecker`); ``"spheres:coarse"`` /
     ``"spheres:covering"``: a sphere model, :class:`~.spheres.SphereValidityChecker`) and the batched motion validator,
     start and goal (full configurations, rad) set with a 1e-3 goal threshold."""
