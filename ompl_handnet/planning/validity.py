@@ -235,8 +235,12 @@ class HandValidityChecker(DistanceChecker):
         if r < 0:
             raise ValueError(f"radius must be >= 0 (rad), got {r}")
         E, _ = as_configurations(endpoints, self.space.hand.dof, "endpoints")
+        h, tol = self.space.hand, self.model.limit_tolerance
+        inside = np.all((E >= h.lower - tol) & (E <= h.upper + tol), axis=1)  # outside: refused by the planners
+        E = E[inside]
         X, rad = self._pts()
-        refused = ~np.atleast_1d(self.model.is_free(E, X, self.d_safe, radii=rad, precision=self.precision))
+        refused = ~np.atleast_1d(self.model.is_free(E, X, self.d_safe, radii=rad, precision=self.precision)) \
+            if len(E) else np.zeros(0, dtype=bool)
         self.endpoint_radius = r
         # only around the endpoints the model refuses in the scene of now: near accepted ones the exact
         # queries bought nothing and cost (random16 train problem 4: 785 states, 1.6 s of a 1.75 s solve)
