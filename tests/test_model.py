@@ -292,6 +292,48 @@ def test_compiled_and_torch_paths_agree(model, rng):
     np.testing.assert_allclose(np_self[1], torch_self[1], atol=1e-6)
 
 
+def test_a_view_excluding_groups_leaves_out_exactly_their_rows(model, rng):
+    """``excluding(groups)``: min_distance / is_free over the rows that depend on another group (the
+    self pairs with one kept group, the kept groups' point rows), compiled and torch, pruned or not,
+    with gradients; the view is cached and leaves the model as it was."""
+    import torch
+
+    frozen = ["palm", "middle", "ring"]
+    view = model.excluding(frozen)
+    assert model.excluding(frozen[::-1]) is view and model.excluding([]) is model
+    Q = model.hand.sample(60, rng)
+    X = points_near_hand(rng, 12)
+    r = rng.uniform(0.0, 0.01, 12)
+    S, P = model.self_distances(Q), model.point_distances(Q, X) - r[None, :, None]
+    pairs = np.array([not (a in frozen and b in frozen) for a, b in model.hand.group_pairs])
+    groups = np.array([g not in frozen for g in model.hand.groups])
+    want = np.minimum(S[:, pairs].min(axis=1), P[:, :, groups].min(axis=(1, 2)))
+    full = model.min_distance(Q, X, radii=r, precision="float32")
+    got = view.min_distance(Q, X, radii=r, precision="float32")
+    assert (got >= full - 1e-7).all() and (np.abs(full - np.minimum(S.min(1), P.min((1, 2)))) < 1e-5).all()
+    # pruning never goes below the kept rows' minimum (and leaves it on all but a few states)
+    assert (got >= want - 1e-6).all() and np.mean(np.abs(got - want) < 1e-6) > 0.9
+    Qt, Xt = torch.as_tensor(Q, dtype=torch.float32), torch.as_tensor(X, dtype=torch.float32)
+    assert (view.min_distance(Qt, Xt, radii=r).numpy() >= want - 1e-6).all()
+    np.testing.assert_array_equal(view.is_free(Q, X, 0.005, radii=r), got > 0.005)
+    view.prune = False
+    view._packed_field = None
+    try:  # unpruned: exactly the kept rows, on both paths
+        np.testing.assert_allclose(view.min_distance(Q, X, radii=r, precision="float32"), want, atol=1e-6)
+        np.testing.assert_allclose(view.min_distance(Qt, Xt, radii=r).numpy(), want, atol=1e-6)
+    finally:
+        view.prune, view._packed_field = True, None
+    d, g, gx = view.min_distance(Q, X, grad=True, radii=r, precision="float32")
+    dt, gt_, gxt = view.min_distance(torch.as_tensor(Q), torch.as_tensor(X), grad=True, radii=r)
+    np.testing.assert_allclose(g, gt_.numpy(), atol=1e-5)
+    np.testing.assert_allclose(gx, gxt.numpy(), atol=1e-5)
+    only_self = view.min_distance(Q, precision="float32")
+    np.testing.assert_allclose(only_self, S[:, pairs].min(axis=1), atol=1e-6)
+    np.testing.assert_allclose(model.min_distance(Q, X, radii=r, precision="float32"), full)  # the model unchanged
+    with pytest.raises(ValueError, match="unknown groups"):
+        model.excluding(["pinky"])
+
+
 def test_compiled_path_answers_every_input_form_like_torch(model, rng):
     """Per-state point sets with radii, one state, pruning off: the compiled call and torch agree."""
     Q = model.hand.sample(12, rng)

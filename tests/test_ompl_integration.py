@@ -241,6 +241,48 @@ def test_learned_checker_decides_exactly_near_the_start_and_goal(hand, model, gt
         chk.decide_endpoints_exactly(ends, gt, raduis=0.25)  # a misspelt keyword
 
 
+def test_learned_checker_decides_the_frozen_rows_exactly(hand, model, gt):
+    """regrasp8_s1_0003 (middle and ring move): the fixed fingers' learned distance to the held object (4.59 mm) is below
+    d_safe (5 mm), the exact one above (5.11 mm), so the model refuses every state of the 8-D
+    space. The learned checker of ``make_setup`` measures those rows on the exact geometry (once per
+    scene) and asks the model for the rest: it accepts the start, its distances are the smaller of
+    the model's moving rows and the exact frozen rows, and a scene that moves is measured anew."""
+    from ompl_handnet.planning.api import make_setup
+    from ompl_handnet.planning.scenefile import load_scene
+    from ompl_handnet.suite.generate import suite_path
+
+    p = load_scene(suite_path("regrasp8/test") / "problem_0003.toml", validate=False)
+    sc = p.scene_at(0)
+    ss, space, chk = make_setup(hand, p.start, p.goal, sc, p.d_safe, p.joints, model, groundtruth=gt)
+    si = ss.getSpaceInformation()
+    assert len(chk.frozen_groups) == 3 and "palm" in chk.frozen_groups  # the palm and the two fixed fingers
+    assert not any(set(map(int, hand.group_joints[g])) & set(map(int, space.joints)) for g in chk.frozen_groups)
+    frozen = [hand.groups.index(g) for g in chk.frozen_groups]
+    cols = gt.distance_columns(space.fixed, sc.points, sc.radii)[0]
+    pairs = [k for k, (a, b) in enumerate(hand.group_pairs) if a in chk.frozen_groups and b in chk.frozen_groups]
+    exact = min(cols[pairs].min(), cols[len(hand.group_pairs) + np.array(frozen)].min())
+    plain = HandValidityChecker(si, model, sc, p.d_safe, space=space)
+    s0 = space.from_full(p.start)
+    assert plain.distances(s0) < p.d_safe < exact
+    assert chk.valid(s0[None])[0] and chk.isValid(space.new_state(si, s0))
+    rng = np.random.default_rng(0)
+    S = np.clip(s0 + rng.normal(0, 0.3, (200, space.dim)), space.lower, space.upper)
+    moving = model.excluding(chk.frozen_groups).min_distance(space.expand(S), sc.points, radii=sc.radii,
+                                                             precision="float32")
+    np.testing.assert_allclose(chk.distances(S), np.minimum(moving, exact), atol=1e-9)
+    np.testing.assert_array_equal(chk.valid(S), np.minimum(moving, exact) > p.d_safe)
+    d, g = chk.distances_and_gradients(S)
+    np.testing.assert_allclose(d, chk.distances(S), atol=1e-9)
+    assert np.isfinite(g).all() and g.shape == (200, space.dim)
+    before = chk._frozen()
+    sc.set_points(sc.points + np.array([0.0, 0.0, 0.002]), radii=sc.radii)  # the object moves: measured anew
+    cols = gt.distance_columns(space.fixed, sc.points, sc.radii)[0]
+    assert chk._frozen() == pytest.approx(min(cols[pairs].min(), cols[len(hand.group_pairs) + np.array(frozen)].min()))
+    assert chk._frozen() != before
+    ss16, _, chk16 = make_setup(hand, p.start, p.goal, sc, p.d_safe, None, model, groundtruth=gt)
+    assert chk16.frozen_groups == () and chk16._model is model  # 16-D: the palm alone stays learned
+
+
 def test_small_batches_run_torch_on_one_thread(model):
     """Planner-sized queries run on one torch intra-op thread (robust on a busy machine), restored after."""
     import torch

@@ -241,13 +241,20 @@ def test_admit_follows_the_checkers_decision(hand, model):
 def test_paper_planners_solve_where_only_the_decision_admits_states(hand, model, gt, name):
     """regrasp8's test problem 1: the fixed fingers' learned distance to the held rod is within d_safe
     in every configuration, and isValid (is_free: the exact capsule bounds prove those rows clear)
-    admits start and goal. The paper planners judge their nodes the same way and solve it."""
+    admits start and goal. The paper planners judge their nodes the same way and solve it. (The
+    checker of ``make_setup`` measures those constant rows exactly, so the plain learned checker
+    here.)"""
     from ompl_handnet.planning.scenefile import load_scene
+    from ompl_handnet.planning.validity import BatchMotionValidator, HandValidityChecker
     from ompl_handnet.suite.generate import load_index, suite_path
 
     folder = suite_path("regrasp8/test")
     problem = load_scene(folder / load_index(folder)["problems"][1]["file"], validate=False)
     ss, si, space, chk = simple_setup(hand, model, problem)
+    assert chk.frozen_groups and chk.distances(space.from_full(problem.start)) > chk.d_safe
+    chk = HandValidityChecker(si, model, problem.scene, problem.d_safe, space=space)
+    ss.setStateValidityChecker(chk)
+    si.setMotionValidator(BatchMotionValidator(si, chk))
     s = space.from_full(problem.start)
     assert chk.distances(s) <= chk.d_safe and chk.valid(s[None])[0]
     ss.setPlanner(planning.make_planner(name, si, seed=0))

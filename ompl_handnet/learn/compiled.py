@@ -30,9 +30,9 @@ _FASTMATH = {"contract", "reassoc", "nsz", "arcp"}  # vectorised dot products (n
 
 
 # the packed arrays, in this order (name, dtype); :func:`_unpack` reads them back in the same order
-_F32 = ("weights", "in_center", "in_scale", "out_up", "out_low", "group_R", "group_p")
+_F32 = ("weights", "in_center", "in_scale", "out_up", "out_low", "group_R", "group_p", "col_off")
 _I64 = ("layers", "nets", "self_plan", "self_joints", "group_net", "group_joints", "group_nj", "parent", "q_index",
-        "end_joint", "body_group")
+        "end_joint", "body_group", "group_on")
 _F64 = ("R0", "p0", "axis", "ends", "capsule_radius", "lower", "upper")
 
 
@@ -49,6 +49,9 @@ class PackedField(NamedTuple):
     offset of its input normalisation, offset of its output scales)``. Groups: ``group_net[g]`` (its object network),
     ``group_joints[g, :group_nj[g]]`` (canonical joint indices of its network input), ``group_R``,
     ``group_p`` (its base frame). The tree and capsules: :class:`~ompl_handnet.bounds.SphereKinematics`.
+    Rows left out (:meth:`DistanceModel.excluding <ompl_handnet.learn.model.DistanceModel.excluding>`):
+    ``col_off[c]`` is added to self column ``c`` (0, or +inf: the pair is left out), ``group_on[g]``
+    is 0 where group ``g``'s point rows are left out.
     """
 
     f32: np.ndarray
@@ -59,12 +62,14 @@ class PackedField(NamedTuple):
     n_bodies: int
 
 
-def pack_field(nets: dict, object_plan: list, groups: list[str], kinematics, lower, upper) -> PackedField:
+def pack_field(nets: dict, object_plan: list, groups: list[str], kinematics, lower, upper, skip_pairs=None,
+               skip_groups=None) -> PackedField:
     """Pack float32 copies of ``nets`` (``"self"``: a :class:`PairNet` or :class:`DistanceNet`,
     ``"object.<model>"``: :class:`DistanceNet`),
     the model's object plan ``(model, group indices, joints (G, J) or None, R (G,3,3), p (G,3))``,
     :class:`~ompl_handnet.bounds.SphereKinematics` (or None: no pruning) and the limits (rad) the
-    queries are checked against into a :class:`PackedField`."""
+    queries are checked against into a :class:`PackedField`; ``skip_pairs`` ``(C,)`` / ``skip_groups``
+    ``(G,)`` bool (default none): self columns and groups' point rows the queries leave out."""
     dof = len(lower)
     self_parts = _self_parts(nets["self"])
     parts = [part for _, part in self_parts] + [_mlp_parts(nets[f"object.{m}"]) for m, *_ in object_plan]
@@ -111,7 +116,9 @@ def pack_field(nets: dict, object_plan: list, groups: list[str], kinematics, low
                   group_nj=group_nj, parent=kin["parent"], q_index=kin["q_index"],
                   end_joint=np.repeat(kin["body_joint"], 2),  # body m's capsule ends: rows 2m, 2m + 1
                   body_group=kin["body_group"], R0=kin["R0"], p0=kin["p0"], axis=kin["axis"],
-                  ends=kin["segment"], capsule_radius=kin["segment_radius"], lower=np.asarray(lower), upper=np.asarray(upper))
+                  ends=kin["segment"], capsule_radius=kin["segment_radius"], lower=np.asarray(lower), upper=np.asarray(upper),
+                  col_off=np.where(np.zeros(col, bool) if skip_pairs is None else np.asarray(skip_pairs, bool), np.inf, 0.0),
+                  group_on=np.ones(G) if skip_groups is None else ~np.asarray(skip_groups, bool))
     header = [dof, max(widths)]
     packed = []
     for names, dtype in ((_F32, np.float32), (_I64, np.int64), (_F64, np.float64)):
@@ -211,7 +218,8 @@ def _unpack(f32, i64, f64, h):
     G = h[o + 11] // 9
     group_R = f32[h[o + 10] : h[o + 10] + h[o + 11]].reshape((G, 3, 3))
     group_p = f32[h[o + 12] : h[o + 12] + h[o + 13]].reshape((G, 3))
-    o += 14
+    col_off = f32[h[o + 14] : h[o + 14] + h[o + 15]]
+    o += 16
     layers = i64[h[o] : h[o] + h[o + 1]].reshape((h[o + 1] // 5, 5))
     nets = i64[h[o + 2] : h[o + 2] + h[o + 3]].reshape((h[o + 3] // 4, 4))
     self_plan = i64[h[o + 4] : h[o + 4] + h[o + 5]].reshape((h[o + 5] // 4, 4))
@@ -224,7 +232,8 @@ def _unpack(f32, i64, f64, h):
     q_index = i64[h[o + 12] : h[o + 12] + h[o + 13]]
     end_joint = i64[h[o + 14] : h[o + 14] + h[o + 15]]
     body_group = i64[h[o + 16] : h[o + 16] + h[o + 17]]
-    o += 18
+    group_on = i64[h[o + 18] : h[o + 18] + h[o + 19]]
+    o += 20
     nj, M = len(parent), len(end_joint) // 2
     R0 = f64[h[o] : h[o] + h[o + 1]].reshape((nj, 3, 3))
     p0 = f64[h[o + 2] : h[o + 2] + h[o + 3]].reshape((nj, 3))
@@ -235,7 +244,7 @@ def _unpack(f32, i64, f64, h):
     upper = f64[h[o + 12] : h[o + 12] + h[o + 13]]
     return (weights, in_center, in_scale, out_up, out_low, group_R, group_p, layers, nets, self_plan, self_joints,
             group_net, group_joints, group_nj, parent, q_index, end_joint, body_group, R0, p0, axis, ends,
-            capsule_radius, lower, upper, dof, h[1])
+            capsule_radius, lower, upper, col_off, group_on, dof, h[1])
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, nogil=True)
@@ -475,14 +484,15 @@ def _buffer_size(layers, nets, k, R):
 
 @numba.njit(cache=True, nogil=True)
 def _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint, ends, capsule_radius, body_group, G,
-                  cut):
+                  cut, group_on):
     """``(B, N, G)`` exact lower bounds of the point-to-group distances from the bodies' bounding
     capsules (float64, as :meth:`BodySpheres.point_lower_bounds`, up to rounding; the minimum over a
     group's bodies is taken before subtracting the point's radius, which rounding preserves).
 
     Only bounds below ``cut[b]`` (m) matter to the caller: a body whose capsule's bounding sphere
     already puts every point at ``cut[b]`` or more is skipped (its capsule bounds are not computed),
-    so an entry is exact where the bound is below ``cut[b]`` and at least ``cut[b]`` (or +inf) elsewhere."""
+    so an entry is exact where the bound is below ``cut[b]`` and at least ``cut[b]`` (or +inf) elsewhere.
+    Groups with ``group_on[g] == 0`` (rows left out) are +inf."""
     B, N, M = Q64.shape[0], X.shape[1], len(end_joint) // 2
     eps = np.finfo(np.float64).eps
     tiny = np.finfo(np.float64).tiny
@@ -521,6 +531,8 @@ def _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint, ends,
             len2 = dx * dx + dy * dy + dz * dz
             inv = 1.0 / max(len2, tiny)
             rad = capsule_radius[m]
+            if group_on[body_group[m]] == 0:  # its rows are left out: +inf
+                continue
             if cb < np.inf:  # the capsule's bounding sphere first: does any point come within cut of it?
                 mx, my, mz = ax + 0.5 * dx, ay + 0.5 * dy, az + 0.5 * dz
                 reach = cb + 0.5 * np.sqrt(len2) + rad
@@ -613,7 +625,7 @@ def _check_inputs(Q64, X, radii, has_radii, lower, upper, tol):
 def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol, stop, d_out, gq_out, gx_out):
     (weights, in_center, in_scale, out_up, out_low, group_R, group_p, layers, nets, self_plan, self_joints,
      group_net, group_joints, group_nj, parent, q_index, end_joint, body_group, R0, p0, axis, ends,
-     capsule_radius, lower, upper, _, max_width) = _unpack(f32, i64, f64, header)
+     capsule_radius, lower, upper, col_off, group_on, _, max_width) = _unpack(f32, i64, f64, header)
     status = _check_inputs(Q64, X, radii_in, has_radii, lower, upper, tol)
     if status:
         return status
@@ -651,8 +663,9 @@ def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol,
         _forward(weights, layers, nets, in_center, in_scale, out_up, out_low, s, inp, buf[buf_at[s] : buf_at[s + 1]], y)
         for b in range(B):
             for c in range(nc):
-                ys[b, c0 + c] = y[b, c]
-                if early and y[b, c] <= stop and not decided[b]:
+                v = y[b, c] + col_off[c0 + c]  # +inf: a pair left out
+                ys[b, c0 + c] = v
+                if early and v <= stop and not decided[b]:
                     decided[b] = True
                     n_decided += 1
     col = np.empty(B, np.int64)
@@ -688,14 +701,17 @@ def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol,
     # rows whose bound is below min(d_self, that row's value)
     dp = np.full((B, N, G), np.inf, np.float32)
     if not prune:
+        every = np.empty((B, N, G), np.bool_)
+        for gg in range(G):
+            every[:, :, gg] = group_on[gg] != 0
         _eval_rows(weights, layers, nets, in_center, in_scale, out_up, out_low, group_net, group_joints, group_nj,
-                   group_R, group_p, Q, X, radii, np.ones((B, N, G), np.bool_), dp)
+                   group_R, group_p, Q, X, radii, every, dp)
     else:
         cut = np.empty(B)  # bounds at or above this cannot select a row (decided states: none)
         for b in range(B):
             cut[b] = -np.inf if decided[b] else min(np.float64(d_self[b]), stop)
         lb = _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint, ends, capsule_radius,
-                           body_group, G, cut)
+                           body_group, G, cut, group_on)
         sel = np.zeros((B, N, G), np.bool_)
         n_sel = 0
         for b in range(B):  # phase 1: each state's row of smallest bound

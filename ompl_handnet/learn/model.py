@@ -12,6 +12,7 @@ bounds, training command and figures) in its header.
 from __future__ import annotations
 
 import contextlib
+import copy
 import json
 import os
 import threading
@@ -398,7 +399,10 @@ class DistanceModel:
         below min(d_self, that row's value). (:func:`.compiled._field` does the same.)"""
         sub = (lambda t: t) if r is None else (lambda t: t - r[None, :, None])
         if lb is None:
-            return sub(self._points(q, x).to(q.dtype))
+            dp = sub(self._points(q, x).to(q.dtype))
+            if self._skip_groups is not None:
+                dp[..., torch.as_tensor(self._skip_groups, device=dp.device)] = torch.inf
+            return dp
         B = len(q)
         flat = torch.where(lb < d_self[:, None, None], lb, torch.inf).flatten(1)
         low, first = flat.min(dim=1)
@@ -423,9 +427,62 @@ class DistanceModel:
 
     def _lower_bounds(self, q, X, radii):
         """Exact lower bounds ``(B, N, G)`` of the point distances, numpy or torch like ``q`` (None
-        when pruning is off)."""
+        when pruning is off); +inf for the groups whose rows are left out (:meth:`excluding`)."""
         spheres = self.spheres if self.prune else None
-        return None if spheres is None else spheres.point_lower_bounds(q, X, radii)
+        if spheres is None:
+            return None
+        lb = spheres.point_lower_bounds(q, X, radii)
+        if self._skip_groups is not None:
+            lb[..., torch.as_tensor(self._skip_groups, device=lb.device) if isinstance(lb, torch.Tensor) else self._skip_groups] = np.inf
+        return lb
+
+    # ------------------------------------------------------------------ rows left out
+    _skip_pairs: np.ndarray | None = None  # (P,) bool: self columns left out
+    _skip_groups: np.ndarray | None = None  # (G,) bool: groups whose point rows are left out
+
+    def excluding(self, groups) -> "DistanceModel":
+        """A view of this model (the same networks) whose :meth:`min_distance` and :meth:`is_free`
+        leave out the rows that depend only on ``groups`` (names in :attr:`groups`): the self pairs
+        of two of them and their point rows (+inf where every row is left out).
+
+        What a validity checker of a joint subspace needs: where no active joint moves a group, its
+        rows are constant over the whole space, so the exact geometry decides them once instead
+        (:meth:`HandValidityChecker.decide_frozen_exactly
+        <ompl_handnet.planning.validity.HandValidityChecker.decide_frozen_exactly>`). The per-column
+        queries (:meth:`self_distances`, :meth:`point_distances`) are the model's. Views are cached
+        per set of groups; an empty set is the model itself."""
+        names = [groups] if isinstance(groups, str) else list(groups)
+        unknown = [g for g in names if g not in self.hand.groups]
+        if unknown:
+            raise ValueError(f"unknown groups {unknown}; the hand's groups are {self.hand.groups}")
+        key = frozenset(names)
+        if not key:
+            return self
+        views = self.__dict__.setdefault("_views", {})
+        if key not in views:
+            view = copy.copy(self)
+            view._views = {}
+            view._packed_field = None  # packed anew, with the rows left out
+            view._skip_groups = np.array([g in key for g in self.hand.groups])
+            view._skip_pairs = np.array([a in key and b in key for a, b in self.hand.group_pairs])
+            views[key] = view
+        return views[key]
+
+    def _self_min(self, q: torch.Tensor, grad: bool):
+        """Each state's smallest self column (left-out pairs excluded) ``(B,)``, and with ``grad`` its
+        gradient ``(B, dof)``."""
+        skip = None if self._skip_pairs is None else torch.as_tensor(self._skip_pairs, device=q.device)
+        if not grad:
+            d = self._self(q).to(q.dtype)
+            return (d if skip is None else d.masked_fill(skip, torch.inf)).amin(dim=1)
+        net = self.nets(q.device, q.dtype)["self"]
+        if skip is None:
+            d_pairs, _, gq = net.value_and_input_grad(q)
+        else:  # the gradient of the smallest column that is kept
+            select = self._self(q).to(q.dtype).masked_fill(skip, torch.inf).argmin(dim=1)
+            d_pairs, _, gq = net.value_and_input_grad(q, select)
+            d_pairs = d_pairs.masked_fill(skip, torch.inf)
+        return d_pairs.amin(dim=1), gq
 
     # ------------------------------------------------------------------ public API
     def self_distances(self, Q):
@@ -622,10 +679,9 @@ class DistanceModel:
         rows = len(q) * (2 if lb is not None else 1 + (x.shape[1] * G if has_pts else 0))
         with torch.inference_mode(), self.precision_scope(q, rows, precision):
             if grad:  # self net: value and the gradient of each row's minimum in one pass
-                d_pairs, _, gq = self.nets(q.device, q.dtype)["self"].value_and_input_grad(q)
-                d = d_pairs.amin(dim=1)
+                d, gq = self._self_min(q, True)
             else:
-                d = self._self(q).to(q.dtype).amin(dim=1)
+                d = self._self_min(q, False)
             if has_pts:
                 dp = self._pruned_points(q, x, r, lb, d).flatten(1)  # (B, N * G)
                 p_min, p_arg = dp.min(dim=1)
@@ -684,7 +740,7 @@ class DistanceModel:
             spheres = self.spheres if self.prune else self._spheres  # pruning can be switched on later
             self._packed_field = pack_field(self._nets, plan, self.hand.groups,
                                             None if spheres is None else spheres.kinematics(), self.hand.lower,
-                                            self.hand.upper)
+                                            self.hand.upper, self._skip_pairs, self._skip_groups)
         return self._packed_field
 
     @staticmethod

@@ -96,8 +96,9 @@ def _ground_truth(hand: str):
 def make_setup(hand: Hand, start, goal, scene: Scene, d_safe: float, joints=None, model=None, resolution: float = 0.03,
                *, checker: str = "learned", groundtruth=None):
     """``(ss, space, chk)``: an ``og.SimpleSetup`` over ``joints`` (the others fixed at ``start``) with our
-    checker (``"learned"``: the model, exact where it refuses a state within 0.25 rad of a start or goal it
-    refuses (:meth:`~.validity.HandValidityChecker.decide_endpoints_exactly`); ``"exact"``: the ground truth; ``"refined"``: the model, exact within
+    checker (``"learned"``: the model, exact on the rows no active joint moves
+    (:meth:`~.validity.HandValidityChecker.decide_frozen_exactly`) and where it refuses a state within 0.25 rad
+    of a start or goal it refuses (:meth:`~.validity.HandValidityChecker.decide_endpoints_exactly`); ``"exact"``: the ground truth; ``"refined"``: the model, exact within
     3 mm of ``d_safe`` (:class:`~.validity.RefinedValidityChecker`); ``"spheres:coarse"`` /
     ``"spheres:covering"``: a sphere model, :class:`~.spheres.SphereValidityChecker`) and the batched motion validator,
     start and goal (full configurations, rad) set with a 1e-3 goal threshold."""
@@ -110,8 +111,10 @@ def make_setup(hand: Hand, start, goal, scene: Scene, d_safe: float, joints=None
         chk = ExactValidityChecker(si, groundtruth or _ground_truth(hand.name), scene, d_safe, space=space)
     elif checker == "learned":
         chk = HandValidityChecker(si, model or _default_model(hand.name), scene, d_safe, space=space)
+        truth = groundtruth or (lambda: _ground_truth(hand.name))
+        chk.decide_frozen_exactly(truth)  # first: the endpoints' decision below includes the frozen rows
         ends = space.expand(np.stack([space.from_full(start), space.from_full(goal)]))
-        chk.decide_endpoints_exactly(ends, groundtruth or (lambda: _ground_truth(hand.name)))
+        chk.decide_endpoints_exactly(ends, truth)
     elif checker == "refined":
         chk = RefinedValidityChecker(si, model or _default_model(hand.name), groundtruth or _ground_truth(hand.name),
                                      scene, d_safe, space=space)

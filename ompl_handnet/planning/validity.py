@@ -204,6 +204,7 @@ class HandValidityChecker(DistanceChecker):
         from ..learn.model import check_precision
 
         self.model = model
+        self._model = model  # what the queries ask: the model, or its view without the frozen rows
         self.precision = check_precision(precision)
 
     def _pts(self):
@@ -212,7 +213,65 @@ class HandValidityChecker(DistanceChecker):
 
     def _min_distance(self, Q: np.ndarray) -> np.ndarray:
         X, r = self._pts()
-        return np.atleast_1d(self.model.min_distance(Q, X, radii=r, precision=self.precision))
+        return self._with_frozen(np.atleast_1d(self._model.min_distance(Q, X, radii=r, precision=self.precision)))
+
+    # ------------------------------------------------------------------ exact frozen rows
+    frozen_groups: tuple[str, ...] = ()  #: groups decided on the exact geometry (:meth:`decide_frozen_exactly`)
+    _frozen_truth = None  # a GroundTruth, or a callable that loads one
+    _frozen_self = np.inf  # exact smallest self distance among the frozen groups (m)
+    _frozen_scene = None  # (scene, version, points) the frozen point distance was computed for
+    _frozen_points = np.inf  # ... and that distance (m)
+
+    def decide_frozen_exactly(self, groundtruth) -> None:
+        """The rows no active joint moves are decided on the exact geometry, once per scene.
+
+        In a joint subspace (the other joints fixed), the groups without an active joint (the palm
+        and the fixed fingers) keep one pose: their self pairs with each other and their distances
+        to the obstacles are constants of the problem, and the model's error on them is the same at
+        every state. regrasp8_s1_0003: the fixed fingers' learned distance to the held object is
+        4.59 mm, the exact 5.11 mm, d_safe 5 mm, so the model refused every state of the space. Here
+        the exact geometry measures them (at the space's fixed configuration: the self pairs once,
+        the point rows at each new scene) and the model (:meth:`DistanceModel.excluding
+        <ompl_handnet.learn.model.DistanceModel.excluding>`) answers the rows that move. Only where
+        a finger is frozen: with the palm alone (the 16-D spaces) an exact query per scene update
+        (2.5-3.6 ms for 4-48 points) would add to every replanning step of a dynamic scene.
+        ``groundtruth``: a GroundTruth of the same hand, or a callable returning one."""
+        h, active = self.space.hand, set(self.space.joints.tolist())
+        frozen = tuple(g for g in h.groups if not active.intersection(np.asarray(h.group_joints[g]).tolist()))
+        if not any(len(h.group_joints[g]) for g in frozen):  # no finger frozen: nothing to do
+            return
+        gt = groundtruth() if callable(groundtruth) and not hasattr(groundtruth, "min_distance") else groundtruth
+        if gt.hand.name != h.name:
+            raise ValueError(f"the ground truth is for hand {gt.hand.name!r}, the model for {h.name!r}")
+        pairs = [k for k, (a, b) in enumerate(h.group_pairs) if a in frozen and b in frozen]
+        self._frozen_self = float(gt.self_distances(self.space.fixed)[pairs].min(initial=np.inf))
+        self._frozen_truth = gt
+        self._frozen_scene = None
+        self.frozen_groups = frozen
+        self._model = self.model.excluding(frozen)
+        self._prepared = None
+
+    def _frozen(self) -> float:
+        """The frozen rows' exact smallest distance (m) in the current scene (+inf: none frozen)."""
+        if not self.frozen_groups:
+            return np.inf
+        sc, seen = self.scene, self._frozen_scene
+        if seen is None or seen[0] is not sc or seen[1] != sc.version or seen[2] is not sc.points \
+                or seen[3] is not sc.radii:  # a new scene, or this one moved
+            d = np.inf
+            if not sc.empty:
+                cols = [self.space.hand.groups.index(g) for g in self.frozen_groups]
+                pd = np.asarray(self._frozen_truth.point_distances(self.space.fixed, sc.points))[:, cols]
+                d = float((pd - sc.radii[:, None]).min(initial=np.inf))
+            self._frozen_points, self._frozen_scene = d, (sc, sc.version, sc.points, sc.radii)
+        return min(self._frozen_self, self._frozen_points)
+
+    def _with_frozen(self, d: np.ndarray) -> np.ndarray:
+        return d if not self.frozen_groups else np.minimum(d, self._frozen())
+
+    def _frozen_free(self) -> bool:
+        """Whether the frozen rows leave the states free (True when none are frozen)."""
+        return not self.frozen_groups or self._frozen() > self.d_safe
 
     # ------------------------------------------------------------------ exact near the start and goal
     endpoint_radius = 0.0  #: rad; 0: no exact decisions (see :meth:`decide_endpoints_exactly`)
@@ -238,9 +297,7 @@ class HandValidityChecker(DistanceChecker):
         h, tol = self.space.hand, self.model.limit_tolerance
         inside = np.all((E >= h.lower - tol) & (E <= h.upper + tol), axis=1)  # outside: refused by the planners
         E = E[inside]
-        X, rad = self._pts()
-        refused = ~np.atleast_1d(self.model.is_free(E, X, self.d_safe, radii=rad, precision=self.precision)) \
-            if len(E) else np.zeros(0, dtype=bool)
+        refused = ~self._learned_free(E, self.precision) if len(E) else np.zeros(0, dtype=bool)
         self.endpoint_radius = r
         # only around the endpoints the model refuses in the scene of now: near accepted ones the exact
         # queries bought nothing and cost (random16 train problem 4: 785 states, 1.6 s of a 1.75 s solve)
@@ -265,10 +322,15 @@ class HandValidityChecker(DistanceChecker):
         self.endpoint_exact += len(near)
         return ok
 
-    def _free(self, Q: np.ndarray) -> np.ndarray:
+    def _learned_free(self, Q: np.ndarray, precision: str) -> np.ndarray:
+        """The model's decision ``(B,)`` bool (with the frozen rows' exact one)."""
+        if not self._frozen_free():
+            return np.zeros(len(Q), dtype=bool)
         X, r = self._pts()
-        ok = np.atleast_1d(self.model.is_free(Q, X, self.d_safe, radii=r, precision=self.precision))
-        return self._near_endpoints_exact(Q, ok)
+        return np.atleast_1d(self._model.is_free(Q, X, self.d_safe, radii=r, precision=precision))
+
+    def _free(self, Q: np.ndarray) -> np.ndarray:
+        return self._near_endpoints_exact(Q, self._learned_free(Q, self.precision))
 
     def _one_free(self, q: np.ndarray) -> bool:
         out = self._one_free_learned(q)
@@ -278,16 +340,18 @@ class HandValidityChecker(DistanceChecker):
 
     def _one_free_learned(self, q: np.ndarray) -> bool:
         sc = self.scene
+        if self.frozen_groups and not self._frozen_free():
+            return False
         fast = self._prepared
         if fast is None or fast[0] is not sc.points or fast[1] is not sc.radii:
             fast = self._prepared = self._prepare(sc)
         if fast[2]:
-            out = self.model._free_one(q, fast[3], fast[4], self.d_safe)
+            out = self._model._free_one(q, fast[3], fast[4], self.d_safe)
             if out is not None:
                 return out
         if sc.empty:
-            return self.model.is_free(q, None, self.d_safe, precision=self.precision)
-        return self.model.is_free(q, sc.points, self.d_safe, radii=sc.radii, precision=self.precision)
+            return self._model.is_free(q, None, self.d_safe, precision=self.precision)
+        return self._model.is_free(q, sc.points, self.d_safe, radii=sc.radii, precision=self.precision)
 
     _prepared = None  # (points, radii, usable, X3, radii) of the scene the one-state call last saw
 
@@ -304,17 +368,35 @@ class HandValidityChecker(DistanceChecker):
 
     def _screen_distance(self, Q: np.ndarray) -> np.ndarray:
         X, r = self._pts()
-        return np.atleast_1d(self.model.min_distance(Q, X, radii=r, precision="auto"))
+        return self._with_frozen(np.atleast_1d(self._model.min_distance(Q, X, radii=r, precision="auto")))
 
     def _screen_free(self, Q: np.ndarray) -> np.ndarray:
+        return self._near_endpoints_exact(Q, self._learned_free(Q, "auto"))
+
+    def _grad_query(self, Q: np.ndarray):
+        """``(d, ∂d/∂q, ∂d/∂x or None)`` of full configurations: where the frozen rows' exact
+        distance is the smallest, ``d`` is it and the gradients are the whole model's (they steer;
+        the frozen rows do not depend on the active joints, but on the points)."""
         X, r = self._pts()
-        ok = np.atleast_1d(self.model.is_free(Q, X, self.d_safe, radii=r, precision="auto"))
-        return self._near_endpoints_exact(Q, ok)
+        d, g, gx = self._model.min_distance(Q, X, grad=True, radii=r, precision=self.precision)
+        d, g = np.atleast_1d(d), np.atleast_2d(g)
+        if not self.frozen_groups:
+            return d, g, gx
+        f = self._frozen()
+        won = d > f
+        if won.any():
+            d = np.where(won, f, d)
+            _, g_all, gx_all = self.model.min_distance(Q[won], X, grad=True, radii=r, precision=self.precision)
+            g = g.copy()
+            g[won] = g_all
+            if gx is not None:
+                gx = np.array(gx).reshape(len(Q), -1, 3)
+                gx[won] = np.asarray(gx_all).reshape(int(won.sum()), -1, 3)
+        return d, g, gx
 
     def _distance_gradient(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        X, r = self._pts()
-        d, g, _ = self.model.min_distance(Q, X, grad=True, radii=r, precision=self.precision)
-        return np.atleast_1d(d), np.atleast_2d(g)
+        d, g, _ = self._grad_query(Q)
+        return d, g
 
     def _gradient(self, Q: np.ndarray) -> np.ndarray:
         return self._distance_gradient(Q)[1]
@@ -325,8 +407,7 @@ class HandValidityChecker(DistanceChecker):
         terms need (one model call)."""
         s, _ = self.space.check(S)
         self.state_checks += len(s)
-        X, r = self._pts()
-        d, g, gx = self.model.min_distance(self.space.expand(s), X, grad=True, radii=r, precision=self.precision)
+        d, g, gx = self._grad_query(self.space.expand(s))
         gx = np.zeros((len(s), 0, 3)) if gx is None else np.asarray(gx).reshape(len(s), -1, 3)
         return np.atleast_1d(d), np.atleast_2d(g)[:, self.space.joints], gx
 
