@@ -34,7 +34,7 @@ _PROGRESS_MIN_UNITS = 50_000
 _BOUND_PLANES = 48
 
 
-def _grouped_min(lb: np.ndarray, col: np.ndarray, table: np.ndarray, exact) -> np.ndarray:
+def _grouped_min(lb: np.ndarray, col: np.ndarray, table: np.ndarray, exact, at_least: np.ndarray | None = None) -> np.ndarray:
     """Exact per-group minimum of candidate distances, evaluating only candidates that can win.
 
     Parameters
@@ -43,18 +43,29 @@ def _grouped_min(lb: np.ndarray, col: np.ndarray, table: np.ndarray, exact) -> n
     col : (C,) output column of each candidate.
     table : (ncol, W) candidates of each column, padded with -1.
     exact : callable(rows, cands) -> exact distances, 1-D arrays of equal length.
+    at_least : (K, ncol), optional: a column whose candidates' bounds are all at or above it is
+        returned as its smallest bound (a lower bound, not measured).
 
     Returns
     -------
-    (K, ncol) the minimum exact distance per row and column.
+    (K, ncol) the minimum exact distance per row and column (or the bound, see ``at_least``).
     """
     K = lb.shape[0]
     ncol = table.shape[0]
     lbp = np.where(table >= 0, lb[:, table], np.inf)  # (K, ncol, W)
     first = np.take_along_axis(table[None], lbp.argmin(-1)[..., None], -1)[..., 0]  # (K, ncol)
-    best = exact(np.repeat(np.arange(K), ncol), first.ravel()).reshape(K, ncol)
+    if at_least is None:
+        best = exact(np.repeat(np.arange(K), ncol), first.ravel()).reshape(K, ncol)
+        clear = np.zeros((K, ncol), dtype=bool)
+    else:
+        low = lbp.min(-1)
+        clear = low >= at_least
+        best = low.copy()
+        r, c = np.nonzero(~clear)
+        if len(r):
+            best[r, c] = exact(r, first[r, c])
     # A candidate can only lower its column's minimum if its lower bound is below the current value.
-    mask = lb < best[:, col]
+    mask = (lb < best[:, col]) & ~clear[:, col]
     mask[np.arange(K)[:, None], first] = False
     rows, cands = np.nonzero(mask)
     if len(rows):
@@ -154,14 +165,15 @@ class _Kernel:
         self.link_table = _column_table(self.link_group, len(hand.groups))
         self._bvh = None
 
-    def run(self, kind: str, q: np.ndarray, X: np.ndarray | None) -> np.ndarray:
-        """Dispatch a batch: ``"self"``, ``"points"`` or ``"mesh"`` (exact-mesh points)."""
+    def run(self, kind: str, q: np.ndarray, X: np.ndarray | None, at_least: np.ndarray | None = None) -> np.ndarray:
+        """Dispatch a batch: ``"self"`` (``at_least``: see :meth:`GroundTruth.distance_columns`),
+        ``"points"`` or ``"mesh"`` (exact-mesh points)."""
         if kind == "self":
-            return self.self_distances(q)
+            return self.self_distances(q, at_least)
         return self.point_distances(q, X) if kind == "points" else self.mesh_point_distances(q, X)
 
     # ---------------------------------------------------------------- self-distances
-    def self_distances(self, q: np.ndarray) -> np.ndarray:
+    def self_distances(self, q: np.ndarray, at_least: np.ndarray | None = None) -> np.ndarray:
         g, coal = self.g, self.coal
         T = g.body_poses(q)
         R, p = T[..., :3, :3], T[..., :3, 3]
@@ -188,7 +200,7 @@ class _Kernel:
                 out[k] = coal.distance(conv[bi[k]], eye, conv[bj[k]], tf, req, res)
             return out
 
-        return _grouped_min(lb, g.self_pair_column, self.pair_table, exact)
+        return _grouped_min(lb, g.self_pair_column, self.pair_table, exact, at_least)
 
     # ---------------------------------------------------------------- point distances
     def _local_points(self, q: np.ndarray, X: np.ndarray):
@@ -321,8 +333,9 @@ def _worker_init(spec_path: str, die_with_parent: bool = True) -> None:
     process_kernel(spec_path)  # built before the first task
 
 
-def _worker_run(spec_path: str, kind: str, q: np.ndarray, X: np.ndarray | None) -> np.ndarray:
-    return process_kernel(spec_path).run(kind, q, X)
+def _worker_run(spec_path: str, kind: str, q: np.ndarray, X: np.ndarray | None,
+                at_least: np.ndarray | None = None) -> np.ndarray:
+    return process_kernel(spec_path).run(kind, q, X, at_least)
 
 
 class GroundTruth:
@@ -456,12 +469,17 @@ class GroundTruth:
             self._min_points(d, q, P, r, *np.nonzero(lb < d[:, None]))
         return self._single(d, single)
 
-    def distance_columns(self, Q, X=None, radii=None) -> np.ndarray:
+    def distance_columns(self, Q, X=None, radii=None, at_least=None) -> np.ndarray:
         """Each group pair's self distance, then each group's distance to the obstacles.
 
         Parameters
         ----------
         Q : (B, dof) configurations (rad); X : (N, 3) or (B, N, 3) points (m) or None; radii : (N,) (m)
+        at_least : (B, P + G) m, optional
+            Where the exact bounds (capsules, bounding spheres) already put a column at or above
+            ``at_least``, the column is that bound instead of its measured value: a lower bound at
+            least ``at_least``, not the distance (what a certificate needs, without the exact queries
+            of columns far from the margin; :func:`~ompl_handnet.planning.verify.verify_path`).
 
         Returns
         -------
@@ -472,8 +490,14 @@ class GroundTruth:
         q, _ = self.hand.check_q(Q)
         P = None if X is None else as_points(X, len(q))
         r = None if P is None or radii is None else as_radii(radii, P.shape[1])
-        d_self = self.self_distances(q)
-        d_obst = np.full((len(q), len(self.groups)), np.inf)
+        npairs, G = len(self.group_pairs), len(self.groups)
+        if at_least is not None:
+            at_least = np.asarray(at_least, dtype=np.float64)
+            if at_least.shape != (len(q), npairs + G) or np.isnan(at_least).any():
+                raise ValueError(f"at_least must be ({len(q)}, {npairs + G}) metres without NaN, got {at_least.shape}")
+        d_self = self._run("self", q, None, len(q), None if at_least is None else at_least[:, :npairs]) if len(q) \
+            else np.empty((0, npairs))
+        d_obst = np.full((len(q), G), np.inf)
         if P is not None and P.shape[1] and len(q):
             spheres = self._spheres
             if spheres is None:
@@ -481,13 +505,19 @@ class GroundTruth:
                 d_obst = (pd - (0.0 if r is None else r[None, :, None])).min(axis=1)
             else:  # as min_distance, per group: a point whose sphere bound for a group is not below the
                 lb = spheres.point_lower_bounds(q, P, r)  # group's minimum so far cannot be its minimum
+                clear = np.zeros((len(q), G), dtype=bool)
+                if at_least is not None:  # groups the bounds already put at or above at_least
+                    low = lb.min(axis=1)
+                    clear = low >= at_least[:, npairs:]
+                    d_obst[clear] = low[clear]
                 seen = np.zeros(lb.shape[:2], dtype=bool)
                 first = np.zeros_like(seen)
-                first[np.arange(len(q))[:, None], lb.argmin(axis=1)] = True  # each group's most promising point
+                b, g = np.nonzero(~clear)
+                first[b, lb.argmin(axis=1)[b, g]] = True  # each group's most promising point
                 for todo in (first, None):
-                    todo = (lb < d_obst[:, None, :]).any(axis=2) & ~seen if todo is None else todo
+                    todo = ((lb < d_obst[:, None, :]) & ~clear[:, None, :]).any(axis=2) & ~seen if todo is None else todo
                     b, n = np.nonzero(todo)
-                    if len(b):
+                    if len(b):  # (every group of a measured point: a clear group's bound stays below it)
                         pd = self._run("points", np.ascontiguousarray(q[b]), np.ascontiguousarray(P[b, n][:, None, :]), len(b))
                         np.minimum.at(d_obst, b, pd[:, 0, :] - (0.0 if r is None else r[n][:, None]))
                         seen[b, n] = True
@@ -559,7 +589,9 @@ class GroundTruth:
             atexit.register(self._pool.shutdown, cancel_futures=True)
         return self._pool
 
-    def _run(self, kind: str, q: np.ndarray, X: np.ndarray | None, units: int) -> np.ndarray:
+    def _run(self, kind: str, q: np.ndarray, X: np.ndarray | None, units: int,
+             at_least: np.ndarray | None = None) -> np.ndarray:
+        cut = lambda a, s: None if a is None else np.ascontiguousarray(a[s : s + step])  # one chunk's rows
         B = len(q)
         per_cfg = max(1, units // max(B, 1))
         step = max(1, _CHUNK_UNITS // per_cfg)
@@ -567,7 +599,7 @@ class GroundTruth:
         show = self.progress if self.progress is not None else units >= _PROGRESS_MIN_UNITS
         starts = range(0, B, step)
         if not parallel and not show:
-            return self._kernel.run(kind, q, X)
+            return self._kernel.run(kind, q, X, at_least)
         from tqdm.auto import tqdm
 
         bar = tqdm(total=B, desc=f"exact {kind} distances", unit="cfg", disable=not show, leave=False)
@@ -577,7 +609,7 @@ class GroundTruth:
                 pool = self._get_pool()
                 spec = str(self.hand.spec.source)
                 futs = [
-                    pool.submit(_worker_run, spec, kind, q[s : s + step], None if X is None else np.ascontiguousarray(X[s : s + step]))
+                    pool.submit(_worker_run, spec, kind, q[s : s + step], cut(X, s), cut(at_least, s))
                     for s in starts
                 ]
                 try:
@@ -593,7 +625,7 @@ class GroundTruth:
                     raise
             else:
                 for s in starts:
-                    out.append(self._kernel.run(kind, q[s : s + step], None if X is None else X[s : s + step]))
+                    out.append(self._kernel.run(kind, q[s : s + step], cut(X, s), cut(at_least, s)))
                     bar.update(min(step, B - s))
         finally:
             bar.close()

@@ -114,6 +114,27 @@ def test_distance_columns_equal_the_unpruned_distances(hand, gt, rng):
     assert np.all(np.isinf(gt.distance_columns(Q)[:, len(hand.group_pairs):]))
 
 
+def test_distance_columns_at_least_bound_only_the_columns_far_enough(hand, gt, rng):
+    """With ``at_least``, a column is its measured distance wherever that is below ``at_least`` and
+    otherwise a lower bound of it that is at least ``at_least`` (what the certificate needs); bad
+    shapes are refused."""
+    from conftest import points_near_hand
+
+    Q = hand.sample(30, rng)
+    X = points_near_hand(rng, 20)
+    r = rng.uniform(0, 0.01, len(X))
+    D = gt.distance_columns(Q, X, r)
+    for level in (0.0, 0.01, 0.03):
+        need = np.full(D.shape, level) + rng.uniform(0, 0.01, D.shape)
+        B = gt.distance_columns(Q, X, r, at_least=need)
+        assert np.all(B <= D + 1e-12)  # never above the distance
+        assert np.array_equal(B[D < need], D[D < need])  # measured where it is below the need
+        assert np.all((B == D) | (B >= need))  # elsewhere at least the need
+        assert (B < D).any()  # some columns were not measured
+    with pytest.raises(ValueError, match="at_least must be"):
+        gt.distance_columns(Q, X, r, at_least=np.zeros(3))
+
+
 def test_certification_gives_up_beyond_its_state_budget(hand, gt, monkeypatch):
     """A path that would need more states than the budget is reported not certified, not checked forever."""
     from ompl_handnet.planning import verify

@@ -130,8 +130,17 @@ def verify_path(path, hand: Hand | GroundTruth, scene: Scene | None = None, reso
                      clearance_bound=bound)
 
 
+#: m: a column of a certified state is measured only where its exact bounds are below the margin
+#: plus its segments' travel plus this (bounded columns then certify with this much to spare)
+_BOUND_SLACK = 1e-4
+
+
 def _certify(P: np.ndarray, gt: GroundTruth, X, r, margin: float):
     """Bisection of the path's segments until each is certified above ``margin`` or shown not to be.
+
+    A state's column (a group pair, or a group to the obstacles) whose cheap exact bound is already
+    above ``margin`` plus the travel of the state's segments is not measured (the bound certifies
+    it: ``GroundTruth.distance_columns(at_least=...)``); the others are.
 
     Returns (certified, clearance lower bound (m), evaluated states ``(S, dof)``, their exact minimum
     distances ``(S,)``).
@@ -143,11 +152,16 @@ def _certify(P: np.ndarray, gt: GroundTruth, X, r, margin: float):
         t = mb.travel(A, B, rA, rB)
         return np.concatenate([t[:, pairs[:, 0]] + t[:, pairs[:, 1]], t], axis=1)
 
-    D = gt.distance_columns(P, X, r)
-    states, dists = [P], [D.min(axis=1)]
-    if dists[0].min() <= margin or len(P) == 1:
-        return bool(dists[0].min() > margin), float(dists[0].min()), P, dists[0]
     R = mb.axis_reach(P)  # each body's distance from each upstream joint's axis, per state
+    need = np.full((len(P), len(pairs) + len(gt.groups)), margin + _BOUND_SLACK)
+    if len(P) > 1:  # the waypoints' columns: measured where a bound could not certify both segments
+        t = travel(P[:-1], P[1:], R[:-1], R[1:])
+        need[:-1] = np.maximum(need[:-1], margin + _BOUND_SLACK + t)
+        need[1:] = np.maximum(need[1:], margin + _BOUND_SLACK + t)
+    D = gt.distance_columns(P, X, r, at_least=need)
+    states, dists, cols, needs = [P], [D.min(axis=1)], [D], [need]
+    if dists[0].min() <= margin or len(P) == 1:
+        return _exact_minimum(bool(dists[0].min() > margin), float(dists[0].min()), P, gt, X, r, cols, needs)
     A, B, dA, dB, rA, rB = P[:-1], P[1:], D[:-1], D[1:], R[:-1], R[1:]
     bound = np.inf
     certified = True
@@ -168,12 +182,32 @@ def _certify(P: np.ndarray, gt: GroundTruth, X, r, margin: float):
             break
         A, B, dA, dB, rA, rB = A[todo], B[todo], dA[todo], dB[todo], rA[todo], rB[todo]
         M = 0.5 * (A + B)
-        dM = gt.distance_columns(M, X, r)
         rM = mb.axis_reach(M)
+        need = margin + _BOUND_SLACK + np.maximum(travel(A, M, rA, rM), travel(M, B, rM, rB))
+        dM = gt.distance_columns(M, X, r, at_least=need)
         states.append(M)
         dists.append(dM.min(axis=1))
+        cols.append(dM)
+        needs.append(need)
         if dists[-1].min() <= margin:  # an evaluated state is not free: the path is not
             certified, bound = False, min(bound, float(dists[-1].min()))
             break
         A, B, dA, dB, rA, rB = np.r_[A, M], np.r_[M, B], np.r_[dA, dM], np.r_[dM, dB], np.r_[rA, rM], np.r_[rM, rB]
-    return certified, bound, np.concatenate(states), np.concatenate(dists)
+    return _exact_minimum(certified, bound, np.concatenate(states), gt, X, r, cols, needs)
+
+
+def _exact_minimum(certified: bool, bound: float, S: np.ndarray, gt: GroundTruth, X, r, cols, needs):
+    """``(certified, bound, S, d)`` with ``d`` the states' smallest columns, made exact where it
+    matters: the state of the smallest value is measured whenever that value may be a bound (the
+    bounds are below the distances, so then the path's smallest measured distance is exact)."""
+    D, need = np.concatenate(cols), np.concatenate(needs)
+    d = D.min(axis=1)
+    c = D.argmin(axis=1)
+    rows = np.arange(len(D))
+    maybe_bound = D[rows, c] >= need[rows, c]  # the smallest column was not measured (below its need it was)
+    while True:
+        k = int(np.argmin(d))
+        if not maybe_bound[k]:
+            return certified, bound, S, d
+        d[k] = float(gt.min_distance(S[k], X, r))
+        maybe_bound[k] = False
