@@ -67,6 +67,11 @@ def _grouped_min(lb: np.ndarray, col: np.ndarray, table: np.ndarray, exact, at_l
     # A candidate can only lower its column's minimum if its lower bound is below the current value.
     mask = (lb < best[:, col]) & ~clear[:, col]
     mask[np.arange(K)[:, None], first] = False
+    if at_least is not None:  # one whose bound is at or above the need leaves its column exact below it:
+        far = mask & (lb >= at_least[:, col])  # its bound stands in for it (the column stays a lower bound)
+        mask &= ~far
+        r, c = np.nonzero(far)
+        np.minimum.at(best, (r, col[c]), lb[r, c])
     rows, cands = np.nonzero(mask)
     if len(rows):
         np.minimum.at(best, (rows, col[cands]), exact(rows, cands))
@@ -170,7 +175,7 @@ class _Kernel:
         ``"points"`` or ``"mesh"`` (exact-mesh points)."""
         if kind == "self":
             return self.self_distances(q, at_least)
-        return self.point_distances(q, X) if kind == "points" else self.mesh_point_distances(q, X)
+        return self.point_distances(q, X, at_least) if kind == "points" else self.mesh_point_distances(q, X)
 
     # ---------------------------------------------------------------- self-distances
     def self_distances(self, q: np.ndarray, at_least: np.ndarray | None = None) -> np.ndarray:
@@ -247,13 +252,14 @@ class _Kernel:
             out[k] = coal.distance(conv[cands[k]], eye, pt, tf, req, res)
         return out
 
-    def point_distances(self, q: np.ndarray, X: np.ndarray) -> np.ndarray:
+    def point_distances(self, q: np.ndarray, X: np.ndarray, at_least: np.ndarray | None = None) -> np.ndarray:
         B, N = X.shape[:2]
         M = len(self.g.bodies)
         xl = self._local_points(q, X).reshape(B * N, M, 3)
         h = self._plane_bounds(xl)
         exact = lambda rows, cands: self._exact_points(xl, h, rows, cands)
-        d = _grouped_min(h, self.g.body_group, self.body_table, exact)
+        need = None if at_least is None else at_least.reshape(B * N, -1)  # (B, N, G): per point and group
+        d = _grouped_min(h, self.g.body_group, self.body_table, exact, need)
         return d.reshape(B, N, -1)
 
     def body_point_distances(self, q: np.ndarray, X: np.ndarray, bodies: np.ndarray) -> np.ndarray:
@@ -517,9 +523,15 @@ class GroundTruth:
                 for todo in (first, None):
                     todo = ((lb < d_obst[:, None, :]) & ~clear[:, None, :]).any(axis=2) & ~seen if todo is None else todo
                     b, n = np.nonzero(todo)
-                    if len(b):  # (every group of a measured point: a clear group's bound stays below it)
-                        pd = self._run("points", np.ascontiguousarray(q[b]), np.ascontiguousarray(P[b, n][:, None, :]), len(b))
-                        np.minimum.at(d_obst, b, pd[:, 0, :] - (0.0 if r is None else r[n][:, None]))
+                    if len(b):  # a point's groups measured only where they can matter (the rest: bounds)
+                        need = None
+                        if at_least is not None:  # -inf for clear groups: their bounds stand
+                            need = np.where(clear[b], -np.inf, at_least[b, npairs:] + (0.0 if r is None else r[n][:, None]))
+                            need = need[:, None, :]
+                        pd = self._run("points", np.ascontiguousarray(q[b]), np.ascontiguousarray(P[b, n][:, None, :]), len(b),
+                                       need)[:, 0, :] - (0.0 if r is None else r[n][:, None])
+                        pd[clear[b]] = np.inf  # not measured (their plane bounds may be below the sphere bound)
+                        np.minimum.at(d_obst, b, pd)
                         seen[b, n] = True
         return np.concatenate([d_self, d_obst], axis=1)
 
