@@ -198,16 +198,16 @@ def _certify(P: np.ndarray, gt: GroundTruth, X, r, margin: float):
 
 def _exact_minimum(certified: bool, bound: float, S: np.ndarray, gt: GroundTruth, X, r, cols, needs):
     """``(certified, bound, S, d)`` with ``d`` the states' smallest columns, made exact where it
-    matters: the state of the smallest value is measured whenever that value may be a bound (the
-    bounds are below the distances, so then the path's smallest measured distance is exact)."""
+    matters: the states whose value may be a bound below the smallest measured one are measured (the
+    bounds are below the distances, so the path's smallest value is then a measured distance)."""
     D, need = np.concatenate(cols), np.concatenate(needs)
     d = D.min(axis=1)
     c = D.argmin(axis=1)
     rows = np.arange(len(D))
     maybe_bound = D[rows, c] >= need[rows, c]  # the smallest column was not measured (below its need it was)
-    while True:
-        k = int(np.argmin(d))
-        if not maybe_bound[k]:
+    while True:  # every state whose bound lies below the smallest measured value, in one query
+        low = maybe_bound & (d < d[~maybe_bound].min(initial=np.inf))
+        if not low.any():
             return certified, bound, S, d
-        d[k] = float(gt.min_distance(S[k], X, r))
-        maybe_bound[k] = False
+        d[low] = np.atleast_1d(gt.min_distance(S[low], X, r))
+        maybe_bound[low] = False
