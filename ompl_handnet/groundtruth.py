@@ -503,6 +503,12 @@ class GroundTruth:
                 raise ValueError(f"at_least must be ({len(q)}, {npairs + G}) metres without NaN, got {at_least.shape}")
         d_self = self._run("self", q, None, len(q), None if at_least is None else at_least[:, :npairs]) if len(q) \
             else np.empty((0, npairs))
+        return np.concatenate([d_self, self._point_columns(q, P, r, None if at_least is None else at_least[:, npairs:])],
+                              axis=1)
+
+    def _point_columns(self, q: np.ndarray, P, r, at_least) -> np.ndarray:
+        """:meth:`distance_columns`' obstacle columns ``(B, G)`` (``at_least`` ``(B, G)`` or None)."""
+        G = len(self.groups)
         d_obst = np.full((len(q), G), np.inf)
         if P is not None and P.shape[1] and len(q):
             spheres = self._spheres
@@ -514,7 +520,7 @@ class GroundTruth:
                 clear = np.zeros((len(q), G), dtype=bool)
                 if at_least is not None:  # groups the bounds already put at or above at_least
                     low = lb.min(axis=1)
-                    clear = low >= at_least[:, npairs:]
+                    clear = low >= at_least
                     d_obst[clear] = low[clear]
                 seen = np.zeros(lb.shape[:2], dtype=bool)
                 first = np.zeros_like(seen)
@@ -526,14 +532,35 @@ class GroundTruth:
                     if len(b):  # a point's groups measured only where they can matter (the rest: bounds)
                         need = None
                         if at_least is not None:  # -inf for clear groups: their bounds stand
-                            need = np.where(clear[b], -np.inf, at_least[b, npairs:] + (0.0 if r is None else r[n][:, None]))
+                            need = np.where(clear[b], -np.inf, at_least[b] + (0.0 if r is None else r[n][:, None]))
                             need = need[:, None, :]
                         pd = self._run("points", np.ascontiguousarray(q[b]), np.ascontiguousarray(P[b, n][:, None, :]), len(b),
                                        need)[:, 0, :] - (0.0 if r is None else r[n][:, None])
                         pd[clear[b]] = np.inf  # not measured (their plane bounds may be below the sphere bound)
                         np.minimum.at(d_obst, b, pd)
                         seen[b, n] = True
-        return np.concatenate([d_self, d_obst], axis=1)
+        return d_obst
+
+    def is_free(self, Q, X=None, radii=None, d_safe: float = 0.0) -> np.ndarray:
+        """Whether ``min_distance(Q, X, radii) > d_safe`` (m), exactly, bool ``(B,)`` (a bool for one
+        configuration): only the rows whose exact bounds lie within ``d_safe`` are measured, and the
+        obstacles only for the configurations their self pairs leave free (half the cost of
+        :meth:`min_distance` near a 244-point cloud, cloud16 train problem 19)."""
+        from .validation import as_margin
+
+        q, single = self.hand.check_q(Q)
+        P = None if X is None else as_points(X, len(q))
+        r = None if P is None or radii is None else as_radii(radii, P.shape[1])
+        stop = as_margin(d_safe, "d_safe")
+        above = np.nextafter(stop, np.inf)  # a bound at or above this proves the row free
+        free = np.ones(len(q), dtype=bool)
+        if len(q):
+            free = self._run("self", q, None, len(q), np.full((len(q), len(self.group_pairs)), above)).min(axis=1) > stop
+        k = np.flatnonzero(free)
+        if P is not None and P.shape[1] and len(k):
+            Pk = P[k] if P.shape[0] == len(q) else P
+            free[k] = self._point_columns(q[k], Pk, r, np.full((len(k), len(self.groups)), above)).min(axis=1) > stop
+        return bool(free[0]) if single else free
 
     @property
     def motion_bounds(self):

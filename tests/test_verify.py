@@ -135,6 +135,24 @@ def test_distance_columns_at_least_bound_only_the_columns_far_enough(hand, gt, r
         gt.distance_columns(Q, X, r, at_least=np.zeros(3))
 
 
+def test_exact_decision_equals_the_distance_against_the_margin(hand, gt, rng):
+    """``GroundTruth.is_free``: ``min_distance > d_safe``, state by state, whatever the margin; one
+    configuration gives a bool; a bad margin is refused."""
+    from ompl_handnet.planning.problems import open_hand_to_fist
+
+    p = open_hand_to_fist()
+    Q = np.clip(p.start + rng.normal(0, 0.4, (40, hand.dof)), hand.lower, hand.upper)
+    X, r = p.scene.points, p.scene.radii
+    d = gt.min_distance(Q, X, r)
+    assert (d <= 0.005).any() and (d > 0.005).any()
+    for d_safe in (0.0, 0.005, float(np.median(np.maximum(d, 0))), 0.03):
+        np.testing.assert_array_equal(gt.is_free(Q, X, r, d_safe), d > d_safe)
+    np.testing.assert_array_equal(gt.is_free(Q, d_safe=0.005), gt.min_distance(Q) > 0.005)
+    assert gt.is_free(Q[0], X, r, 0.005) is bool(d[0] > 0.005)
+    with pytest.raises(ValueError, match="d_safe"):
+        gt.is_free(Q, X, r, -1.0)
+
+
 def test_certification_gives_up_beyond_its_state_budget(hand, gt, monkeypatch):
     """A path that would need more states than the budget is reported not certified, not checked forever."""
     from ompl_handnet.planning import verify

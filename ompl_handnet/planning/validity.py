@@ -318,7 +318,7 @@ class HandValidityChecker(DistanceChecker):
             gt = self._endpoint_truth = gt()
         X, r = self._pts()
         ok = np.array(ok, dtype=bool)
-        ok[near] = np.atleast_1d(gt.min_distance(Q[near], X, r)) > self.d_safe
+        ok[near] = np.atleast_1d(gt.is_free(Q[near], X, r, self.d_safe))
         self.endpoint_exact += len(near)
         return ok
 
