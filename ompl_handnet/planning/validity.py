@@ -217,9 +217,9 @@ class HandValidityChecker(DistanceChecker):
 
     # ------------------------------------------------------------------ exact frozen rows
     frozen_groups: tuple[str, ...] = ()  #: groups decided on the exact geometry (:meth:`decide_frozen_exactly`)
-    _frozen_truth = None  # a GroundTruth, or a callable that loads one
+    _frozen_truth = None  # the GroundTruth that measures them
     _frozen_self = np.inf  # exact smallest self distance among the frozen groups (m)
-    _frozen_scene = None  # (scene, version, points) the frozen point distance was computed for
+    _frozen_scene = None  # (scene, version, points, radii) the frozen point distance was computed for
     _frozen_points = np.inf  # ... and that distance (m)
 
     def decide_frozen_exactly(self, groundtruth) -> None:
