@@ -558,8 +558,7 @@ class GroundTruth:
             free = self._run("self", q, None, len(q), np.full((len(q), len(self.group_pairs)), above)).min(axis=1) > stop
         k = np.flatnonzero(free)
         if P is not None and P.shape[1] and len(k):
-            Pk = P[k] if P.shape[0] == len(q) else P
-            free[k] = self._point_columns(q[k], Pk, r, np.full((len(k), len(self.groups)), above)).min(axis=1) > stop
+            free[k] = self._point_columns(q[k], P[k], r, np.full((len(k), len(self.groups)), above)).min(axis=1) > stop
         return bool(free[0]) if single else free
 
     @property

@@ -281,6 +281,10 @@ def test_learned_checker_decides_the_frozen_rows_exactly(hand, model, gt):
     assert chk._frozen() != before
     ss16, _, chk16 = make_setup(hand, p.start, p.goal, sc, p.d_safe, None, model, groundtruth=gt)
     assert chk16.frozen_groups == () and chk16._model is model  # 16-D: the palm alone stays learned
+    from ompl_handnet.groundtruth import GroundTruth
+
+    with pytest.raises(ValueError, match="ground truth is for hand 'allegro_right'"):
+        plain.decide_frozen_exactly(GroundTruth("allegro_right", workers=0))
 
 
 def test_small_batches_run_torch_on_one_thread(model):

@@ -133,6 +133,10 @@ def test_distance_columns_at_least_bound_only_the_columns_far_enough(hand, gt, r
         assert (B < D).any()  # some columns were not measured
     with pytest.raises(ValueError, match="at_least must be"):
         gt.distance_columns(Q, X, r, at_least=np.zeros(3))
+    with pytest.raises(ValueError, match="at_least must be"):
+        gt.distance_columns(Q, X, r, at_least=np.full(D.shape, np.nan))
+    with pytest.raises(TypeError):
+        gt.distance_columns(Q, X, r, at_lest=np.zeros(D.shape))  # a misspelt keyword
 
 
 def test_exact_decision_equals_the_distance_against_the_margin(hand, gt, rng):
@@ -149,8 +153,13 @@ def test_exact_decision_equals_the_distance_against_the_margin(hand, gt, rng):
         np.testing.assert_array_equal(gt.is_free(Q, X, r, d_safe), d > d_safe)
     np.testing.assert_array_equal(gt.is_free(Q, d_safe=0.005), gt.min_distance(Q) > 0.005)
     assert gt.is_free(Q[0], X, r, 0.005) is bool(d[0] > 0.005)
-    with pytest.raises(ValueError, match="d_safe"):
-        gt.is_free(Q, X, r, -1.0)
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(ValueError, match="d_safe"):
+            gt.is_free(Q, X, r, bad)
+    with pytest.raises(ValueError, match="shape"):
+        gt.is_free(Q[:, :3], X, r, 0.005)
+    with pytest.raises(TypeError):
+        gt.is_free(Q, X, r, dsafe=0.005)  # a misspelt keyword
 
 
 def test_certification_gives_up_beyond_its_state_budget(hand, gt, monkeypatch):

@@ -218,9 +218,9 @@ class HandValidityChecker(DistanceChecker):
     # ------------------------------------------------------------------ exact frozen rows
     frozen_groups: tuple[str, ...] = ()  #: groups decided on the exact geometry (:meth:`decide_frozen_exactly`)
     _frozen_truth = None  # the GroundTruth that measures them
-    _frozen_self = np.inf  # exact smallest self distance among the frozen groups (m)
-    _frozen_scene = None  # (scene, version, points, radii) the frozen point distance was computed for
-    _frozen_points = np.inf  # ... and that distance (m)
+    _frozen_columns = None  # (P + G,) bool: the distance columns (pairs, then groups) of the frozen rows
+    _frozen_scene = None  # (scene, version, points, radii) the frozen distance was measured for
+    _frozen_d = np.inf  # ... and that distance (m)
 
     def decide_frozen_exactly(self, groundtruth) -> None:
         """The rows no active joint moves are decided on the exact geometry, once per scene.
@@ -230,8 +230,8 @@ class HandValidityChecker(DistanceChecker):
         to the obstacles are constants of the problem, and the model's error on them is the same at
         every state. regrasp8_s1_0003: the fixed fingers' learned distance to the held object is
         4.59 mm, the exact 5.11 mm, d_safe 5 mm, so the model refused every state of the space. Here
-        the exact geometry measures them (at the space's fixed configuration: the self pairs once,
-        the point rows at each new scene) and the model (:meth:`DistanceModel.excluding
+        the exact geometry measures them (at the space's fixed configuration, at each new scene) and
+        the model (:meth:`DistanceModel.excluding
         <ompl_handnet.learn.model.DistanceModel.excluding>`) answers the rows that move. Only where
         a finger is frozen: with the palm alone (the 16-D spaces) an exact query per scene update
         (2.5-3.6 ms for 4-48 points) would add to every replanning step of a dynamic scene.
@@ -243,8 +243,8 @@ class HandValidityChecker(DistanceChecker):
         gt = groundtruth() if callable(groundtruth) and not hasattr(groundtruth, "min_distance") else groundtruth
         if gt.hand.name != h.name:
             raise ValueError(f"the ground truth is for hand {gt.hand.name!r}, the model for {h.name!r}")
-        pairs = [k for k, (a, b) in enumerate(h.group_pairs) if a in frozen and b in frozen]
-        self._frozen_self = float(gt.self_distances(self.space.fixed)[pairs].min(initial=np.inf))
+        self._frozen_columns = np.array([a in frozen and b in frozen for a, b in h.group_pairs]
+                                        + [g in frozen for g in h.groups])
         self._frozen_truth = gt
         self._frozen_scene = None
         self.frozen_groups = frozen
@@ -258,13 +258,12 @@ class HandValidityChecker(DistanceChecker):
         sc, seen = self.scene, self._frozen_scene
         if seen is None or seen[0] is not sc or seen[1] != sc.version or seen[2] is not sc.points \
                 or seen[3] is not sc.radii:  # a new scene, or this one moved
-            d = np.inf
-            if not sc.empty:
-                cols = [self.space.hand.groups.index(g) for g in self.frozen_groups]
-                pd = np.asarray(self._frozen_truth.point_distances(self.space.fixed, sc.points))[:, cols]
-                d = float((pd - sc.radii[:, None]).min(initial=np.inf))
-            self._frozen_points, self._frozen_scene = d, (sc, sc.version, sc.points, sc.radii)
-        return min(self._frozen_self, self._frozen_points)
+            # the frozen columns measured, the others only bounded (at_least -inf: never measured)
+            need = np.where(self._frozen_columns, np.inf, -np.inf)[None]
+            X, r = self._pts()
+            D = self._frozen_truth.distance_columns(self.space.fixed, X, r, at_least=need)[0]
+            self._frozen_d, self._frozen_scene = float(D[self._frozen_columns].min()), (sc, sc.version, sc.points, sc.radii)
+        return self._frozen_d
 
     def _with_frozen(self, d: np.ndarray) -> np.ndarray:
         return d if not self.frozen_groups else np.minimum(d, self._frozen())
@@ -491,6 +490,11 @@ class ExactValidityChecker(DistanceChecker):
         sc = self.scene
         return np.atleast_1d(self.groundtruth.min_distance(Q, None if sc.empty else sc.points,
                                                            None if sc.empty else sc.radii))
+
+    def _free(self, Q: np.ndarray) -> np.ndarray:
+        sc = self.scene
+        return np.atleast_1d(self.groundtruth.is_free(Q, None if sc.empty else sc.points,
+                                                      None if sc.empty else sc.radii, self.d_safe))
 
     def _distance_gradient(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self._min_distance(Q), self._gradient(Q)
