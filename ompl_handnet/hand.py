@@ -322,6 +322,9 @@ class Hand:
         tree = self._fk_tree
         if tree is None:  # (the batched path also for one configuration: the same bits whatever the batch)
             return self._pinocchio_placements(qp)
+        hit = self._fk_memo.lookup(qp)
+        if hit is not None:
+            return hit
         R = np.empty((B, self.model.njoints, 3, 3))
         t = np.empty((B, self.model.njoints, 3))
         R[:, 0], t[:, 0] = np.eye(3), 0.0
@@ -333,7 +336,12 @@ class Hand:
             t[:, joints] = (Rp @ Pt[..., None])[..., 0] + t[:, parents]
         out = np.zeros((B, self.model.njoints, 4, 4))
         out[..., :3, :3], out[..., :3, 3], out[..., 3, 3] = R, t, 1.0
+        self._fk_memo.store(qp, out)
         return out
+
+    @cached_property
+    def _fk_memo(self) -> "_PlacementMemo":
+        return _PlacementMemo()
 
     def _pinocchio_placements(self, qp: np.ndarray) -> np.ndarray:
         import pinocchio as pin
@@ -485,3 +493,36 @@ def _skew(a: np.ndarray) -> np.ndarray:
 
 def _load_spec_file(path: str) -> Hand:
     return Hand(HandSpec.from_file(path))
+
+
+class _PlacementMemo:
+    """The last small batch of :meth:`Hand.joint_placements` (read-only): a repeated batch, or a
+    batch of its rows, is answered from it. A certificate level poses the same states for their
+    motion bounds, their self pairs and then some of them for their obstacle points (one FK instead
+    of three). Rows match by their exact bits, so an answer is the one FK would give."""
+
+    max_rows = 1024  # larger batches (training data) are not kept
+
+    def __init__(self):
+        self._last = None  # (q (B, nq), placements (B, nj, 4, 4), {row bytes: index} or None)
+
+    def store(self, q: np.ndarray, out: np.ndarray) -> None:
+        out.flags.writeable = False  # shared between callers
+        self._last = (q.copy(), out, None) if len(q) <= self.max_rows else None
+
+    def lookup(self, q: np.ndarray) -> np.ndarray | None:
+        last = self._last
+        if last is None or q.shape[1:] != last[0].shape[1:] or len(q) > len(last[0]):
+            return None
+        q0, out, index = last
+        if q.shape == q0.shape and np.array_equal(q, q0):
+            return out
+        if index is None:
+            index = {row.tobytes(): i for i, row in enumerate(q0)}
+            self._last = (q0, out, index)
+        rows = [index.get(row.tobytes()) for row in q]
+        if None in rows:
+            return None
+        hit = out[rows]
+        hit.flags.writeable = False
+        return hit

@@ -91,7 +91,29 @@ def test_batched_fk_equals_pinocchio_and_ignores_the_batch(name, rng):
     Q = h.sample(40, rng)
     T = h.joint_placements(Q)
     assert np.abs(T - h._pinocchio_placements(h.to_pinocchio(Q))).max() < 1e-14
-    assert np.array_equal(np.stack([h.joint_placements(q[None])[0] for q in Q]), T)  # one at a time: same bits
+    one = []
+    for q in Q:  # one at a time, each computed (not answered from the batch's memo): same bits
+        h.__dict__.pop("_fk_memo", None)
+        one.append(h.joint_placements(q[None])[0])
+    assert np.array_equal(np.stack(one), T)
+
+
+def test_placements_of_a_batch_s_rows_come_from_its_memo(hand, rng):
+    """The last batch's rows, in any order or repeated, are answered from it (what a certificate level
+    asks three times); they equal a fresh computation, cannot be written to, and a batch with a new
+    row is computed."""
+    Q = hand.sample(30, rng)
+    T = hand.joint_placements(Q)
+    rows = [7, 3, 3, 29]
+    S = hand.joint_placements(Q[rows])
+    assert np.array_equal(S, T[rows])
+    hand.__dict__.pop("_fk_memo", None)
+    assert np.array_equal(hand.joint_placements(Q[rows]), S)
+    with pytest.raises(ValueError, match="read-only"):
+        S[0, 0, 0, 0] = 1.0
+    hand.joint_placements(Q)
+    new = np.r_[Q[:2], hand.sample(1, rng)]
+    assert np.abs(hand.joint_placements(new) - hand._pinocchio_placements(hand.to_pinocchio(new))).max() < 1e-14
 
 
 def test_torch_fk_is_differentiable(hand):

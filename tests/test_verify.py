@@ -124,8 +124,11 @@ def test_distance_columns_at_least_bound_only_the_columns_far_enough(hand, gt, r
     X = points_near_hand(rng, 20)
     r = rng.uniform(0, 0.01, len(X))
     D = gt.distance_columns(Q, X, r)
-    for level in (0.0, 0.01, 0.03):
-        need = np.full(D.shape, level) + rng.uniform(0, 0.01, D.shape)
+    for level in (0.0, 0.01, 0.03, "mixed"):
+        if level == "mixed":  # columns at -inf are not wanted: bounds (here with others measured)
+            need = np.where(rng.random(D.shape) < 0.5, -np.inf, 0.02)
+        else:
+            need = np.full(D.shape, level) + rng.uniform(0, 0.01, D.shape)
         B = gt.distance_columns(Q, X, r, at_least=need)
         assert np.all(B <= D + 1e-12)  # never above the distance
         assert np.array_equal(B[D < need], D[D < need])  # measured where it is below the need
