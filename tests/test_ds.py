@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ompl_handnet.planning.ds import modulate, nominal_velocity
+from ompl_handnet.planning.ds import modulate, modulated_velocity, nominal_velocity
 
 
 def explicit(f, n, gamma, rho=1.0):
@@ -62,3 +62,27 @@ def test_nominal_system():
     assert np.linalg.norm(nominal_velocity(q, goal, 2.0, max_speed=1.0)) == pytest.approx(1.0)
     with pytest.raises(ValueError, match="negative definite"):
         nominal_velocity(q, goal, np.eye(2))
+
+
+@pytest.mark.parametrize("rho", [0.5, 1.0, 2.0])
+def test_compiled_modulation_equals_the_numpy_one(rng, rho):
+    """``modulated_velocity`` (one compiled call, DSRRTstar's DS) is ``modulate(nominal_velocity(...))``
+    within rounding: inside and outside d_safe, towards and away from the boundary, without a normal,
+    below and above the speed cap; inconsistent shapes and bad gains are refused."""
+    B, n = 200, 16
+    Q = rng.uniform(-1, 1, (B, n))
+    q_goal = rng.uniform(-1, 1, n)
+    Q[:5] = q_goal + rng.normal(0, 0.01, (5, n))  # under the speed cap
+    d = rng.uniform(-0.01, 0.03, B)
+    g = rng.normal(0, 0.05, (B, n))
+    g[::7] = 0.0
+    want = modulate(nominal_velocity(Q, q_goal, 10.0, 4.0), 100.0 * g, 100.0 * (d - 0.006) + 1.0, rho)
+    got = modulated_velocity(Q, q_goal, 10.0, 4.0, d, g, 100.0, 0.006, rho)
+    assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max()
+    np.testing.assert_allclose(modulated_velocity(Q[3], q_goal, 10.0, 4.0, d[3], g[3], 100.0, 0.006, rho), want[3:4],
+                               rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="disagree"):
+        modulated_velocity(Q, q_goal, 10.0, 4.0, d[:-1], g, 100.0, 0.006, rho)
+    with pytest.raises(ValueError, match="gain"):
+        modulated_velocity(Q, q_goal, 0.0, 4.0, d, g, 100.0, 0.006, rho)
+

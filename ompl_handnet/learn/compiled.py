@@ -13,16 +13,11 @@ so a new process loads them in ~0.1 s instead of compiling them (~5 s).
 """
 from __future__ import annotations
 
-import os
 from typing import NamedTuple
 
 import numpy as np
 
-from ..resources import cache_dir
-
-os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_dir("numba")))  # before numba is imported
-
-import numba  # noqa: E402
+from ..jit import numba
 
 __all__ = ["PackedField", "pack_field", "field_min_distance"]
 

@@ -16,7 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["modulate", "nominal_velocity", "ds_velocity", "reactive_velocity", "evasive_velocity"]
+from ..jit import numba
+
+__all__ = ["modulate", "nominal_velocity", "modulated_velocity", "ds_velocity", "reactive_velocity",
+           "evasive_velocity"]
 
 
 def modulate(f: np.ndarray, n: np.ndarray, gamma: np.ndarray, rho: float = 1.0, tail: bool = True) -> np.ndarray:
@@ -66,6 +69,57 @@ def nominal_velocity(Q: np.ndarray, q_goal: np.ndarray, A=2.0, max_speed: float 
         s = np.linalg.norm(f, axis=1, keepdims=True)
         f = f * np.minimum(1.0, max_speed / np.maximum(s, 1e-12))
     return f
+
+
+def modulated_velocity(Q: np.ndarray, q_goal: np.ndarray, gain: float, max_speed: float, d: np.ndarray,
+                       g: np.ndarray, alpha1: float, d_ref: float, rho: float = 1.0) -> np.ndarray:
+    """``modulate(nominal_velocity(Q, q_goal, gain, max_speed), alpha1 g, alpha1 (d - d_ref) + 1, rho)``
+    (tail on) in one compiled call, ``(B, dim)`` rad/s: states ``Q`` ``(B, dim)`` (rad), distances
+    ``d`` ``(B,)`` (m) and their gradients ``g`` ``(B, dim)`` (m/rad). The same arithmetic within
+    rounding; a DS integration steps one to sixteen states at a time, where the ~25 numpy calls of
+    the two functions cost more than the model query (64 against 41 µs for one state)."""
+    Q, g = np.atleast_2d(np.asarray(Q, dtype=np.float64)), np.atleast_2d(np.asarray(g, dtype=np.float64))
+    d = np.atleast_1d(np.asarray(d, dtype=np.float64))
+    q_goal = np.asarray(q_goal, dtype=np.float64)
+    if Q.shape != g.shape or d.shape != (len(Q),) or q_goal.shape != Q.shape[1:]:
+        raise ValueError(f"modulated_velocity: Q {Q.shape}, g {g.shape}, d {d.shape}, q_goal {q_goal.shape} disagree")
+    if not (gain > 0 and rho > 0 and max_speed >= 0):
+        raise ValueError(f"gain and rho must be > 0 and max_speed >= 0, got {gain}, {rho}, {max_speed}")
+    out = np.empty_like(Q)
+    _modulated_velocity(Q, q_goal, float(gain), float(max_speed), d, g, float(alpha1), float(d_ref), float(rho), out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _modulated_velocity(Q, q_goal, gain, max_speed, d, g, alpha1, d_ref, rho, out):  # pragma: no cover (compiled)
+    for b in range(Q.shape[0]):
+        modulated_row(Q[b], q_goal, gain, max_speed, d[b], g[b], alpha1, d_ref, rho, out[b])
+
+
+@numba.njit(cache=True, nogil=True)
+def modulated_row(q, q_goal, gain, max_speed, d, g, alpha1, d_ref, rho, out):  # pragma: no cover (compiled)
+    """One state's :func:`modulated_velocity` into ``out`` ``(dim,)`` (a numba function, for kernels
+    that integrate the DS)."""
+    n = q.shape[0]
+    ss = 0.0
+    for i in range(n):
+        f = -gain * (q[i] - q_goal[i])
+        out[i] = f
+        ss += f * f
+    scale = min(1.0, max_speed / max(np.sqrt(ss), 1e-12))
+    nn = 0.0
+    nf = 0.0
+    for i in range(n):
+        out[i] *= scale
+        a = alpha1 * g[i]
+        nn += a * a
+        nf += a * out[i]
+    if nn <= 1e-24 or nf >= 0.0:  # no normal, or f points away from the boundary: f itself
+        return
+    inv = 1.0 / max(abs(alpha1 * (d - d_ref) + 1.0), 1e-12) ** (1.0 / rho)
+    coef = -2.0 * inv * nf / nn  # (lam_n - lam_t) n.f / n.n
+    for i in range(n):
+        out[i] = (1.0 + inv) * out[i] + coef * alpha1 * g[i]
 
 
 def ds_velocity(S, s_goal, checker, A=2.0, alpha1: float = 100.0, rho: float = 1.0, max_speed: float | None = 2.0,

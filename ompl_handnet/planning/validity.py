@@ -84,6 +84,14 @@ class DistanceChecker(ob.StateValidityChecker):
         g = g[:, self.space.joints]
         return (float(d[0]), g[0]) if single else (d, g)
 
+    def own_distances_and_gradients(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`distances_and_gradients` of states a planner made itself: float64 ``(B, dim)``,
+        finite by construction (tree nodes, which were checked, and their clipped DS steps), so not
+        validated again (a fifth of a one-state query: 31 against 43 µs). Always ``(B,)``, ``(B, dim)``."""
+        self.state_checks += len(s)
+        d, g = self._distance_gradient(self.space.expand(s))
+        return np.atleast_1d(d), np.atleast_2d(g)[:, self.space.joints]
+
     def screen(self, S) -> np.ndarray:
         """:meth:`distances` for screening: to discard candidates (edges, samples), never to accept
         them. The learned checker answers in the model's fastest arithmetic (bfloat16 for large

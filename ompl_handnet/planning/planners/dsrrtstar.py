@@ -33,7 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..ds import evasive_velocity, modulate, nominal_velocity
+from ...jit import numba
+from ..ds import evasive_velocity, modulated_row, modulated_velocity
 from ..verify import densify
 from .base import CONTROL_PERIOD_S, StepResult, follow_path
 from .rrtstar import VariableStepRRTstar, VariableStepRRTstarSettings
@@ -150,8 +151,8 @@ class DSRRTstar(VariableStepRRTstar):
         with Γ = alpha1 (d - d_safe - ds_margin) + 1 (what the DS check integrates and the robot
         follows)."""
         s = self.settings
-        f = nominal_velocity(Q, q_goal, s.ds_gain, s.ds_speed)
-        return modulate(f, s.alpha1 * g, s.alpha1 * (d - self.checker.d_safe - s.ds_margin) + 1.0, s.rho)
+        return modulated_velocity(Q, q_goal, s.ds_gain, s.ds_speed, d, g, s.alpha1, self.checker.d_safe + s.ds_margin,
+                                  s.rho)
 
     def root_check(self, q_goal: np.ndarray, tol: float):
         """The DS from the start, before any sampling: where the modulated DS alone reaches the goal
@@ -240,23 +241,11 @@ class DSRun:
             if len(live) == 0 or (taken >= min_steps and stop()):
                 return len(live) == 0
             Q = T[live, pos[live]]
-            d, g = p.checker.distances_and_gradients(Q)
-            d, g = np.atleast_1d(d), np.atleast_2d(g)
+            d, g = p.checker.own_distances_and_gradients(Q)
             p.counters["ds_steps"] = p.counters.get("ds_steps", 0) + len(live)
             ok, d = p.admit(Q, d)
-            alive[live[~ok]] = False
-            live, Q, d, g = live[ok], Q[ok], d[ok], g[ok]
-            v = p.ds_velocity(Q, d, g, q_goal)
-            p1 = pos[live] + 1
-            T[live, p1] = np.clip(Q + v * s.dt, lo, hi)
-            pos[live] = p1
-            gap = np.linalg.norm(T[live, p1] - q_goal, axis=1)
-            reached[live] = gap <= s.ds_connect
-            if s.ds_stall > 0:
-                old = p1 >= _STALL_WINDOW
-                w = live[old]
-                before = np.linalg.norm(T[w, p1[old] - _STALL_WINDOW] - q_goal, axis=1)
-                alive[w[(before - gap[old] < s.ds_stall) & ~reached[w]]] = False
+            _ds_step(T, pos, alive, reached, live, ok, d, g, q_goal, lo, hi, s.ds_gain, s.ds_speed, s.alpha1,
+                     p.checker.d_safe + s.ds_margin, s.rho, s.dt, s.ds_connect, s.ds_stall, _STALL_WINDOW)
 
     def finish(self):
         """``(node, curve)`` of the cheapest trajectory that reached the goal and whose states and
@@ -275,6 +264,39 @@ class DSRun:
                 p.curves[node] = curve
                 return node, curve
         return None
+
+
+@numba.njit(cache=True, nogil=True)
+def _ds_step(T, pos, alive, reached, live, ok, d, g, q_goal, lo, hi, gain, speed, alpha1, d_ref, rho, dt, connect,
+             stall, window):  # pragma: no cover (compiled)
+    """One Euler step of :class:`DSRun`'s live trajectories ``live`` from their states ``T[live,
+    pos[live]]`` (distances ``d``, gradients ``g``; ``ok``: admitted): a refused state ends its
+    trajectory; the others step along :meth:`DSRRTstar.ds_velocity` (clipped to the limits) and
+    have reached the goal within ``connect`` rad, or stalled (``stall`` rad closer over ``window``
+    steps), or go on. In place; one compiled call instead of ~20 numpy operations a step."""
+    n = T.shape[2]
+    v = np.empty(n)
+    for j in range(live.shape[0]):
+        i = live[j]
+        if not ok[j]:
+            alive[i] = False
+            continue
+        k = pos[i]
+        modulated_row(T[i, k], q_goal, gain, speed, d[j], g[j], alpha1, d_ref, rho, v)
+        gap = 0.0
+        for c in range(n):
+            x = min(max(T[i, k, c] + v[c] * dt, lo[c]), hi[c])
+            T[i, k + 1, c] = x
+            gap += (x - q_goal[c]) ** 2
+        gap = np.sqrt(gap)
+        pos[i] = k + 1
+        reached[i] = gap <= connect
+        if stall > 0 and k + 1 >= window and not reached[i]:
+            before = 0.0
+            for c in range(n):
+                before += (T[i, k + 1 - window, c] - q_goal[c]) ** 2
+            if np.sqrt(before) - gap < stall:
+                alive[i] = False
 
 
 class TreeExecutor:
