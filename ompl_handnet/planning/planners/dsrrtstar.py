@@ -119,6 +119,10 @@ class DSRRTstar(VariableStepRRTstar):
         super().clear()
         self.executor = None
 
+    def setup(self):
+        super().setup()
+        warm_up_kernels()  # compiled (or loaded from the disk cache) here, not in the first timed solve
+
     executor: "TreeExecutor | None" = None
 
     # -------------------------------------------------------------- DS solution check (Algorithm 2)
@@ -215,7 +219,7 @@ class DSRun:
     See :meth:`DSRRTstar.ds_check`."""
 
     def __init__(self, planner: "DSRRTstar", idx: np.ndarray, q_goal: np.ndarray, steps):
-        self.planner, self.q_goal = planner, q_goal
+        self.planner, self.q_goal = planner, np.ascontiguousarray(q_goal, dtype=np.float64)
         self.idx = np.asarray(idx, dtype=np.int64)
         n = len(self.idx)
         self.steps = np.broadcast_to(np.asarray(steps, dtype=np.int64), (n,)).copy()
@@ -235,7 +239,7 @@ class DSRun:
         returns :attr:`done`."""
         p, T, pos, alive, reached = self.planner, self.T, self.pos, self.alive, self.reached
         s, q_goal = p.settings, self.q_goal
-        lo, hi = p.space.lower, p.space.upper
+        lo, hi = (np.ascontiguousarray(b, dtype=np.float64) for b in (p.space.lower, p.space.upper))
         for taken in itertools.count():
             live = np.flatnonzero(alive & ~reached & (pos < self.steps))
             if len(live) == 0 or (taken >= min_steps and stop()):
@@ -244,7 +248,8 @@ class DSRun:
             d, g = p.checker.own_distances_and_gradients(Q)
             p.counters["ds_steps"] = p.counters.get("ds_steps", 0) + len(live)
             ok, d = p.admit(Q, d)
-            _ds_step(T, pos, alive, reached, live, ok, d, g, q_goal, lo, hi, s.ds_gain, s.ds_speed, s.alpha1,
+            _ds_step(T, pos, alive, reached, live, np.asarray(ok, dtype=bool), np.asarray(d, dtype=np.float64),
+                     np.ascontiguousarray(g, dtype=np.float64), q_goal, lo, hi, s.ds_gain, s.ds_speed, s.alpha1,
                      p.checker.d_safe + s.ds_margin, s.rho, s.dt, s.ds_connect, s.ds_stall, _STALL_WINDOW)
 
     def finish(self):
@@ -297,6 +302,19 @@ def _ds_step(T, pos, alive, reached, live, ok, d, g, q_goal, lo, hi, gain, speed
                 before += (T[i, k + 1 - window, c] - q_goal[c]) ** 2
             if np.sqrt(before) - gap < stall:
                 alive[i] = False
+
+
+def warm_up_kernels() -> None:
+    """Call the DS kernels once with the argument types :class:`DSRun` passes, so that numba compiles
+    them (or loads them from its cache) before a solve is timed: a cold compile took 1-2 s of the
+    first benchmark problem."""
+    dim = 2
+    T = np.zeros((1, 2, dim))
+    one = np.zeros(1, dtype=np.int64)
+    _ds_step(T, one.copy(), np.ones(1, dtype=bool), np.zeros(1, dtype=bool), one, np.ones(1, dtype=bool),
+             np.ones(1), np.zeros((1, dim)), np.ones(dim), -np.ones(dim), np.ones(dim), 1.0, 1.0, 1.0, 0.0, 1.0,
+             0.01, 0.1, 0.05, 10)
+    modulated_velocity(np.zeros((1, dim)), np.ones(dim), 1.0, 1.0, np.ones(1), np.zeros((1, dim)), 1.0, 0.0)
 
 
 class TreeExecutor:
