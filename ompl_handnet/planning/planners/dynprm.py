@@ -54,10 +54,15 @@ class DynamicPRMstarSettings(OnlineSettings):
     steps): 1 point 0.11 s / 28 ms, 3 points 0.10 s / 42 ms, 0 (off) 0.21 s / 58 ms.
     ``online_speed``: at 1 rad/s the robot reached the goal within the 2 s horizon of 0 of 10
     dynamic16 problems.
+    ``n_samples`` 32 (the paper's 200 a round: the suites' train splits solved as often, 2.3x slower
+    at the median) and ``online_samples`` 200 (the online loop's coverage is the roadmap): chosen on
+    the train splits, docs/planners.md ("Round size").
     """
 
-    n_samples: int = param(200, "samples per round (the paper's roadmap size); rounds repeat until a path is found "
-                           "or the termination condition holds", low=1)
+    n_samples: int = param(32, "samples per round; rounds repeat until a path is found or the termination "
+                           "condition holds", low=1)
+    online_samples: int = param(200, "the roadmap's size for the online loop (the paper's): the first update() "
+                                "after a solve adds samples up to it", low=0)
     max_samples: int = param(4000, "the roadmap's budget: reached without a path, it doubles, so only the "
                              "termination condition ends a solve", low=1)
     beta1: float = param(0.5, "node-update step (0 < beta1 < 1)", low=0.0, open_low=True, high=1.0)
@@ -291,6 +296,9 @@ class DynamicPRMstar(HandPlanner):
         shift = self.scene_shift(scene)
         self.checker.set_scene(scene)
         self.snapshot_scene(scene)
+        grown = len(rm) < s.online_samples
+        if grown:  # the static solve stopped at its first path: the roadmap grows to its online size once
+            self._add_samples(s.online_samples - len(rm))
         rm.d[:] = self._node_distances(rm.q)
         d_safe = self.checker.d_safe
         # online, only the nodes the obstacles pushed below the target move (out): pulling others in
@@ -307,8 +315,8 @@ class DynamicPRMstar(HandPlanner):
         risky = ((valid & (rm.edge_d <= d_safe)) | (invalid & (rm.edge_d > d_safe))) & free[a] & free[b]
         rm.edge_d[risky] = np.nan  # unchecked again: query() checks those it needs
         rm.coarse[risky] = False  # and screens them again (unchecked edges that passed keep it:
-        if len(moved):  # screening only discards, the full check before use decides); no node moved: the
-            self._connect()  # k-NN graph is the same
+        if len(moved) or grown:  # screening only discards, the full check before use decides); no node moved
+            self._connect()  # and none added: the k-NN graph is the same
         a, b = rm.ends
         todo = np.flatnonzero(np.isnan(rm.edge_d) & free[a] & free[b])
         if len(todo):  # cheap enough: check them all now, so that query() needs few lazy rounds
