@@ -85,4 +85,8 @@ def test_compiled_modulation_equals_the_numpy_one(rng, rho):
         modulated_velocity(Q, q_goal, 10.0, 4.0, d[:-1], g, 100.0, 0.006, rho)
     with pytest.raises(ValueError, match="gain"):
         modulated_velocity(Q, q_goal, 0.0, 4.0, d, g, 100.0, 0.006, rho)
+    with pytest.raises(ValueError, match="finite"):
+        modulated_velocity(Q, q_goal, 10.0, 4.0, np.r_[np.nan, d[1:]], g, 100.0, 0.006, rho)
+    with pytest.raises(TypeError):
+        modulated_velocity(Q, q_goal, 10.0, 4.0, d, g, 100.0, d_rf=0.006)  # a misspelt keyword
 

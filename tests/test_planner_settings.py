@@ -50,6 +50,13 @@ def test_ranges_are_checked():
         with pytest.raises(ValueError, match=match):
             S.from_params(bad, "DSRRTstar")
     assert S.from_params({"dq_u": 1, "batch": 16.0}).dq_u == 1.0  # int for a float, integral float for an int
+    P = PYTHON_PLANNERS["DynamicPRMstar"].Settings
+    for bad, match in (({"online_samples": float("nan")}, "online_samples' must be"),
+                       ({"online_samples": [200]}, "online_samples' must be"),
+                       ({"online_samples": -1}, "online_samples' must be >= 0"),
+                       ({"online_sample": 200}, "has no parameters"), ({"n_samples": 0}, "n_samples' must be >= 1")):
+        with pytest.raises(ValueError, match=match):
+            P.from_params(bad, "DynamicPRMstar")
 
 
 def test_parameters_read_and_write_as_attributes(hand):

@@ -83,6 +83,8 @@ def modulated_velocity(Q: np.ndarray, q_goal: np.ndarray, gain: float, max_speed
     q_goal = np.asarray(q_goal, dtype=np.float64)
     if Q.shape != g.shape or d.shape != (len(Q),) or q_goal.shape != Q.shape[1:]:
         raise ValueError(f"modulated_velocity: Q {Q.shape}, g {g.shape}, d {d.shape}, q_goal {q_goal.shape} disagree")
+    if not all(np.isfinite(a).all() for a in (Q, g, d, q_goal)):
+        raise ValueError("modulated_velocity: Q, g, d and q_goal must be finite (no NaN or inf)")
     if not (gain > 0 and rho > 0 and max_speed >= 0):
         raise ValueError(f"gain and rho must be > 0 and max_speed >= 0, got {gain}, {rho}, {max_speed}")
     out = np.empty_like(Q)

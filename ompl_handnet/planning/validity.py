@@ -79,9 +79,7 @@ class DistanceChecker(ob.StateValidityChecker):
     def distances_and_gradients(self, S) -> tuple[np.ndarray, np.ndarray]:
         """Both at once (one model call): ``(B,)`` m and ``(B, dim)`` m/rad."""
         s, single = self.space.check(S)
-        self.state_checks += len(s)
-        d, g = self._distance_gradient(self.space.expand(s))
-        g = g[:, self.space.joints]
+        d, g = self.own_distances_and_gradients(s)
         return (float(d[0]), g[0]) if single else (d, g)
 
     def own_distances_and_gradients(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
