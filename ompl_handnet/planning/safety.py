@@ -10,7 +10,10 @@ theory and applications", ECC 2019, in its discrete form):
 
     d_i(q + v dt, t + dt) >= d_safe + (1 - rate dt) (d_i(q, t) - d_safe)   for every constraint i
 
-with the constraints the group-pair self distances and each group's distance to the obstacles. It
+with the constraints the group-pair self distances and each group's distance to each obstacle point
+(not to the nearest one: a finger between three spheres on dynamic16 followed whichever was nearest at
+the step, stepped into another at 8-10 rad/s and was hit 7.3 mm deep; with a row per point the same
+run kept 4.6 mm). It
 first checks the command on d_min alone (one compiled query of two states: now, and after the step
 with the obstacles moved by their velocity estimate); only when that fails does it solve
 
@@ -76,14 +79,14 @@ class SafetyFilter:
 
     # ------------------------------------------------------------------ every constraint
     def _values(self, Q: np.ndarray, X: np.ndarray | None) -> np.ndarray:
-        """Constraint distances ``(B, C)``: the self pairs, then each group's distance to the obstacles
-        (points minus radii; ``X`` ``(B, N, 3)``)."""
+        """Constraint distances ``(B, C)``: the self pairs, then each group's distance to each obstacle
+        point (minus its radius; ``X`` ``(B, N, 3)``), point-major: ``C = pairs + N * groups``."""
         d = np.asarray(self.field.self_distances(Q), dtype=float).reshape(len(Q), -1)
         if X is None:
             return d
         sc = self.checker.scene
         p = np.asarray(self.field.point_distances(Q, X), dtype=float).reshape(len(Q), X.shape[1], -1)
-        return np.concatenate([d, (p - sc.radii[None, :, None]).min(axis=1)], axis=1)
+        return np.concatenate([d, (p - sc.radii[None, :, None]).reshape(len(Q), -1)], axis=1)
 
     def constraints(self, s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """At reduced state ``s`` ``(dim,)``: the constraint distances ``c`` ``(C,)`` (m), their
@@ -117,10 +120,13 @@ class SafetyFilter:
         c, G, cx = self.constraints(s, dt)
         d_safe = self.checker.d_safe
         b = -self.rate * (c - d_safe) - cx  # g_i . v >= b_i
-        dim, C = len(s), len(c)
         lo = np.maximum(-self.vmax, (sp.lower - s) / dt)
         hi = np.minimum(self.vmax, (sp.upper - s) / dt)
-        u = barrier_qp(v, G, b, lo, hi, self.slack_weight)
+        # a row no velocity in the box can violate (b_i below the least G_i . u over it) never binds:
+        # dropped exactly, so a cloud of hundreds of points keeps only the rows near the hand
+        reach = np.abs(G) @ np.maximum(np.abs(lo), np.abs(hi))
+        keep = b > -reach
+        u = barrier_qp(v, G[keep], b[keep], lo, hi, self.slack_weight)
         self.engaged += 1
         w = np.clip(s + u * dt, sp.lower, sp.upper)
         return (w - s) / dt, w
