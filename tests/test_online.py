@@ -133,6 +133,35 @@ def test_safety_filter_keeps_the_hand_out_of_an_arriving_obstacle(hand, model, g
         f(s0, v, 0.0)
 
 
+def test_safety_filter_keeps_a_finger_trapped_between_spheres_clear(hand, model, gt):
+    """dynamic16_s1_0010 (test split): three spheres, one at 0.10 m/s, pin the index finger and no
+    path is known. DynamicPRMstar's evasive command through the filter, from the state its run reached
+    at step 96 (recorded): with one barrier row per group (its nearest point) the finger stepped into
+    one sphere while leaving another and was hit 7.3 mm deep; with a row per point it stays clear."""
+    from ompl_handnet.planning.safety import SafetyFilter
+    from ompl_handnet.planning.scenefile import load_scene
+    from ompl_handnet.suite.generate import suite_path
+
+    p = load_scene(suite_path("dynamic16/test") / "problem_0010.toml", validate=False)
+    ss, si, space, chk = _setup(hand, model, p)
+    s = np.array([0.1600060772601548, 0.25057199444830275, 0.012115745436130587, 0.28710079226063634,
+                  -0.06444551731084806, 0.3010736212436761, 0.42792411216931553, 0.024312161519504334,
+                  0.22267935010141543, 0.025259481936016508, 0.13310528270132993, 0.7232939359512118,
+                  0.6778132242099738, 0.3940025305017531, 0.26420177332518013, 0.13000148098180236])
+    dt, k0 = p.motion.dt, 96
+    sc = Scene(p.scene_at(k0 - 1).points, p.scene.radii, t=(k0 - 1) * dt)
+    chk.set_scene(sc)
+    f = SafetyFilter(chk)
+    worst = np.inf
+    for k in range(k0, k0 + 80):
+        sc.set_points(p.scene_at(k).points, t=k * dt)
+        _, s = f(s, evasive_velocity(s[None], chk)[0], dt)
+        nxt = p.scene_at(k + 1)  # where the spheres are when the finger gets there
+        worst = min(worst, float(gt.min_distance(space.to_full(s), nxt.points, nxt.radii)))
+    assert f.engaged > 0
+    assert worst > 0.0, f"hit {-worst * 1e3:.2f} mm deep"
+
+
 def test_tree_keep_drops_nodes_and_remaps_parents():
     """Tree.keep: the kept nodes in order, parents renumbered, a kept node whose parent is dropped
     becomes a detached root; the root must stay."""

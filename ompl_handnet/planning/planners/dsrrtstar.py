@@ -74,7 +74,7 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     trajectories (ds_check). These three were chosen on the train splits (docs/planners.md).
 
     The safety filter (``safety_filter``, ``barrier_rate``): no distance of the hand (each self pair,
-    each group to the obstacles) may fall faster than the rate allows, whichever distance is the
+    each group to each obstacle point) may fall faster than the rate allows, whichever distance is the
     smallest (on dynamic16 the hand was otherwise hit where two distances competed).
     """
 
