@@ -30,6 +30,8 @@ import numpy as np
 
 __all__ = ["SafetyFilter", "barrier_qp"]
 
+_SQP_ITERATIONS = 3  # QPs per filtered step at most (each after the first linearised where the last ended)
+
 
 class SafetyFilter:
     """Filter an online command so that no distance of the hand falls faster than the barrier allows.
@@ -47,9 +49,12 @@ class SafetyFilter:
     slack_weight : float (default 1e6): cost of violating a constraint by 1 m/s, against 1 per
         (rad/s)² of deviation from the command
     fd_step : float, rad (default 1e-4): forward-difference step of the gradients
+    samples : int (default 256): velocities sampled where no QP step keeps the barrier (0: none)
+    seed : int (default 0): seed of those samples
     """
 
-    def __init__(self, checker, rate: float = 50.0, slack_weight: float = 1e6, fd_step: float = 1e-4):
+    def __init__(self, checker, rate: float = 50.0, slack_weight: float = 1e6, fd_step: float = 1e-4,
+                 samples: int = 256, seed: int = 0):
         self.checker = checker
         self.rate = float(rate)
         self.slack_weight = float(slack_weight)
@@ -58,24 +63,34 @@ class SafetyFilter:
         space = checker.space
         self.vmax = space.hand.velocity_limit[space.joints]
         self.engaged = 0  # steps the QP ran on
+        self.relinearized = 0  # QPs solved again, linearised where the previous one's step ended
+        self.samples = int(samples)
+        self.sampled = 0  # steps no QP step kept the barrier on, decided by sampled velocities
+        self._rng = np.random.default_rng(seed)
 
     # ------------------------------------------------------------------ the barrier on d_min
-    def _next_min(self, s: np.ndarray, w: np.ndarray, dt: float) -> tuple[float, float]:
-        """d_min at ``s`` now and at ``w`` after ``dt`` with the obstacles moved by their velocity."""
+    def _next_min(self, s: np.ndarray, W: np.ndarray, dt: float) -> tuple[float, np.ndarray]:
+        """d_min at ``s`` now, and ``(K,)`` at each of the states ``W`` ``(K, dim)`` after ``dt`` with
+        the obstacles moved by their velocity (one query of ``K + 1`` states)."""
         sp, sc = self.checker.space, self.checker.scene
-        Q = sp.expand(np.stack([s, w]))
+        Q = sp.expand(np.vstack([s, W]))
         if sc.empty:
             d = self.field.min_distance(Q)
         else:
-            X = np.stack([sc.points, sc.points + sc.displacement(dt)])
+            X = np.concatenate([sc.points[None], np.broadcast_to(sc.points + sc.displacement(dt), (len(W), *sc.points.shape))])
             d = self.field.min_distance(Q, X, radii=sc.radii)
-        return float(d[0]), float(d[1])
+        d = np.asarray(d, dtype=float).reshape(-1)
+        return float(d[0]), d[1:]
+
+    def _floor(self, now: float, dt: float) -> float:
+        """The barrier: the least d_min allowed after ``dt`` from ``now`` (m)."""
+        d_safe = self.checker.d_safe
+        return d_safe + (1.0 - self.rate * dt) * (now - d_safe)
 
     def admits(self, s: np.ndarray, w: np.ndarray, dt: float) -> bool:
         """Whether moving from ``s`` to ``w`` in ``dt`` keeps d_min within the barrier."""
-        now, nxt = self._next_min(s, w, dt)
-        d_safe = self.checker.d_safe
-        return nxt >= d_safe + (1.0 - self.rate * dt) * (now - d_safe)
+        now, nxt = self._next_min(s, w[None], dt)
+        return bool(nxt[0] >= self._floor(now, dt))
 
     # ------------------------------------------------------------------ every constraint
     def _values(self, Q: np.ndarray, X: np.ndarray | None) -> np.ndarray:
@@ -104,6 +119,17 @@ class SafetyFilter:
         G = ((c[1 : dim + 1] - c[0]) / h).T
         return c[0], G, (c[-1] - c[0]) / tau
 
+    def constraints_after(self, w: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """At reduced state ``w`` ``(dim,)`` with the obstacles moved by their velocity over ``dt``:
+        the constraint distances ``(C,)`` (m) and their gradients ``(C, dim)`` (m/rad). One batched
+        query of ``dim + 1`` states."""
+        sp, sc = self.checker.space, self.checker.scene
+        dim, h = len(w), self.fd_step
+        S = np.vstack([w, w + h * np.eye(dim)])
+        X = None if sc.empty else np.broadcast_to(sc.points + sc.displacement(dt), (len(S), *sc.points.shape))
+        c = self._values(sp.expand(S), X)
+        return c[0], ((c[1:] - c[0]) / self.fd_step).T
+
     def __call__(self, s: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """``(v, w)``: the filtered velocity ``(dim,)`` (rad/s) and the state it reaches after ``dt``
         (inside the joint limits); ``v`` itself where the command already keeps the barrier."""
@@ -115,21 +141,58 @@ class SafetyFilter:
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
         w = np.clip(s + v * dt, sp.lower, sp.upper)
-        if self.admits(s, w, dt):
+        now, nxt = self._next_min(s, w[None], dt)
+        floor = self._floor(now, dt)
+        if nxt[0] >= floor:
             return (w - s) / dt, w
         c, G, cx = self.constraints(s, dt)
         d_safe = self.checker.d_safe
+        rows_floor = d_safe + (1.0 - self.rate * dt) * (c - d_safe)  # each row's barrier after dt
         b = -self.rate * (c - d_safe) - cx  # g_i . v >= b_i
         lo = np.maximum(-self.vmax, (sp.lower - s) / dt)
         hi = np.minimum(self.vmax, (sp.upper - s) / dt)
-        # a row no velocity in the box can violate (b_i below the least G_i . u over it) never binds:
-        # dropped exactly, so a cloud of hundreds of points keeps only the rows near the hand
-        reach = np.abs(G) @ np.maximum(np.abs(lo), np.abs(hi))
-        keep = b > -reach
-        u = barrier_qp(v, G[keep], b[keep], lo, hi, self.slack_weight)
+        span = np.maximum(np.abs(lo), np.abs(hi))
         self.engaged += 1
-        w = np.clip(s + u * dt, sp.lower, sp.upper)
+        best = None
+        for it in range(_SQP_ITERATIONS):
+            # a row no velocity in the box can violate (b_i below the least G_i . u over it) never
+            # binds: dropped exactly, so a cloud of hundreds of points keeps only the rows near the hand
+            keep = b > -(np.abs(G) @ span)
+            u = barrier_qp(v, G[keep], b[keep], lo, hi, self.slack_weight)
+            w = np.clip(s + u * dt, sp.lower, sp.upper)
+            nxt = self._next_min(s, w[None], dt)[1][0]
+            if best is None or nxt > best[0]:
+                best = (nxt, w)
+            if nxt >= floor or it + 1 == _SQP_ITERATIONS:
+                break
+            # the QP is linear in the distances over a step of up to the velocity limits (0.06 rad at
+            # 200 Hz) and its step broke the barrier on d_min: linearised again where it ended (the
+            # obstacles moved), the rows ask c_w + G_w (u' - u) dt >= their barrier (sequential QP).
+            # On dynamic16 (train 13) a hand trapped by four spheres at 0.10-0.17 m/s was hit 2.2 mm
+            # deep by single-linearisation steps
+            self.relinearized += 1
+            c_w, G = self.constraints_after(w, dt)
+            b = (rows_floor - c_w) / dt + G @ ((w - s) / dt)
+        if best[0] < floor and self.samples:
+            best = self._sampled(s, v, dt, lo, hi, floor, best[1])
+        w = best[1]
         return (w - s) / dt, w
+
+    def _sampled(self, s, v, dt, lo, hi, floor, w_qp) -> tuple[float, np.ndarray]:
+        """Where no QP step keeps the barrier on d_min (a hand the obstacles close in on from several
+        sides, where every linearisation is wrong over a full step): ``samples`` velocities uniform in
+        the box ``[lo, hi]`` (rad/s) plus the QP's step, the command and standing still, in one query;
+        of those that keep the barrier the one nearest the command, else the one that keeps d_min
+        highest. Returns ``(predicted d_min, next state)``."""
+        sp = self.checker.space
+        U = np.vstack([self._rng.uniform(lo, hi, size=(self.samples, len(s))), (w_qp - s) / dt,
+                       np.clip(v, lo, hi), np.zeros_like(s)])
+        W = np.clip(s + U * dt, sp.lower, sp.upper)
+        nxt = self._next_min(s, W, dt)[1]
+        ok = np.flatnonzero(nxt >= floor)
+        k = ok[np.argmin(np.linalg.norm(U[ok] - v, axis=1))] if len(ok) else int(np.argmax(nxt))
+        self.sampled += 1
+        return float(nxt[k]), W[k]
 
 
 def barrier_qp(v: np.ndarray, G: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, weight: float,

@@ -47,6 +47,8 @@ _DETOUR = 1.5  # a new plan this many times the length of the one followed is a 
 _DS_SHARE = 0.5  # of the online replanning budget for the DS integration (TreeExecutor._find_plan)
 _APPROACH_RES = 0.02  # rad between the states of a blocked plan checked before the robot goes on along it
 _APPROACH_BAND = 0.003  # m above d_safe the robot keeps while it goes on (3 control steps of a 0.2 m/s obstacle)
+_SHORTCUT_NODES = 6  # nodes of a plan's tree path (farthest along first) the root tries to see straight
+_SHORTCUT_REACH = 1.5  # rad, the longest such edge (at 0.03 rad: 50 states)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -557,6 +559,7 @@ class TreeExecutor:
                     self.plan, self._waited = None, self._waited + dt
                 else:
                     self._cost, self._waited = cost, 0.0
+                    self._shortcut(self.plan[0])
         if self.plan is None:  # no feasible path: go on up to the obstacle, else evade (Algorithm 3 stays)
             out = self._approach(x, dt)
             if out is None:
@@ -577,10 +580,33 @@ class TreeExecutor:
             self._held = path[1:], np.r_[idx[1:], np.full(len(curve), -1)]
             if dist <= s.reroot_tol:
                 t.reroot(idx[1])
+                self._shortcut(node)
         v, w = p.command(x, v, dt)
         if len(idx) == 1:
             self._root_follows(w)
         return StepResult(True, w, v, path, time.perf_counter() - t0, replanned)
+
+    def _shortcut(self, node: int) -> None:
+        """Hang the farthest node of the tree path to ``node`` that the root sees straight (a valid
+        edge; one batched check of up to :data:`_SHORTCUT_NODES` of the path's nodes within
+        :data:`_SHORTCUT_REACH` rad, farthest along first) from the root: the robot skips the nodes
+        between. Run when a plan is taken and at every re-rooting, so the plan is shortened greedily as
+        the robot goes. An RRT* tree's path in 16-D is long: on dynamic16 (test) the robot 1.4 rad from
+        the goal took a 6.8 rad plan around a moving sphere and followed it node by node past the
+        run's 400 steps."""
+        t, d_safe = self.tree, self.checker.d_safe
+        idx = np.asarray(t.path_indices(node)[2:], dtype=np.int64)[::-1]  # the root's child needs none
+        if len(idx) == 0:
+            return
+        idx = idx[np.linalg.norm(t.q[idx] - t.q[t.root], axis=1) <= _SHORTCUT_REACH][:_SHORTCUT_NODES]
+        if len(idx) == 0:
+            return
+        e = self.planner.edge_bounds(np.repeat(t.q[[t.root]], len(idx), axis=0), t.q[idx])
+        ok = np.flatnonzero(e > d_safe)
+        if len(ok):
+            t.parent[idx[ok[0]]], t.edge_d[idx[ok[0]]] = t.root, e[ok[0]]
+            t.recompute_costs()
+            self.counters["shortcuts"] = self.counters.get("shortcuts", 0) + 1
 
     def _root_to_robot(self, x: np.ndarray, t_end: float) -> None:
         """The root's state is in collision while the robot, on its way to the next node, is not (a
