@@ -133,22 +133,36 @@ def test_safety_filter_keeps_the_hand_out_of_an_arriving_obstacle(hand, model, g
         f(s0, v, 0.0)
 
 
-def test_safety_filter_keeps_a_finger_trapped_between_spheres_clear(hand, model, gt):
-    """dynamic16_s1_0010 (test split): three spheres, one at 0.10 m/s, pin the index finger and no
-    path is known. DynamicPRMstar's evasive command through the filter, from the state its run reached
-    at step 96 (recorded): with one barrier row per group (its nearest point) the finger stepped into
-    one sphere while leaving another and was hit 7.3 mm deep; with a row per point it stays clear."""
+_TRAPPED = {  # (suite split, problem, step): the state a planner's run reached there (recorded)
+    ("dynamic16/test", "problem_0010.toml", 96): [
+        0.1600060772601548, 0.25057199444830275, 0.012115745436130587, 0.28710079226063634, -0.06444551731084806,
+        0.3010736212436761, 0.42792411216931553, 0.024312161519504334, 0.22267935010141543, 0.025259481936016508,
+        0.13310528270132993, 0.7232939359512118, 0.6778132242099738, 0.3940025305017531, 0.26420177332518013,
+        0.13000148098180236],
+    ("dynamic16/train", "problem_0013.toml", 265): [
+        -0.47, 0.3993590511796693, 0.9231162004311532, 0.765771416641174, 0.031939141662343136, 0.1020226585820337,
+        0.0542365186896205, 0.21825581107569136, 0.17226642754389376, 0.051692827120371855, 0.2753842426553079,
+        0.5220011627603935, 0.504219250487718, 0.47984440313188864, 0.5985449963003964, 0.9692302123070065],
+}
+
+
+@pytest.mark.parametrize("split, name, k0", list(_TRAPPED))
+def test_safety_filter_keeps_a_trapped_hand_clear(hand, model, gt, split, name, k0):
+    """Spheres close in on a hand that knows no path, and the evasive command goes through the filter
+    for 80 steps from a state a planner's run reached (recorded). dynamic16_s1_0010: three spheres,
+    one at 0.10 m/s, pin the index finger (DynamicPRMstar, step 96); with one barrier row per group
+    (its nearest point) the finger stepped out of one sphere into another and was hit 7.3 mm deep.
+    Train problem 13: four spheres at 0.10-0.17 m/s (DSRRTstar, step 265); with one linearisation per
+    step (full steps at the velocity limits) the hand was hit 2.2 mm deep. Now the exact distance
+    stays positive."""
     from ompl_handnet.planning.safety import SafetyFilter
     from ompl_handnet.planning.scenefile import load_scene
     from ompl_handnet.suite.generate import suite_path
 
-    p = load_scene(suite_path("dynamic16/test") / "problem_0010.toml", validate=False)
+    p = load_scene(suite_path(split) / name, validate=False)
     ss, si, space, chk = _setup(hand, model, p)
-    s = np.array([0.1600060772601548, 0.25057199444830275, 0.012115745436130587, 0.28710079226063634,
-                  -0.06444551731084806, 0.3010736212436761, 0.42792411216931553, 0.024312161519504334,
-                  0.22267935010141543, 0.025259481936016508, 0.13310528270132993, 0.7232939359512118,
-                  0.6778132242099738, 0.3940025305017531, 0.26420177332518013, 0.13000148098180236])
-    dt, k0 = p.motion.dt, 96
+    s = space.from_full(np.array(_TRAPPED[split, name, k0]))
+    dt = p.motion.dt
     sc = Scene(p.scene_at(k0 - 1).points, p.scene.radii, t=(k0 - 1) * dt)
     chk.set_scene(sc)
     f = SafetyFilter(chk)
@@ -156,7 +170,7 @@ def test_safety_filter_keeps_a_finger_trapped_between_spheres_clear(hand, model,
     for k in range(k0, k0 + 80):
         sc.set_points(p.scene_at(k).points, t=k * dt)
         _, s = f(s, evasive_velocity(s[None], chk)[0], dt)
-        nxt = p.scene_at(k + 1)  # where the spheres are when the finger gets there
+        nxt = p.scene_at(k + 1)  # where the spheres are when the hand gets there
         worst = min(worst, float(gt.min_distance(space.to_full(s), nxt.points, nxt.radii)))
     assert f.engaged > 0
     assert worst > 0.0, f"hit {-worst * 1e3:.2f} mm deep"

@@ -153,6 +153,11 @@ class SafetyFilter:
         hi = np.minimum(self.vmax, (sp.upper - s) / dt)
         span = np.maximum(np.abs(lo), np.abs(hi))
         self.engaged += 1
+        # the QP's step is taken where d_min after it keeps d_safe (or, inside d_safe, the barrier):
+        # asking the barrier's rate of the nonlinear d_min too held the hand still in front of a
+        # valid path whose distance falls a little faster than the rate (DynamicPRMstar on
+        # dynamic16_s1_0004 stood 300 steps 6.1 mm from a sphere at rest)
+        enough = min(floor, d_safe)
         best = None
         for it in range(_SQP_ITERATIONS):
             # a row no velocity in the box can violate (b_i below the least G_i . u over it) never
@@ -163,7 +168,7 @@ class SafetyFilter:
             nxt = self._next_min(s, w[None], dt)[1][0]
             if best is None or nxt > best[0]:
                 best = (nxt, w)
-            if nxt >= floor or it + 1 == _SQP_ITERATIONS:
+            if nxt >= enough or it + 1 == _SQP_ITERATIONS:
                 break
             # the QP is linear in the distances over a step of up to the velocity limits (0.06 rad at
             # 200 Hz) and its step broke the barrier on d_min: linearised again where it ended (the
@@ -173,17 +178,18 @@ class SafetyFilter:
             self.relinearized += 1
             c_w, G = self.constraints_after(w, dt)
             b = (rows_floor - c_w) / dt + G @ ((w - s) / dt)
-        if best[0] < floor and self.samples:
-            best = self._sampled(s, v, dt, lo, hi, floor, best[1])
+        if best[0] < enough and self.samples:
+            best = self._sampled(s, v, dt, lo, hi, enough, best[1])
         w = best[1]
         return (w - s) / dt, w
 
     def _sampled(self, s, v, dt, lo, hi, floor, w_qp) -> tuple[float, np.ndarray]:
-        """Where no QP step keeps the barrier on d_min (a hand the obstacles close in on from several
-        sides, where every linearisation is wrong over a full step): ``samples`` velocities uniform in
-        the box ``[lo, hi]`` (rad/s) plus the QP's step, the command and standing still, in one query;
-        of those that keep the barrier the one nearest the command, else the one that keeps d_min
-        highest. Returns ``(predicted d_min, next state)``."""
+        """Where no QP step keeps d_min above ``floor`` (m; d_safe, or inside it the barrier) after
+        the step (a hand the obstacles close in on from several sides, where every linearisation is
+        wrong over a full step): ``samples`` velocities uniform in the box ``[lo, hi]`` (rad/s) plus
+        the QP's step, the command and standing still, in one query; of those that keep ``floor`` the
+        one nearest the command, else the one that keeps d_min highest. Returns ``(predicted d_min,
+        next state)``."""
         sp = self.checker.space
         U = np.vstack([self._rng.uniform(lo, hi, size=(self.samples, len(s))), (w_qp - s) / dt,
                        np.clip(v, lo, hi), np.zeros_like(s)])
