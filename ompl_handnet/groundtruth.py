@@ -22,7 +22,7 @@ import numpy as np
 
 from .geometry import HandGeometry
 from .hand import Hand, HandSpec
-from .validation import as_points, as_radii
+from .validation import as_number, as_points, as_radii
 
 __all__ = ["GroundTruth"]
 
@@ -441,10 +441,13 @@ class GroundTruth:
             d = self._run("mesh" if exact_mesh else "points", q, P, len(q) * P.shape[1])
         return d[0] if single else d
 
-    def min_distance(self, Q, X=None, radii=None) -> np.ndarray:
+    def min_distance(self, Q, X=None, radii=None, below: float | None = None) -> np.ndarray:
         """The paper's d_min: minimum over the self pairs and, if given, all points to all groups.
 
         ``radii`` ``(N,)`` (m) makes the points spheres (their distances minus the radius).
+        ``below`` (m, optional): only minima below it are needed; a state whose minimum is at or
+        above it gets ``below`` (a lower bound), and pairs and points whose exact bounds are at or
+        above it are not measured (the certificate's last step, :func:`~ompl_handnet.planning.verify.verify_path`).
         Returns ``(B,)`` (or a float for a single configuration), metres.
 
         Exact, with pruning that cannot change the answer: a point is measured only where its
@@ -455,7 +458,13 @@ class GroundTruth:
         q, single = self.hand.check_q(Q)
         P = None if X is None else as_points(X, len(q))
         r = None if P is None or radii is None else as_radii(radii, P.shape[1])  # checked before any work
-        d = self.self_distances(q).min(axis=1, initial=np.inf)
+        if below is None:
+            d = self.self_distances(q).min(axis=1, initial=np.inf)
+        else:
+            below = as_number(below, "below")
+            cap = np.full((len(q), len(self.group_pairs)), below)
+            d = np.minimum(self._run("self", q, None, len(q), cap).min(axis=1, initial=np.inf) if len(q) else
+                           np.zeros(0), below)
         if P is not None and P.shape[1] and len(q):
             spheres = self._spheres
             if spheres is None:

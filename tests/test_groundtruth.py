@@ -104,6 +104,22 @@ def test_pruning_is_exact(gt, rng):
     np.testing.assert_allclose(gt.point_distances(Q, X), bp, atol=1e-6)
 
 
+def test_min_distance_below_a_value_is_exact_below_it(gt, rng):
+    """``min_distance(below=b)``: the exact minimum where it is below ``b``, else ``b`` (a lower
+    bound); with sphere obstacles, and self-collision only. A NaN or a string is refused."""
+    Q = gt.hand.sample(40, rng)
+    X, r = points_near_hand(rng, 12), np.full(12, 0.004)
+    for args in ((X, r), (None, None)):
+        d = gt.min_distance(Q, *args)
+        b = float(np.median(d))
+        got = gt.min_distance(Q, *args, below=b)
+        np.testing.assert_array_equal(got[d < b], d[d < b])
+        np.testing.assert_array_equal(got[d >= b], b)
+    for bad in (np.nan, "x"):
+        with pytest.raises(ValueError, match="below"):
+            gt.min_distance(Q[:2], X, below=bad)
+
+
 def test_agrees_with_mujoco(gt, rng):
     """An independent implementation (MuJoCo's own URDF kinematics and mj_geomDistance) within 0.2 mm."""
     md = MujocoDistances(gt.hand)

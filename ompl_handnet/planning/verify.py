@@ -218,16 +218,20 @@ def _certify(P: np.ndarray, gt: GroundTruth, X, r, margin: float):
 
 def _exact_minimum(certified: bool, bound: float, S: np.ndarray, gt: GroundTruth, X, r, cols, needs):
     """``(certified, bound, S, d)`` with ``d`` the states' smallest columns, made exact where it
-    matters: the states whose value may be a bound below the smallest measured one are measured (the
-    bounds are below the distances, so the path's smallest value is then a measured distance)."""
+    matters: the states whose value may be a bound below the smallest measured one are measured
+    below that value (``GroundTruth.min_distance(below=...)``: pairs and points whose bounds are above
+    it cannot hold the path's minimum), so the path's smallest value is a measured distance."""
     D, need = np.concatenate(cols), np.concatenate(needs)
     d = D.min(axis=1)
     c = D.argmin(axis=1)
     rows = np.arange(len(D))
     maybe_bound = D[rows, c] >= need[rows, c]  # the smallest column was not measured (below its need it was)
     while True:  # every state whose bound lies below the smallest measured value, in one query
-        low = maybe_bound & (d < d[~maybe_bound].min(initial=np.inf))
+        m = d[~maybe_bound].min(initial=np.inf)
+        low = maybe_bound & (d < m)
         if not low.any():
             return certified, bound, S, d
-        d[low] = np.atleast_1d(gt.min_distance(S[low], X, r))
-        maybe_bound[low] = False
+        v = np.atleast_1d(gt.min_distance(S[low], X, r, below=m if np.isfinite(m) else None))
+        # "at or above m" is not the minimum: just above m, so that the worst state is one measured there
+        d[low] = np.where(v >= m, np.nextafter(m, np.inf), v)
+        maybe_bound[low] = v >= m
