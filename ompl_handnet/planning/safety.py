@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..validation import as_count, as_number, as_seed
+
 __all__ = ["SafetyFilter", "barrier_qp"]
 
 _SQP_ITERATIONS = 3  # QPs per filtered step at most (each after the first linearised where the last ended)
@@ -56,17 +58,19 @@ class SafetyFilter:
     def __init__(self, checker, rate: float = 50.0, slack_weight: float = 1e6, fd_step: float = 1e-4,
                  samples: int = 256, seed: int = 0):
         self.checker = checker
-        self.rate = float(rate)
-        self.slack_weight = float(slack_weight)
-        self.fd_step = float(fd_step)
+        self.rate = as_number(rate, "rate")
+        if self.rate < 0:
+            raise ValueError(f"rate must be >= 0 (1/s), got {self.rate}")
+        self.slack_weight = as_number(slack_weight, "slack_weight", positive=True)
+        self.fd_step = as_number(fd_step, "fd_step", positive=True)
         self.field = getattr(checker, "model", None) or checker.groundtruth
         space = checker.space
         self.vmax = space.hand.velocity_limit[space.joints]
         self.engaged = 0  # steps the QP ran on
         self.relinearized = 0  # QPs solved again, linearised where the previous one's step ended
-        self.samples = int(samples)
+        self.samples = as_count(samples, "samples")
         self.sampled = 0  # steps no QP step kept the barrier on, decided by sampled velocities
-        self._rng = np.random.default_rng(seed)
+        self._rng = np.random.default_rng(as_seed(seed))
 
     # ------------------------------------------------------------------ the barrier on d_min
     def _next_min(self, s: np.ndarray, W: np.ndarray, dt: float) -> tuple[float, np.ndarray]:
