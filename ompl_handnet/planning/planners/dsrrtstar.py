@@ -60,10 +60,11 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     benchmarks/results/sweep_dsrrtstar.md; 8 problems per family, 5 s): on finger2 and regrasp8
     batch 16 solved 12 of 12 (64: 7 of 12, regrasp8 1 of 6) and was the fastest of 8-32; on fist16
     (16-D) 64 solved 8 of 8 (16: 6 of 8); on dynamic16's 16-D problems at step 0 both solved 7 of 8,
-    64 3x slower. A ``rewire_radius`` of 0.5 rad was 25 % faster than 1.0 in the static sweeps at the
-    same success, but online the reattachment of detached subtrees needs the larger one (2-D, an
-    oscillating obstacle on the path: the goal was not reached in 600 steps with 0.5, reached in 254
-    with 1.0), so the radius stays 1.0.
+    64 3x slower. ``rewire_radius`` 0.7 rad is 17-20 % faster than 1.0 in 16-D with 9.5 % longer
+    unsimplified paths (train splits, docs/planners.md "The rewiring radius"): 1.0 stays, the paper's
+    RRT*. Online the reattachment of detached subtrees has its own radius, ``reattach_radius`` (1.0:
+    2-D, an oscillating obstacle on the path, the goal was not reached in 600 steps with 0.5, reached
+    in 254 with 1.0).
 
     The DS check: ``K`` 50 steps of ``dt`` 0.01 s (the paper's values); ``ds_gain`` 10
     (f = -ds_gain (q - q_g)) and ``ds_speed`` 4 rad/s (cap): the DS then moves at constant speed
@@ -109,6 +110,9 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
                             "for the robot to go on up to the obstacle (0: it holds where the plan was lost)",
                             low=0.0)
     reroot_tol: float = param(0.02, "rad, the robot has reached the next tree node", low=0.0)
+    reattach_radius: float = param(1.0, "rad, online: how far from a connected node a subtree the obstacles cut "
+                                   "off is reattached (and searched near nodes that became free again)", low=0.0,
+                                   open_low=True)
 
 
 class DSRRTstar(VariableStepRRTstar):
@@ -394,7 +398,7 @@ class TreeExecutor:
         detached = detached[detached != t.root]
         if len(back) and len(detached):
             near = np.linalg.norm(t.q[detached][:, None] - t.q[back][None], axis=2).min(axis=1)
-            detached = detached[near <= s.rewire_radius]
+            detached = detached[near <= s.reattach_radius]
         else:
             detached = detached[:0]
         with p.deadline(t0 + s.replan_time):  # the reconnection's later rounds wait for a later update
@@ -408,7 +412,7 @@ class TreeExecutor:
 
     def _reconnect(self, roots: np.ndarray, rounds: int = 3) -> int:
         """Attach the detached subtrees whose roots are ``roots`` (free nodes without a parent) to
-        connected, free parents (the first valid of the 8 cheapest within ``rewire_radius``); one
+        connected, free parents (the first valid of the 8 cheapest within ``reattach_radius``); one
         batched edge check per round; rounds after the first stop when the planner's ``_stop``
         holds (online: the update's budget). Subtrees that stay detached are retried when a later
         update changes their state, and dropped when the tree reaches its node budget online."""
@@ -423,7 +427,7 @@ class TreeExecutor:
             if len(orphans) == 0 or len(conn) == 0:
                 break
             D = np.linalg.norm(t.q[orphans][:, None] - t.q[conn][None], axis=2)
-            score = np.where(D <= self.settings.rewire_radius, t.cost[conn][None] + D, np.inf)
+            score = np.where(D <= self.settings.reattach_radius, t.cost[conn][None] + D, np.inf)
             k = min(8, len(conn))
             cand = np.argsort(score, axis=1)[:, :k]
             ok = np.isfinite(np.take_along_axis(score, cand, axis=1))

@@ -31,8 +31,8 @@ class TreeSettings(PlannerSettings):
                        "with the budget doubled, so only the termination condition ends a solve", low=1)
     batch: int = param(8, "samples per iteration (one batched query extends them all; duplicates dropped)", low=0)
     goal_bias: float = param(0.1, "probability that a sample is the goal", low=0.0, high=1.0)
-    rewire_radius: float = param(1.0, "rad, near-node radius for choose-parent, rewiring and (online) reattaching "
-                                 "detached subtrees", low=0.0, open_low=True)
+    rewire_radius: float = param(1.0, "rad, near-node radius for choose-parent, rewiring and the goal tree's joins",
+                                 low=0.0, open_low=True)
     max_parents: int = param(24, "candidate parents checked (cheapest first) before a new node is dropped", low=1)
     bidirectional_dim: int = param(0, "problems of at most this many dimensions also grow a tree from the goal (the "
                                    "same batched growth, biased towards the start) and join new nodes of either tree "
