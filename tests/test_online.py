@@ -137,6 +137,40 @@ def test_safety_filter_keeps_the_hand_out_of_an_arriving_obstacle(hand, model, g
             SafetyFilter(chk, **kw)
 
 
+def test_safety_filter_on_a_large_cloud_keeps_rows_for_the_nearest_points(hand, model, gt):
+    """A 60-point sphere surface arriving at 0.18 m/s on the fingertip of a hand told to stand still,
+    beside 60 points far away (120 points: more than 8 per group): the barrier rows are the nearest
+    points' only, and the exact distance to every point stays positive (without the filter: hit)."""
+    from ompl_handnet.planning.safety import SafetyFilter, _ROW_POINTS
+
+    p = middle_finger_2d()
+    ss, si, space, chk = _setup(hand, model, p)
+    s0 = space.from_full(p.start)
+    tip = hand.fk(p.start, ["link_7.0_tip"])[0, :3, 3]
+    k = np.arange(60) + 0.5
+    z = 1 - 2 * k / 60
+    u = np.c_[np.sqrt(1 - z**2) * np.cos(np.pi * (1 + 5**0.5) * k), np.sqrt(1 - z**2) * np.sin(np.pi * (1 + 5**0.5) * k), z]
+    ball = tip + [0.0, 0.0, 0.03] + 0.006 * u
+    far = tip + [0.0, 0.3, 0.0] + 0.01 * u
+    vel, dt = np.array([0.0, 0.0, -0.18]), 0.005
+    cloud = lambda t: np.vstack([ball + vel * t, far])
+    sc = Scene(cloud(0.0), 0.0, t=0.0)
+    chk.set_scene(sc)
+    f = SafetyFilter(chk)
+    rows = f.rows_points(s0)
+    assert len(rows) <= _ROW_POINTS * 5 < len(sc.points) and np.all(rows < 60)  # the nearest: the ball's
+    worst = {False: np.inf, True: np.inf}
+    for use in (False, True):
+        s = s0.copy()
+        for i in range(1, 80):
+            sc.set_points(cloud(i * dt), t=i * dt)
+            if use:
+                _, s = f(s, np.zeros_like(s), dt)
+            worst[use] = min(worst[use], float(gt.min_distance(space.to_full(s), cloud((i + 1) * dt))))
+    assert worst[False] < -0.005 and worst[True] > 0.0
+    assert f.engaged > 0
+
+
 _TRAPPED = {  # (suite split, problem, step): the state a planner's run reached there (recorded)
     ("dynamic16/test", "problem_0010.toml", 96): [
         0.1600060772601548, 0.25057199444830275, 0.012115745436130587, 0.28710079226063634, -0.06444551731084806,

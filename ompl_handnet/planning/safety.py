@@ -33,6 +33,7 @@ from ..validation import as_count, as_number, as_seed
 __all__ = ["SafetyFilter", "barrier_qp"]
 
 _SQP_ITERATIONS = 3  # QPs per filtered step at most (each after the first linearised where the last ended)
+_ROW_POINTS = 8  # obstacle points per group with barrier rows on a large cloud (SafetyFilter.rows_points)
 
 
 class SafetyFilter:
@@ -97,41 +98,65 @@ class SafetyFilter:
         return bool(nxt[0] >= self._floor(now, dt))
 
     # ------------------------------------------------------------------ every constraint
-    def _values(self, Q: np.ndarray, X: np.ndarray | None) -> np.ndarray:
+    def rows_points(self, s: np.ndarray) -> np.ndarray:
+        """Indices of the obstacle points that get barrier rows at reduced state ``s``: all of them up
+        to :data:`_ROW_POINTS` per group; on a larger cloud the :data:`_ROW_POINTS` nearest to each
+        group (one query of the state against every point). The rest are far behind those: the check
+        of every step on d_min (all points) still guards them, and the forward differences, which
+        cost 30 ms on a 249-point cloud through every point, stay cheap."""
+        sc = self.checker.scene
+        N, G = len(sc.points), len(self.field.groups)
+        if N <= _ROW_POINTS * G:
+            return np.arange(N)
+        p = np.asarray(self.field.point_distances(self.checker.space.expand(s[None]), sc.points[None]),
+                       dtype=float).reshape(N, G) - sc.radii[:, None]
+        return np.unique(np.argpartition(p, _ROW_POINTS - 1, axis=0)[:_ROW_POINTS].ravel())
+
+    def _values(self, Q: np.ndarray, X: np.ndarray | None, radii: np.ndarray | None = None) -> np.ndarray:
         """Constraint distances ``(B, C)``: the self pairs, then each group's distance to each obstacle
-        point (minus its radius; ``X`` ``(B, N, 3)``), point-major: ``C = pairs + N * groups``."""
+        point (minus its radius ``radii`` ``(N,)``, default the scene's; ``X`` ``(B, N, 3)``),
+        point-major: ``C = pairs + N * groups``."""
         d = np.asarray(self.field.self_distances(Q), dtype=float).reshape(len(Q), -1)
         if X is None:
             return d
-        sc = self.checker.scene
+        radii = self.checker.scene.radii if radii is None else radii
         p = np.asarray(self.field.point_distances(Q, X), dtype=float).reshape(len(Q), X.shape[1], -1)
-        return np.concatenate([d, (p - sc.radii[None, :, None]).reshape(len(Q), -1)], axis=1)
+        return np.concatenate([d, (p - radii[None, :, None]).reshape(len(Q), -1)], axis=1)
 
-    def constraints(self, s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def constraints(self, s: np.ndarray, dt: float, points: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """At reduced state ``s`` ``(dim,)``: the constraint distances ``c`` ``(C,)`` (m), their
         gradients ``G`` ``(C, dim)`` (m/rad) and the rate the obstacles' motion changes them ``(C,)``
-        (m/s; 0 for self pairs). One batched query of ``dim + 2`` states."""
+        (m/s; 0 for self pairs), with rows for the obstacle points ``points`` (indices; default all).
+        One batched query of ``dim + 2`` states."""
         sp, sc = self.checker.space, self.checker.scene
         dim, h = len(s), self.fd_step
         S = np.vstack([s, s + h * np.eye(dim), s])
-        X = None
+        X, r = None, None
         tau = max(dt, 1e-3)
         if not sc.empty:
-            X = np.broadcast_to(sc.points, (len(S), *sc.points.shape)).copy()
-            X[-1] += sc.displacement(tau)  # the last state sees the obstacles moved
-        c = self._values(sp.expand(S), X)
+            k = slice(None) if points is None else points
+            X = np.broadcast_to(sc.points[k], (len(S), *sc.points[k].shape)).copy()
+            X[-1] += sc.displacement(tau)[k]  # the last state sees the obstacles moved
+            r = sc.radii[k]
+        c = self._values(sp.expand(S), X, r)
         G = ((c[1 : dim + 1] - c[0]) / h).T
         return c[0], G, (c[-1] - c[0]) / tau
 
-    def constraints_after(self, w: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def constraints_after(self, w: np.ndarray, dt: float, points: np.ndarray | None = None
+                          ) -> tuple[np.ndarray, np.ndarray]:
         """At reduced state ``w`` ``(dim,)`` with the obstacles moved by their velocity over ``dt``:
-        the constraint distances ``(C,)`` (m) and their gradients ``(C, dim)`` (m/rad). One batched
-        query of ``dim + 1`` states."""
+        the constraint distances ``(C,)`` (m) and their gradients ``(C, dim)`` (m/rad), rows for
+        ``points`` as in :meth:`constraints`. One batched query of ``dim + 1`` states."""
         sp, sc = self.checker.space, self.checker.scene
         dim, h = len(w), self.fd_step
         S = np.vstack([w, w + h * np.eye(dim)])
-        X = None if sc.empty else np.broadcast_to(sc.points + sc.displacement(dt), (len(S), *sc.points.shape))
-        c = self._values(sp.expand(S), X)
+        X, r = None, None
+        if not sc.empty:
+            k = slice(None) if points is None else points
+            X = np.broadcast_to((sc.points + sc.displacement(dt))[k], (len(S), *sc.points[k].shape))
+            r = sc.radii[k]
+        c = self._values(sp.expand(S), X, r)
         return c[0], ((c[1:] - c[0]) / self.fd_step).T
 
     def __call__(self, s: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -149,7 +174,8 @@ class SafetyFilter:
         floor = self._floor(now, dt)
         if nxt[0] >= floor:
             return (w - s) / dt, w
-        c, G, cx = self.constraints(s, dt)
+        rows = None if self.checker.scene.empty else self.rows_points(s)
+        c, G, cx = self.constraints(s, dt, rows)
         d_safe = self.checker.d_safe
         rows_floor = d_safe + (1.0 - self.rate * dt) * (c - d_safe)  # each row's barrier after dt
         b = -self.rate * (c - d_safe) - cx  # g_i . v >= b_i
@@ -180,7 +206,7 @@ class SafetyFilter:
             # On dynamic16 (train 13) a hand trapped by four spheres at 0.10-0.17 m/s was hit 2.2 mm
             # deep by single-linearisation steps
             self.relinearized += 1
-            c_w, G = self.constraints_after(w, dt)
+            c_w, G = self.constraints_after(w, dt, rows)
             b = (rows_floor - c_w) / dt + G @ ((w - s) / dt)
         if best[0] < enough and self.samples:
             best = self._sampled(s, v, dt, lo, hi, enough, best[1])
