@@ -462,9 +462,10 @@ class GroundTruth:
             d = self.self_distances(q).min(axis=1, initial=np.inf)
         else:
             below = as_number(below, "below")
-            cap = np.full((len(q), len(self.group_pairs)), below)
-            d = np.minimum(self._run("self", q, None, len(q), cap).min(axis=1, initial=np.inf) if len(q) else
-                           np.zeros(0), below)
+            cap = np.full((len(q), len(self.group_pairs)), below)  # pairs bounded at or above it: not measured
+            d = np.full(len(q), below)
+            if len(q):
+                d = np.minimum(self._run("self", q, None, len(q), cap).min(axis=1, initial=np.inf), below)
         if P is not None and P.shape[1] and len(q):
             spheres = self._spheres
             if spheres is None:

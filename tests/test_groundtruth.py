@@ -115,7 +115,7 @@ def test_min_distance_below_a_value_is_exact_below_it(gt, rng):
         got = gt.min_distance(Q, *args, below=b)
         np.testing.assert_array_equal(got[d < b], d[d < b])
         np.testing.assert_array_equal(got[d >= b], b)
-    for bad in (np.nan, "x"):
+    for bad in (np.nan, "x", np.ones(3)):
         with pytest.raises(ValueError, match="below"):
             gt.min_distance(Q[:2], X, below=bad)
 

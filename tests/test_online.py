@@ -131,7 +131,7 @@ def test_safety_filter_keeps_the_hand_out_of_an_arriving_obstacle(hand, model, g
         f(s0, np.zeros(3), dt)
     with pytest.raises(ValueError, match="dt must be"):
         f(s0, v, 0.0)
-    for kw, msg in (({"samples": -1}, "samples"), ({"samples": 2.5}, "samples"), ({"rate": np.nan}, "rate"),
+    for kw, msg in (({"samples": -1}, "samples"), ({"samples": 2.5}, "samples"), ({"samples": [256]}, "samples"), ({"rate": np.nan}, "rate"),
                     ({"rate": -1.0}, "rate"), ({"seed": -3}, "seed"), ({"fd_step": 0.0}, "fd_step")):
         with pytest.raises(ValueError, match=msg):
             SafetyFilter(chk, **kw)

@@ -46,7 +46,11 @@ def test_ranges_are_checked():
                        ({"bidirectional_dim": 2.5}, "bidirectional_dim' must be an integer"),
                        ({"bidirectional_dim": float("nan")}, "bidirectional_dim' must be"),
                        ({"bidirectional_dims": 8}, "has no parameters"),
-                       ({"connect_edges": 0}, "connect_edges' must be >= 1")):
+                       ({"connect_edges": 0}, "connect_edges' must be >= 1"),
+                       ({"reattach_radius": float("nan")}, "reattach_radius' must be finite"),
+                       ({"reattach_radius": [1.0]}, "reattach_radius' must be a number"),
+                       ({"reattach_radius": 0.0}, "reattach_radius' must be > 0"),
+                       ({"reatach_radius": 1.0}, "has no parameters")):
         with pytest.raises(ValueError, match=match):
             S.from_params(bad, "DSRRTstar")
     assert S.from_params({"dq_u": 1, "batch": 16.0}).dq_u == 1.0  # int for a float, integral float for an int

@@ -87,8 +87,8 @@ class SafetyFilter:
         d = np.asarray(d, dtype=float).reshape(-1)
         return float(d[0]), d[1:]
 
-    def _floor(self, now: float, dt: float) -> float:
-        """The barrier: the least d_min allowed after ``dt`` from ``now`` (m)."""
+    def _floor(self, now, dt: float):
+        """The barrier: the least distance allowed after ``dt`` from ``now`` (m; a float or an array)."""
         d_safe = self.checker.d_safe
         return d_safe + (1.0 - self.rate * dt) * (now - d_safe)
 
@@ -123,41 +123,47 @@ class SafetyFilter:
         p = np.asarray(self.field.point_distances(Q, X), dtype=float).reshape(len(Q), X.shape[1], -1)
         return np.concatenate([d, (p - radii[None, :, None]).reshape(len(Q), -1)], axis=1)
 
+    def _linearise(self, x: np.ndarray, X: np.ndarray | None, r: np.ndarray | None, moved: np.ndarray | None = None):
+        """Rows ``(C,)`` at reduced state ``x`` against points ``X`` ``(N, 3)`` (radii ``r``), their
+        forward-difference gradients ``(C, dim)``, and with ``moved`` ``(N, 3)`` also the rows at
+        ``x`` against those points. One batched query of ``dim + 1`` (+ 1) states."""
+        dim, h = len(x), self.fd_step
+        S = np.vstack([x, x + h * np.eye(dim)] + ([x[None]] if moved is not None else []))
+        P = None
+        if X is not None:
+            P = np.broadcast_to(X, (len(S), *X.shape)).copy()
+            if moved is not None:
+                P[-1] = moved
+        c = self._values(self.checker.space.expand(S), P, r)
+        return c[0], ((c[1 : dim + 1] - c[0]) / h).T, (c[-1] if moved is not None else None)
+
+    def _points(self, dt: float, points: np.ndarray | None):
+        """``(now, after dt, radii)`` of the scene's points ``points`` (indices; None: all), or Nones."""
+        sc = self.checker.scene
+        if sc.empty:
+            return None, None, None
+        k = slice(None) if points is None else points
+        return sc.points[k], (sc.points + sc.displacement(dt))[k], sc.radii[k]
+
     def constraints(self, s: np.ndarray, dt: float, points: np.ndarray | None = None
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """At reduced state ``s`` ``(dim,)``: the constraint distances ``c`` ``(C,)`` (m), their
         gradients ``G`` ``(C, dim)`` (m/rad) and the rate the obstacles' motion changes them ``(C,)``
         (m/s; 0 for self pairs), with rows for the obstacle points ``points`` (indices; default all).
-        One batched query of ``dim + 2`` states."""
-        sp, sc = self.checker.space, self.checker.scene
-        dim, h = len(s), self.fd_step
-        S = np.vstack([s, s + h * np.eye(dim), s])
-        X, r = None, None
+        One batched query of ``dim + 2`` states (``dim + 1`` without obstacles)."""
         tau = max(dt, 1e-3)
-        if not sc.empty:
-            k = slice(None) if points is None else points
-            X = np.broadcast_to(sc.points[k], (len(S), *sc.points[k].shape)).copy()
-            X[-1] += sc.displacement(tau)[k]  # the last state sees the obstacles moved
-            r = sc.radii[k]
-        c = self._values(sp.expand(S), X, r)
-        G = ((c[1 : dim + 1] - c[0]) / h).T
-        return c[0], G, (c[-1] - c[0]) / tau
+        X, Xm, r = self._points(tau, points)
+        c, G, cm = self._linearise(s, X, r, moved=Xm)
+        return c, G, np.zeros_like(c) if cm is None else (cm - c) / tau
 
     def constraints_after(self, w: np.ndarray, dt: float, points: np.ndarray | None = None
                           ) -> tuple[np.ndarray, np.ndarray]:
         """At reduced state ``w`` ``(dim,)`` with the obstacles moved by their velocity over ``dt``:
         the constraint distances ``(C,)`` (m) and their gradients ``(C, dim)`` (m/rad), rows for
         ``points`` as in :meth:`constraints`. One batched query of ``dim + 1`` states."""
-        sp, sc = self.checker.space, self.checker.scene
-        dim, h = len(w), self.fd_step
-        S = np.vstack([w, w + h * np.eye(dim)])
-        X, r = None, None
-        if not sc.empty:
-            k = slice(None) if points is None else points
-            X = np.broadcast_to((sc.points + sc.displacement(dt))[k], (len(S), *sc.points[k].shape))
-            r = sc.radii[k]
-        c = self._values(sp.expand(S), X, r)
-        return c[0], ((c[1:] - c[0]) / self.fd_step).T
+        _, Xm, r = self._points(dt, points)
+        c, G, _ = self._linearise(w, Xm, r)
+        return c, G
 
     def __call__(self, s: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """``(v, w)``: the filtered velocity ``(dim,)`` (rad/s) and the state it reaches after ``dt``
@@ -177,7 +183,7 @@ class SafetyFilter:
         rows = None if self.checker.scene.empty else self.rows_points(s)
         c, G, cx = self.constraints(s, dt, rows)
         d_safe = self.checker.d_safe
-        rows_floor = d_safe + (1.0 - self.rate * dt) * (c - d_safe)  # each row's barrier after dt
+        rows_floor = self._floor(c, dt)  # each row's barrier after dt
         b = -self.rate * (c - d_safe) - cx  # g_i . v >= b_i
         lo = np.maximum(-self.vmax, (sp.lower - s) / dt)
         hi = np.minimum(self.vmax, (sp.upper - s) / dt)
