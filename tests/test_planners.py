@@ -70,8 +70,8 @@ def test_dsrrtstar_polls_the_termination_condition_inside_an_iteration(hand, mod
     ss.solve(0.3)
     assert "_stop" not in vars(p)
     calls = []
-    edge_bounds = p.edge_bounds
-    p.edge_bounds = lambda A, B: calls.append(len(A)) or edge_bounds(A, B)
+    tree_edges = p._tree_edges
+    p._tree_edges = lambda A, B: calls.append(len(A)) or tree_edges(A, B)
     p._stop = lambda: True  # as if the time ran out during the iteration
     Qn = p.nodes[:1] + 0.05
     dn, gn = chk.distances_and_gradients(Qn)
@@ -189,12 +189,13 @@ def test_dsrrtstar_joins_a_goal_tree_and_grafts_it(hand, model, gt):
     assert p16.bidirectional_dim == 8 < p16.getSpaceInformation().getStateDimension()  # 16-D: one tree
 
 
-def _grown_tree(hand, model, iterations: int = 4):
+def _grown_tree(hand, model, iterations: int = 4, **params):
     """(ss, DSRRTstar, space): a 16-D tree of a few iterations from 16d_static's start, grown without a
-    time limit or a DS check (a solve may end at its first DS check, before there is a tree)."""
+    time limit or a DS check (a solve may end at its first DS check, before there is a tree); every
+    edge checked in full unless ``params`` say otherwise."""
     problem = open_hand_to_fist()
     ss, si, space, chk = simple_setup(hand, model, problem)
-    p = planning.make_planner("DSRRTstar", si, seed=0, ds_probability=0.0)
+    p = planning.make_planner("DSRRTstar", si, seed=0, ds_probability=0.0, **{"lazy_points": 0, **params})
     ss.setPlanner(p)
     p._bind()
     p._batch, p._rng, p.q_goal = 64, np.random.default_rng(0), space.from_full(problem.goal)
@@ -217,6 +218,45 @@ def test_choose_parent_is_the_first_valid_candidate_in_cost_order(hand, model):
         ok = p.edges_valid(p.nodes[cands], np.repeat(q[None], len(cands), axis=0))
         assert par == (cands[np.argmax(ok)] if ok.any() else -1)
     assert (parent >= 0).any() and len({len(c) for c, _ in plans}) > 1
+
+
+def test_lazy_edges_are_checked_in_full_before_a_solution_uses_them(hand, model, gt):
+    """With ``lazy_points`` a static solve's new edges are only screened (stored NaN: unknown, each
+    passed the screening); ``confirm_path`` checks those on a node's tree path in full, keeps the
+    valid ones (then every edge of the path is valid in full) and cuts an invalid one, whose node then
+    hangs from a valid edge or is detached. The static solve's path is valid in full and verifies on
+    the exact geometry."""
+    ss, p, space = _grown_tree(hand, model, lazy_points=1)
+    t, d_safe = p.tree, p.checker.d_safe
+    unknown = np.flatnonzero(np.isnan(t.edge_d))
+    assert len(unknown) > len(t) // 2 and p.counters["edges_screened"] >= len(unknown)
+    assert np.isinf(p.screen_edges(t.q[t.parent[unknown]], t.q[unknown], 1)).all()
+    far = int(np.argmax(np.where(np.isfinite(t.cost), t.cost, -1)))
+    path = t.path_indices(far)
+    if p.confirm_path(far):
+        assert not np.isnan(t.edge_d[path[1:]]).any()
+        assert p.edges_valid(t.q[path[:-1]], t.q[path[1:]]).all()
+    # an edge through the obstacles, forged: node b hangs from a by it, unknown
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        a, b = rng.integers(1, len(t), 2)
+        if a != b and not t.is_ancestor(b, a) and not p.edges_valid(t.q[[a]], t.q[[b]])[0]:
+            break
+    else:
+        pytest.fail("no invalid edge between two tree nodes")
+    t.parent[b], t.edge_d[b] = a, np.nan
+    t.recompute_costs()
+    assert not p.confirm_path(b)
+    assert t.parent[b] != a and p.counters["edges_refuted"] >= 1
+    if t.parent[b] >= 0:
+        assert t.edge_d[b] > d_safe and p.edges_valid(t.q[[t.parent[b]]], t.q[[b]])[0]
+    problem = open_hand_to_fist()
+    ss, si, space, chk = simple_setup(hand, model, problem)
+    ss.setPlanner(planning.make_planner("DSRRTstar", si, seed=0, lazy_points=1))
+    assert ss.solve(30.0) and ss.haveExactSolutionPath()
+    Q = np.array([space.read(s) for s in ss.getSolutionPath().getStates()])
+    assert ss.getPlanner().path_valid(Q)
+    assert verify_path(space.to_full(Q), gt, problem.scene).valid
 
 
 def test_admit_follows_the_checkers_decision(hand, model):

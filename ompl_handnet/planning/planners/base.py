@@ -281,6 +281,19 @@ class HandPlanner(ob.Planner):
         d_safe = self.checker.d_safe
         return np.where(self.edges_valid(A, B), np.nextafter(d_safe, np.inf), d_safe)
 
+    def screen_edges(self, A: np.ndarray, B: np.ndarray, points: int) -> np.ndarray:
+        """An upper bound (m) of each edge A[i] -> B[i]'s clearance ``(M,)`` from ``points`` evenly
+        spaced interior states (one batched screening query, see ``checker.screen``): to discard
+        edges, never to accept them (a passed edge is checked in full before a path uses it). Online
+        the smallest screened distance; in a static solve the decision (``screen_free``) and ``d_safe``
+        or inf, the bounds :meth:`edge_bounds` explains."""
+        t = np.arange(1, points + 1) / (points + 1)
+        S = (A[:, None, :] + t[None, :, None] * (B - A)[:, None, :]).reshape(-1, A.shape[1])
+        if not self.online:
+            free = np.atleast_1d(self.checker.screen_free(S)).reshape(len(A), -1).all(axis=1)
+            return np.where(free, np.inf, self.checker.d_safe)
+        return np.atleast_1d(self.checker.screen(S)).reshape(len(A), -1).min(axis=1)
+
     def edges_valid(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
         """Validity of every straight edge A[i] -> B[i] (all interpolated states, one batched call)."""
         if len(A) == 0:

@@ -66,6 +66,12 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     2-D, an oscillating obstacle on the path, the goal was not reached in 600 steps with 0.5, reached
     in 254 with 1.0).
 
+    ``lazy_points`` 1: in 16-D a solution's tree path holds 3-20 of the tree's hundreds of edges,
+    so the others are only screened at their midpoint (as DynamicPRMstar's ``coarse_points``): on
+    the 16-D train splits (25 problems per family, ``benchmarks/results/sweep_dsrrtstar_lazy.md``)
+    the median solve 0.116 -> 0.071 s (fist16 0.159 -> 0.093, cloud16 0.318 -> 0.166), success 99 ->
+    100 %; of the edges confirmed 0-25 % were invalid and cut.
+
     The DS check: ``K`` 50 steps of ``dt`` 0.01 s (the paper's values); ``ds_gain`` 10
     (f = -ds_gain (q - q_g)) and ``ds_speed`` 4 rad/s (cap): the DS then moves at constant speed
     until 0.4 rad from the goal, so one check reaches up to 2 rad. (With the authors' gain 2 and cap
@@ -82,6 +88,10 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     """
 
     batch: int = param(0, "samples per iteration; 0: by the problem's dimension (16 up to 8-D, 64 above)", low=0)
+    lazy_points: int = param(1, "static solves without a goal tree (above bidirectional_dim): a new tree edge is "
+                             "screened at this many evenly spaced states and checked in full only when a "
+                             "solution's tree path uses it (invalid ones are cut there and their subtrees "
+                             "reattached); 0: every edge in full at once", low=0)
     bidirectional_dim: int = param(8, "problems of at most this many dimensions also grow a tree from the goal, "
                                    "joined to the start tree (VariableStepRRTstarSettings; 0: never)", low=0)
     ds_probability: float = param(0.3, "probability of running the DS solution check in an iteration", low=0.0, high=1.0)
@@ -96,6 +106,9 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     ds_margin: float = param(0.001, "m, the DS integration aims this far outside d_safe", low=0.0)
     ds_stall: float = param(0.05, "rad, a DS trajectory that comes less than this closer to the goal over 10 "
                             "steps is dropped (0: never)", low=0.0)
+    ds_grow: float = param(0.0, "rad; static solves: a DS trajectory of the solution check that does not reach "
+                           "the goal but comes closer to it extends the tree, a node every this many rad along "
+                           "it (edges unknown, checked when a solution uses them; 0: off)", low=0.0)
     ds_connect: float = param(0.1, "rad, distance to the goal at which a DS trajectory is joined to it straight",
                               low=0.0)
     replan_time: float = param(0.02, "s of tree expansion online when a scene change left no path", low=0.0)
@@ -131,6 +144,10 @@ class DSRRTstar(VariableStepRRTstar):
 
     executor: "TreeExecutor | None" = None
 
+    @property
+    def _reattach_radius(self) -> float:
+        return self.settings.reattach_radius
+
     # -------------------------------------------------------------- DS solution check (Algorithm 2)
     def _init_tree(self, q0: np.ndarray) -> None:
         super()._init_tree(q0)
@@ -153,7 +170,41 @@ class DSRRTstar(VariableStepRRTstar):
             return None
         run = DSRun(self, idx, q_goal, self.settings.K if steps is None else steps)
         run.advance(self._stop)
-        return run.finish()
+        hit = run.finish()
+        if hit is None and run.keeps_distances:
+            self._grow_along(run)
+        return hit
+
+    def _grow_along(self, run: "DSRun") -> None:
+        """Extend the tree along the DS trajectories of ``run`` that came closer to the goal than
+        their node (by more than ``ds_connect``) without reaching it: a node at the first admitted
+        state past every ``ds_grow`` rad of each one's arc, each hanging from the one before, from the
+        trajectory's node first (edges unknown: the states between were admitted, the straight edge
+        is checked when a solution uses it; costs along the edges). These nodes are not queued for a
+        solution check: the DS from each follows the same trajectory."""
+        t, s = self.tree, self.settings
+        gap0 = np.linalg.norm(run.T[:, 0] - run.q_goal, axis=1)
+        Q, parent, cost, d, g = [], [], [], [], []
+        for c in np.flatnonzero(np.isfinite(t.cost[run.idx])):
+            m = int(run.pos[c])  # states 0 .. pos-1 were admitted (T[c, pos]: refused or not yet checked)
+            S = run.T[c, :m]
+            if m < 2 or np.linalg.norm(S[-1] - run.q_goal) >= gap0[c] - s.ds_connect:
+                continue
+            arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(S, axis=0), axis=1))]
+            picks = np.flatnonzero(np.diff(np.floor(arc / s.ds_grow)) > 0) + 1
+            if len(picks) == 0:
+                continue
+            first = len(t) + len(Q)
+            Q.append(S[picks])
+            parent.append(np.r_[run.idx[c], first + np.arange(len(picks) - 1)])
+            cost.append(t.cost[run.idx[c]] + np.cumsum(np.linalg.norm(np.diff(S[np.r_[0, picks]], axis=0), axis=1)))
+            d.append(run.D[c, picks])
+            g.append(run.G[c, picks])
+        if Q:
+            Q = np.concatenate(Q)
+            t.add(Q, np.concatenate(parent), np.concatenate(cost), np.concatenate(d), np.concatenate(g),
+                  np.full(len(Q), np.nan))
+            self.counters["ds_grown"] = self.counters.get("ds_grown", 0) + len(Q)
 
     def ds_velocity(self, Q: np.ndarray, d: np.ndarray, g: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
         """``(B, dim)`` rad/s, the modulated DS at states ``Q`` ``(B, dim)`` with learned distances ``d``
@@ -234,6 +285,11 @@ class DSRun:
         self.pos = np.zeros(n, dtype=np.int64)
         self.alive = np.ones(n, dtype=bool)
         self.reached = np.zeros(n, dtype=bool)
+        # the admitted states' distances and gradients, kept where the tree grows along the trajectories
+        self.keeps_distances = planner.settings.ds_grow > 0 and not planner.online
+        if self.keeps_distances:
+            self.D = np.full(self.T.shape[:2], np.nan)
+            self.G = np.zeros(self.T.shape)
 
     @property
     def done(self) -> bool:
@@ -254,6 +310,8 @@ class DSRun:
             d, g = p.checker.own_distances_and_gradients(Q)
             p.counters["ds_steps"] = p.counters.get("ds_steps", 0) + len(live)
             ok, d = p.admit(Q, d)
+            if self.keeps_distances:
+                self.D[live, pos[live]], self.G[live, pos[live]] = d, g
             _ds_step(T, pos, alive, reached, live, np.asarray(ok, dtype=bool), np.asarray(d, dtype=np.float64),
                      np.ascontiguousarray(g, dtype=np.float64), q_goal, lo, hi, s.ds_gain, s.ds_speed, s.alpha1,
                      p.checker.d_safe + s.ds_margin, s.rho, s.dt, s.ds_connect, s.ds_stall, _STALL_WINDOW)
@@ -411,42 +469,8 @@ class TreeExecutor:
         return info
 
     def _reconnect(self, roots: np.ndarray, rounds: int = 3) -> int:
-        """Attach the detached subtrees whose roots are ``roots`` (free nodes without a parent) to
-        connected, free parents (the first valid of the 8 cheapest within ``reattach_radius``); one
-        batched edge check per round; rounds after the first stop when the planner's ``_stop``
-        holds (online: the update's budget). Subtrees that stay detached are retried when a later
-        update changes their state, and dropped when the tree reaches its node budget online."""
-        t, d_safe, done = self.tree, self.checker.d_safe, 0
-        roots = np.asarray(roots, dtype=np.int64)
-        for r in range(rounds):
-            if r and self.planner._stop():
-                break
-            free = t.d > d_safe
-            orphans = roots[free[roots] & (t.parent[roots] < 0) & ~np.isfinite(t.cost[roots])]
-            conn = np.flatnonzero(free & np.isfinite(t.cost))
-            if len(orphans) == 0 or len(conn) == 0:
-                break
-            D = np.linalg.norm(t.q[orphans][:, None] - t.q[conn][None], axis=2)
-            score = np.where(D <= self.settings.reattach_radius, t.cost[conn][None] + D, np.inf)
-            k = min(8, len(conn))
-            cand = np.argsort(score, axis=1)[:, :k]
-            ok = np.isfinite(np.take_along_axis(score, cand, axis=1))
-            oi, ci = np.nonzero(ok)
-            if len(oi) == 0:
-                break
-            par = conn[cand[oi, ci]]
-            e = self.planner.edge_clearance(t.q[par], t.q[orphans[oi]])
-            good = e > d_safe
-            if not good.any():
-                break
-            # per orphan: the first valid candidate in cost order (rows of oi are grouped, ci ascending)
-            rows = np.flatnonzero(good)
-            _, first = np.unique(oi[rows], return_index=True)
-            rows = rows[first]
-            t.parent[orphans[oi[rows]]], t.edge_d[orphans[oi[rows]]] = par[rows], e[rows]
-            done += len(rows)
-            t.recompute_costs()
-        return done
+        """The planner's :meth:`~.rrtstar.VariableStepRRTstar._reconnect` (within ``reattach_radius``)."""
+        return self.planner._reconnect(roots, rounds)
 
     # -------------------------------------------------------------- replanning
     def _find_plan(self, budget: float):
@@ -516,21 +540,8 @@ class TreeExecutor:
         return float(self.tree.cost[node] + np.linalg.norm(np.diff(q, axis=0), axis=1).sum())
 
     def _confirm_path(self, k: int) -> bool:
-        """Check the unknown edges on the tree path to node ``k`` (one batch). Invalid ones are cut
-        (their subtrees reconnected where possible): then False."""
-        t = self.tree
-        idx = np.array(t.path_indices(k)[1:], dtype=np.int64)
-        todo = idx[np.isnan(t.edge_d[idx])]
-        if len(todo) == 0:
-            return True
-        t.edge_d[todo] = self.planner.edge_clearance(t.q[t.parent[todo]], t.q[todo])
-        bad = todo[t.edge_d[todo] <= self.checker.d_safe]
-        if len(bad) == 0:
-            return True
-        t.cut(bad)
-        t.recompute_costs()
-        self._reconnect(bad)
-        return False
+        """The planner's :meth:`~.rrtstar.VariableStepRRTstar.confirm_path`."""
+        return self.planner.confirm_path(k)
 
     # -------------------------------------------------------------- execution (Algorithm 3)
     def step(self, q_actual, scene=None, dt: float = CONTROL_PERIOD_S) -> StepResult:

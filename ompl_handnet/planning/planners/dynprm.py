@@ -185,18 +185,9 @@ class DynamicPRMstar(HandPlanner):
         self.counters["edges"] = int(len(rm.keys))
 
     def _coarse_check(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
-        """An upper bound (m) of each edge's clearance ``(M,)`` from ``coarse_points`` evenly spaced
-        interior states (one batched screening query, see ``checker.screen``): an edge it puts at or
-        below ``d_safe`` is dropped, one it passes is still checked in full before a path uses it.
-        Online the smallest screened distance; in a static solve the decision (``screen_free``) and
-        ``d_safe`` or inf, the bounds :meth:`~.base.HandPlanner.edge_bounds` explains."""
-        c = self.settings.coarse_points
-        t = np.arange(1, c + 1) / (c + 1)
-        S = (A[:, None, :] + t[None, :, None] * (B - A)[:, None, :]).reshape(-1, A.shape[1])
-        if not self.online:
-            free = np.atleast_1d(self.checker.screen_free(S)).reshape(len(A), -1).all(axis=1)
-            return np.where(free, np.inf, self.checker.d_safe)
-        return np.atleast_1d(self.checker.screen(S)).reshape(len(A), -1).min(axis=1)
+        """:meth:`~.base.HandPlanner.screen_edges` at ``coarse_points`` states per edge: an edge it puts
+        at or below ``d_safe`` is dropped, one it passes is still checked in full before a path uses it."""
+        return self.screen_edges(A, B, self.settings.coarse_points)
 
     def _require_roadmap(self) -> Roadmap:
         if self.roadmap is None:

@@ -40,6 +40,10 @@ class TreeSettings(PlannerSettings):
                                    "tree (0: never)", low=0)
     connect_edges: int = param(8, "most joining edges (shortest first, each at most rewire_radius) checked per "
                                "iteration to the goal tree (bidirectional_dim)", low=1)
+    lazy_points: int = param(0, "static solves without a goal tree: a new tree edge is screened at this many evenly "
+                             "spaced states and checked in full only when a solution's tree path uses it "
+                             "(confirm_path; invalid edges are cut there and their subtrees reattached); 0: every "
+                             "edge in full at once", low=0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -236,14 +240,19 @@ class VariableStepRRTstar(HandPlanner):
         to every node."""
         t, s = self.tree, self.settings
         free = (t.d > self.checker.d_safe) & np.isfinite(t.cost)
-        plans = []
-        for q, nr in zip(Qn, near):
-            nd = np.linalg.norm(t.q - q, axis=1)
-            cands = np.flatnonzero((nd <= s.rewire_radius) & free)
-            if nr not in cands:
-                cands = np.r_[cands, nr]
-            plans.append((cands[np.argsort(t.cost[cands] + nd[cands])][: s.max_parents], nd))
-        return plans
+        ND = np.linalg.norm(Qn[:, None, :] - t.q[None], axis=2)  # (b, n): one matrix, not a row per state
+        score = np.where((ND <= s.rewire_radius) & free[None], t.cost[None] + ND, np.inf)
+        rows = np.arange(len(Qn))
+        score[rows, near] = t.cost[near] + ND[rows, near]
+        m, n = s.max_parents, score.shape[1]
+        if m < n:  # the max_parents cheapest (unordered), then ordered
+            best = np.argpartition(score, m - 1, axis=1)[:, :m]
+        else:
+            best = np.broadcast_to(np.arange(n), score.shape)
+        sc = np.take_along_axis(score, best, axis=1)
+        order = np.argsort(sc, axis=1, kind="stable")
+        best, sc = np.take_along_axis(best, order, axis=1), np.take_along_axis(sc, order, axis=1)
+        return [(b[np.isfinite(c)], nd) for b, c, nd in zip(best, sc, ND)]
 
     def _choose_parents(self, Qn: np.ndarray, plans) -> tuple[np.ndarray, np.ndarray]:
         """``(parent, edge clearance)`` per new state (parent -1: none valid), the candidate edges of
@@ -263,9 +272,9 @@ class VariableStepRRTstar(HandPlanner):
             chunks = [plans[k][0][s0:s1] for k in open_]
             A = np.concatenate([self.tree.q[c] for c in chunks])
             B = np.concatenate([np.repeat(Qn[k][None], len(c), axis=0) for k, c in zip(open_, chunks)])
-            clear = np.split(self.edge_bounds(A, B), np.cumsum([len(c) for c in chunks])[:-1])
+            clear = np.split(self._tree_edges(A, B), np.cumsum([len(c) for c in chunks])[:-1])
             for k, c, e in zip(open_, chunks, clear):
-                v = e > d_safe
+                v = ~(e <= d_safe)  # NaN: screened, not yet checked in full (lazy_points)
                 if v.any():
                     parent[k], pclear[k] = c[np.argmax(v)], e[np.argmax(v)]
         return parent, pclear
@@ -294,7 +303,7 @@ class VariableStepRRTstar(HandPlanner):
         """Rewire ``(new node i, node j, |q_i - q_j|)`` where the path through ``i`` is cheaper: one
         batched check of every rewiring edge; never makes a node its own ancestor."""
         t, d_safe = self.tree, self.checker.d_safe
-        ci = self.edge_bounds(t.q[[i for i, _, _ in rewire]], t.q[[j for _, j, _ in rewire]])
+        ci = self._tree_edges(t.q[[i for i, _, _ in rewire]], t.q[[j for _, j, _ in rewire]])
         for (i, j, dij), e in zip(rewire, ci):
             if e <= d_safe or t.cost[i] + dij >= t.cost[j] or t.is_ancestor(j, i):
                 continue
@@ -302,6 +311,100 @@ class VariableStepRRTstar(HandPlanner):
             t.parent[j], t.edge_d[j] = i, e
             t.propagate(j, delta)
             self.counters["rewires"] = self.counters.get("rewires", 0) + 1
+
+    def _tree_edges(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """What new tree edges A[i] -> B[i] store ``(M,)`` (m): :meth:`edge_bounds`, except in a static
+        solve with ``lazy_points`` and no goal tree, where an edge of more checked states than that is
+        only screened (:meth:`screen_edges`): NaN where it passed (unknown: :meth:`confirm_path` checks
+        it in full when a solution uses it), ``d_safe`` where not. In 16-D most new edges are valid
+        and a solution's tree path holds a few dozen of the tree's hundreds, so the full checks of the
+        rest are never needed."""
+        k = self.settings.lazy_points
+        if self.online or k == 0 or self.goal_tree is not None or len(A) == 0:
+            return self.edge_bounds(A, B)
+        out = np.empty(len(A))
+        short = self.space.segment_count(A, B) <= k + 1  # checked in full for the screening's price
+        if short.any():
+            out[short] = self.edge_bounds(A[short], B[short])
+        if not short.all():
+            screened = self.screen_edges(A[~short], B[~short], k)
+            out[~short] = np.where(screened > self.checker.d_safe, np.nan, self.checker.d_safe)
+        self.counters["edges_screened"] = self.counters.get("edges_screened", 0) + int((~short).sum())
+        return out
+
+    def confirm_path(self, k: int) -> bool:
+        """Check the unknown edges (NaN: screened, or since a scene change) on the tree path to node
+        ``k`` in full, in one batch. Invalid ones are cut and their subtrees reattached where possible
+        (:meth:`_reconnect`): then False."""
+        t = self.tree
+        idx = np.array(t.path_indices(k)[1:], dtype=np.int64)
+        todo = idx[np.isnan(t.edge_d[idx])]
+        if len(todo) == 0:
+            return True
+        t.edge_d[todo] = self.edge_bounds(t.q[t.parent[todo]], t.q[todo])
+        bad = todo[t.edge_d[todo] <= self.checker.d_safe]
+        self.counters["edges_confirmed"] = self.counters.get("edges_confirmed", 0) + len(todo)
+        if len(bad) == 0:
+            return True
+        self.counters["edges_refuted"] = self.counters.get("edges_refuted", 0) + len(bad)
+        t.cut(bad)
+        t.recompute_costs()
+        self._reconnect(bad)
+        return False
+
+    def _confirmed(self, hit) -> bool:
+        """Whether a solution ``(node, curve)``'s tree path is valid in full (:meth:`confirm_path`);
+        where an edge was not, the node's path after the reattachment is tried again, until it is
+        valid, cut off, or the termination condition holds."""
+        node = int(hit[0])
+        while not self.confirm_path(node):
+            if not np.isfinite(self.tree.cost[node]) or self._stop():
+                return False
+        return True
+
+    @property
+    def _reattach_radius(self) -> float:
+        """rad, how far from a connected node :meth:`_reconnect` reattaches a cut-off subtree."""
+        return self.settings.rewire_radius
+
+    def _reconnect(self, roots: np.ndarray, rounds: int = 3) -> int:
+        """Attach the detached subtrees whose roots are ``roots`` (free nodes without a parent) to
+        connected, free parents (the first valid of the 8 cheapest within :attr:`_reattach_radius`);
+        one batched edge check per round; rounds after the first stop when :attr:`_stop` holds
+        (online: the update's budget). Returns how many were attached. Online, subtrees that stay
+        detached are retried when a later update changes their state, and dropped when the tree
+        reaches its node budget."""
+        t, d_safe, done = self.tree, self.checker.d_safe, 0
+        roots = np.asarray(roots, dtype=np.int64)
+        for r in range(rounds):
+            if r and self._stop():
+                break
+            free = t.d > d_safe
+            orphans = roots[free[roots] & (t.parent[roots] < 0) & ~np.isfinite(t.cost[roots])]
+            conn = np.flatnonzero(free & np.isfinite(t.cost))
+            if len(orphans) == 0 or len(conn) == 0:
+                break
+            D = np.linalg.norm(t.q[orphans][:, None] - t.q[conn][None], axis=2)
+            score = np.where(D <= self._reattach_radius, t.cost[conn][None] + D, np.inf)
+            k = min(8, len(conn))
+            cand = np.argsort(score, axis=1)[:, :k]
+            ok = np.isfinite(np.take_along_axis(score, cand, axis=1))
+            oi, ci = np.nonzero(ok)
+            if len(oi) == 0:
+                break
+            par = conn[cand[oi, ci]]
+            e = self.edge_bounds(t.q[par], t.q[orphans[oi]])
+            good = e > d_safe
+            if not good.any():
+                break
+            # per orphan: the first valid candidate in cost order (rows of oi are grouped, ci ascending)
+            rows = np.flatnonzero(good)
+            _, first = np.unique(oi[rows], return_index=True)
+            rows = rows[first]
+            t.parent[orphans[oi[rows]]], t.edge_d[orphans[oi[rows]]] = par[rows], e[rows]
+            done += len(rows)
+            t.recompute_costs()
+        return done
 
     def root_check(self, q_goal: np.ndarray, tol: float):
         """The solution check of the tree's root before the first iteration: ``(node, curve)`` or
@@ -342,7 +445,7 @@ class VariableStepRRTstar(HandPlanner):
                     self._node_budget *= 2
                     self.counters["budget_growths"] = self.counters.get("budget_growths", 0) + 1
                 hit = self.iterate(self._rng, q_goal, tol)
-                if hit is not None:
+                if hit is not None and self._confirmed(hit):
                     self.hit = hit
                     return self._solution_path(hit), True
         finally:
