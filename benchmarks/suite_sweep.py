@@ -8,7 +8,10 @@ runs each, ``--time-limit`` s per run. Success = an exact solution that verifies
 
 Prints (and writes with ``--out``) one row per combination: success per family and overall, the
 median solve time of the successful runs and the median time with failures counted at the limit
-(the figure the ranking uses after success); then that median per family. The test splits are never read here: they are for
+(the figure the ranking uses after success) and the paired ratio (per run, its time over the same
+problem and seed's time with the first combination; the median over runs: robust to a machine whose
+speed drifts, since the combinations run interleaved, every one on a problem before the next); then
+the median per family. The test splits are never read here: they are for
 reporting (``ompl-handnet benchmark benchmarks/configs/suite_<family>.cfg``).
 """
 from __future__ import annotations
@@ -75,31 +78,42 @@ def main(argv=None) -> int:
     values = [[_value(v) for v in g.split("=", 1)[1].split(",")] for g in a.grid]
     families = a.families.split(",")
     problems = {f: [e["file"] for e in load_index(suite_path(f"{f}/train"))["problems"][: a.problems]] for f in families}
+    combos = [dict(zip(names, c)) for c in (itertools.product(*values) if values else [()])]
+    # interleaved: every combination on a problem before the next problem (order rotated per problem),
+    # so a machine whose speed drifts over the sweep slows every combination alike
+    res = [{f: [] for f in families} for _ in combos]
+    jobs = [(f, file, s) for f in families for file in problems[f] for s in range(a.runs)]
+    for n, (f, file, s) in enumerate(jobs):
+        for k in np.roll(np.arange(len(combos)), -n):
+            res[k][f].append(run_one(f, file, a.planner, combos[k], s, a.time_limit))
+    capped = [np.array([t if ok else a.time_limit for f in families for ok, t in r[f]]) for r in res]
     rows = []
-    for combo in itertools.product(*values) if values else [()]:
-        params = dict(zip(names, combo))
-        res = {f: [run_one(f, file, a.planner, params, s, a.time_limit) for file in problems[f] for s in range(a.runs)]
-               for f in families}
-        allr = [r for f in families for r in res[f]]
+    for params, r, c in zip(combos, res, capped):
+        allr = [x for f in families for x in r[f]]
         ok_t = [t for ok, t in allr if ok]
         row = dict(params=" ".join(f"{k}={v}" for k, v in params.items()) or "(defaults)",
-                   success={f: np.mean([ok for ok, _ in res[f]]) for f in families},
+                   success={f: np.mean([ok for ok, _ in r[f]]) for f in families},
                    overall=float(np.mean([ok for ok, _ in allr])),
                    median_ok=statistics.median(ok_t) if ok_t else float("nan"),
-                   median_capped=statistics.median([t if ok else a.time_limit for ok, t in allr]),
-                   family_capped={f: statistics.median([t if ok else a.time_limit for ok, t in res[f]]) for f in families})
+                   median_capped=statistics.median(c.tolist()),
+                   ratio=float(np.median(c / capped[0])),
+                   family_capped={f: statistics.median([t if ok else a.time_limit for ok, t in r[f]]) for f in families})
         rows.append(row)
         print(row["params"], f"success {row['overall']:.2f}", f"median {row['median_ok']:.3f} s",
-              f"capped {row['median_capped']:.3f} s", flush=True)
+              f"capped {row['median_capped']:.3f} s", f"paired ratio {row['ratio']:.3f}", flush=True)
+    first = rows[0]["params"]  # the paired ratios' reference
     rows.sort(key=lambda r: (-r["overall"], r["median_capped"]))
     lines = [f"Sweep of {a.planner} on the train splits (first {a.problems} problems of {', '.join(families)}; "
              f"{a.runs} run(s) each, {a.time_limit:g} s; `python benchmarks/suite_sweep.py {' '.join(sys.argv[1:])}`). "
-             "Success = exact-verified path. Ranked by success, then the median time with failures at the limit.", "",
-             "| parameters | " + " | ".join(f"success {f}" for f in families) + " | success | median time, solved (s) | median time, failures at the limit (s) |",
-             "|---|" + "---|" * (len(families) + 3)]
+             "Success = exact-verified path. Ranked by success, then the median time with failures at the limit. "
+             "Runs interleaved (every combination on a problem before the next); paired ratio: the median over "
+             f"runs of the run's time over the same run's with {first} (failures at the limit).", "",
+             "| parameters | " + " | ".join(f"success {f}" for f in families) + " | success | median time, solved (s) | "
+             "median time, failures at the limit (s) | paired ratio |",
+             "|---|" + "---|" * (len(families) + 4)]
     for r in rows:
         lines.append(f"| {r['params']} | " + " | ".join(f"{r['success'][f]:.2f}" for f in families)
-                     + f" | {r['overall']:.2f} | {r['median_ok']:.3f} | {r['median_capped']:.3f} |")
+                     + f" | {r['overall']:.2f} | {r['median_ok']:.3f} | {r['median_capped']:.3f} | {r['ratio']:.3f} |")
     lines += ["", "Median time per family (s), failures at the limit:", "",
               "| parameters | " + " | ".join(families) + " |", "|---|" + "---|" * len(families)]
     for r in rows:

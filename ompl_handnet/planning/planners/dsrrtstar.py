@@ -106,9 +106,6 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     ds_margin: float = param(0.001, "m, the DS integration aims this far outside d_safe", low=0.0)
     ds_stall: float = param(0.05, "rad, a DS trajectory that comes less than this closer to the goal over 10 "
                             "steps is dropped (0: never)", low=0.0)
-    ds_grow: float = param(0.0, "rad; static solves: a DS trajectory of the solution check that does not reach "
-                           "the goal but comes closer to it extends the tree, a node every this many rad along "
-                           "it (edges unknown, checked when a solution uses them; 0: off)", low=0.0)
     ds_connect: float = param(0.1, "rad, distance to the goal at which a DS trajectory is joined to it straight",
                               low=0.0)
     replan_time: float = param(0.02, "s of tree expansion online when a scene change left no path", low=0.0)
@@ -170,41 +167,7 @@ class DSRRTstar(VariableStepRRTstar):
             return None
         run = DSRun(self, idx, q_goal, self.settings.K if steps is None else steps)
         run.advance(self._stop)
-        hit = run.finish()
-        if hit is None and run.keeps_distances:
-            self._grow_along(run)
-        return hit
-
-    def _grow_along(self, run: "DSRun") -> None:
-        """Extend the tree along the DS trajectories of ``run`` that came closer to the goal than
-        their node (by more than ``ds_connect``) without reaching it: a node at the first admitted
-        state past every ``ds_grow`` rad of each one's arc, each hanging from the one before, from the
-        trajectory's node first (edges unknown: the states between were admitted, the straight edge
-        is checked when a solution uses it; costs along the edges). These nodes are not queued for a
-        solution check: the DS from each follows the same trajectory."""
-        t, s = self.tree, self.settings
-        gap0 = np.linalg.norm(run.T[:, 0] - run.q_goal, axis=1)
-        Q, parent, cost, d, g = [], [], [], [], []
-        for c in np.flatnonzero(np.isfinite(t.cost[run.idx])):
-            m = int(run.pos[c])  # states 0 .. pos-1 were admitted (T[c, pos]: refused or not yet checked)
-            S = run.T[c, :m]
-            if m < 2 or np.linalg.norm(S[-1] - run.q_goal) >= gap0[c] - s.ds_connect:
-                continue
-            arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(S, axis=0), axis=1))]
-            picks = np.flatnonzero(np.diff(np.floor(arc / s.ds_grow)) > 0) + 1
-            if len(picks) == 0:
-                continue
-            first = len(t) + len(Q)
-            Q.append(S[picks])
-            parent.append(np.r_[run.idx[c], first + np.arange(len(picks) - 1)])
-            cost.append(t.cost[run.idx[c]] + np.cumsum(np.linalg.norm(np.diff(S[np.r_[0, picks]], axis=0), axis=1)))
-            d.append(run.D[c, picks])
-            g.append(run.G[c, picks])
-        if Q:
-            Q = np.concatenate(Q)
-            t.add(Q, np.concatenate(parent), np.concatenate(cost), np.concatenate(d), np.concatenate(g),
-                  np.full(len(Q), np.nan))
-            self.counters["ds_grown"] = self.counters.get("ds_grown", 0) + len(Q)
+        return run.finish()
 
     def ds_velocity(self, Q: np.ndarray, d: np.ndarray, g: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
         """``(B, dim)`` rad/s, the modulated DS at states ``Q`` ``(B, dim)`` with learned distances ``d``
@@ -285,11 +248,6 @@ class DSRun:
         self.pos = np.zeros(n, dtype=np.int64)
         self.alive = np.ones(n, dtype=bool)
         self.reached = np.zeros(n, dtype=bool)
-        # the admitted states' distances and gradients, kept where the tree grows along the trajectories
-        self.keeps_distances = planner.settings.ds_grow > 0 and not planner.online
-        if self.keeps_distances:
-            self.D = np.full(self.T.shape[:2], np.nan)
-            self.G = np.zeros(self.T.shape)
 
     @property
     def done(self) -> bool:
@@ -310,8 +268,6 @@ class DSRun:
             d, g = p.checker.own_distances_and_gradients(Q)
             p.counters["ds_steps"] = p.counters.get("ds_steps", 0) + len(live)
             ok, d = p.admit(Q, d)
-            if self.keeps_distances:
-                self.D[live, pos[live]], self.G[live, pos[live]] = d, g
             _ds_step(T, pos, alive, reached, live, np.asarray(ok, dtype=bool), np.asarray(d, dtype=np.float64),
                      np.ascontiguousarray(g, dtype=np.float64), q_goal, lo, hi, s.ds_gain, s.ds_speed, s.alpha1,
                      p.checker.d_safe + s.ds_margin, s.rho, s.dt, s.ds_connect, s.ds_stall, _STALL_WINDOW)
