@@ -50,7 +50,11 @@ def test_ranges_are_checked():
                        ({"reattach_radius": float("nan")}, "reattach_radius' must be finite"),
                        ({"reattach_radius": [1.0]}, "reattach_radius' must be a number"),
                        ({"reattach_radius": 0.0}, "reattach_radius' must be > 0"),
-                       ({"reatach_radius": 1.0}, "has no parameters")):
+                       ({"reatach_radius": 1.0}, "has no parameters"),
+                       ({"lazy_points": float("nan")}, "lazy_points' must be"),
+                       ({"lazy_points": 1.5}, "lazy_points' must be an integer"),
+                       ({"lazy_points": -1}, "lazy_points' must be >= 0"),
+                       ({"lazy_point": 1}, "has no parameters")):
         with pytest.raises(ValueError, match=match):
             S.from_params(bad, "DSRRTstar")
     assert S.from_params({"dq_u": 1, "batch": 16.0}).dq_u == 1.0  # int for a float, integral float for an int

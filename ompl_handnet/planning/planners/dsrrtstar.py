@@ -37,7 +37,7 @@ from ...jit import numba
 from ..ds import evasive_velocity, modulated_row, modulated_velocity
 from ..verify import densify
 from .base import CONTROL_PERIOD_S, StepResult, follow_path
-from .rrtstar import VariableStepRRTstar, VariableStepRRTstarSettings
+from .rrtstar import LAZY_POINTS_HELP, VariableStepRRTstar, VariableStepRRTstarSettings
 from .settings import OnlineSettings, param
 
 __all__ = ["DSRRTstar", "DSRRTstarSettings", "DSRun", "TreeExecutor", "StepResult"]
@@ -88,10 +88,7 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     """
 
     batch: int = param(0, "samples per iteration; 0: by the problem's dimension (16 up to 8-D, 64 above)", low=0)
-    lazy_points: int = param(1, "static solves without a goal tree (above bidirectional_dim): a new tree edge is "
-                             "screened at this many evenly spaced states and checked in full only when a "
-                             "solution's tree path uses it (invalid ones are cut there and their subtrees "
-                             "reattached); 0: every edge in full at once", low=0)
+    lazy_points: int = param(1, LAZY_POINTS_HELP, low=0)
     bidirectional_dim: int = param(8, "problems of at most this many dimensions also grow a tree from the goal, "
                                    "joined to the start tree (VariableStepRRTstarSettings; 0: never)", low=0)
     ds_probability: float = param(0.3, "probability of running the DS solution check in an iteration", low=0.0, high=1.0)
@@ -416,17 +413,13 @@ class TreeExecutor:
         else:
             detached = detached[:0]
         with p.deadline(t0 + s.replan_time):  # the reconnection's later rounds wait for a later update
-            rec = self._reconnect(np.unique(np.r_[cut, back, detached]))
+            rec = p._reconnect(np.unique(np.r_[cut, back, detached]))
         self.plan = None
         p.curves = {k: c for k, c in p.curves.items() if np.isfinite(t.cost[k])}
         info = dict(flipped=int(len(flipped)), unknown=int(len(risky)), cut=int(len(cut)), reconnected=rec)
         for k, v in info.items():
             self.counters["update_" + k] = self.counters.get("update_" + k, 0) + v
         return info
-
-    def _reconnect(self, roots: np.ndarray, rounds: int = 3) -> int:
-        """The planner's :meth:`~.rrtstar.VariableStepRRTstar._reconnect` (within ``reattach_radius``)."""
-        return self.planner._reconnect(roots, rounds)
 
     # -------------------------------------------------------------- replanning
     def _find_plan(self, budget: float):
@@ -452,7 +445,7 @@ class TreeExecutor:
             for k, v in zip(chunk, ok):
                 if not v.all():
                     del curves[k]
-                elif np.isfinite(t.cost[k]) and self._confirm_path(k):
+                elif np.isfinite(t.cost[k]) and p.confirm_path(k):
                     return k, curves[k]
         if self._ds_run is None:  # from the robot (the root) and the connected nodes nearest the goal
             conn = np.flatnonzero((t.d > d_safe) & np.isfinite(t.cost) & (np.arange(len(t)) != t.root))
@@ -466,7 +459,7 @@ class TreeExecutor:
         with p.deadline(t0 + budget):
             iterated = False
             while True:
-                if hit is not None and self._confirm_path(hit[0]):
+                if hit is not None and p.confirm_path(hit[0]):
                     return hit
                 if iterated and p._stop():  # at least one iteration, whatever the DS took
                     return None
@@ -494,10 +487,6 @@ class TreeExecutor:
         """rad, the length of a plan: the tree path to ``node``, then ``curve``."""
         q = np.concatenate([self.tree.q[node][None], curve])
         return float(self.tree.cost[node] + np.linalg.norm(np.diff(q, axis=0), axis=1).sum())
-
-    def _confirm_path(self, k: int) -> bool:
-        """The planner's :meth:`~.rrtstar.VariableStepRRTstar.confirm_path`."""
-        return self.planner.confirm_path(k)
 
     # -------------------------------------------------------------- execution (Algorithm 3)
     def step(self, q_actual, scene=None, dt: float = CONTROL_PERIOD_S) -> StepResult:
@@ -583,7 +572,7 @@ class TreeExecutor:
         """The root's state is in collision while the robot, on its way to the next node, is not (a
         moving obstacle took the state it left; then no plan can start there): the root moves to the
         robot, its edges become unknown (checked when a plan uses them), and the detached subtrees
-        nearest it are reattached (:meth:`_reconnect`, until ``t_end``)."""
+        nearest it are reattached (:meth:`~.rrtstar.VariableStepRRTstar._reconnect`, until ``t_end``)."""
         t, d_safe = self.tree, self.checker.d_safe
         d = float(np.atleast_1d(self.checker.distances(x[None]))[0])
         if not d > d_safe:
@@ -593,7 +582,7 @@ class TreeExecutor:
         detached = np.flatnonzero((t.parent < 0) & (t.d > d_safe) & (np.arange(len(t)) != t.root))
         near = detached[np.argsort(np.linalg.norm(t.q[detached] - x, axis=1))[: self.settings.replan_nodes]]
         with self.planner.deadline(t_end):
-            self._reconnect(near)
+            self.planner._reconnect(near)
         self.counters["root_moves"] = self.counters.get("root_moves", 0) + 1
 
     def _approach(self, x: np.ndarray, dt: float):

@@ -22,6 +22,11 @@ from .tree import Tree
 __all__ = ["VariableStepRRTstar", "VariableStepRRTstarSettings", "PRRTstar", "PRRTstarSettings", "TreeSettings"]
 
 
+LAZY_POINTS_HELP = ("static solves without a goal tree: a new tree edge is screened at this many evenly spaced "
+                    "states and checked in full only when a solution's tree path uses it (confirm_path; invalid "
+                    "edges are cut there and their subtrees reattached); 0: every edge in full at once")
+
+
 @dataclass(frozen=True, kw_only=True)
 class TreeSettings(PlannerSettings):
     """What every batched RRT* here shares (the paper's values where it gives them)."""
@@ -40,10 +45,7 @@ class TreeSettings(PlannerSettings):
                                    "tree (0: never)", low=0)
     connect_edges: int = param(8, "most joining edges (shortest first, each at most rewire_radius) checked per "
                                "iteration to the goal tree (bidirectional_dim)", low=1)
-    lazy_points: int = param(0, "static solves without a goal tree: a new tree edge is screened at this many evenly "
-                             "spaced states and checked in full only when a solution's tree path uses it "
-                             "(confirm_path; invalid edges are cut there and their subtrees reattached); 0: every "
-                             "edge in full at once", low=0)
+    lazy_points: int = param(0, LAZY_POINTS_HELP, low=0)
 
 
 @dataclass(frozen=True, kw_only=True)
