@@ -494,3 +494,19 @@ def test_plan_command_line(tmp_path):
     bad.write_text('{"start": [0, 0]}')
     r = subprocess.run([sys.executable, "-m", "ompl_handnet.cli", "plan", str(bad)], capture_output=True, text=True)
     assert r.returncode == 2 and "missing key 'goal'" in r.stderr
+
+
+def test_the_trees_distance_matrix_is_the_euclidean_one(rng):
+    """distance_matrix (one BLAS product) against the broadcast norm: within 1e-12 rad on joint-range
+    values, never negative or NaN for coincident rows, and the nearest row is the same."""
+    from ompl_handnet.planning.planners.tree import distance_matrix
+
+    A, B = rng.uniform(-0.5, 1.7, (40, 16)), rng.uniform(-0.5, 1.7, (300, 16))
+    B[7] = A[3]  # coincident rows
+    D, ref = distance_matrix(A, B), np.linalg.norm(A[:, None] - B[None], axis=2)
+    assert D.shape == (40, 300) and np.isfinite(D).all() and (D >= 0).all()
+    np.testing.assert_allclose(D, ref, atol=1e-7)  # rows that coincide: up to ~1e-7 (the squares' rounding)
+    far = ref > 1e-3
+    np.testing.assert_allclose(D[far], ref[far], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(D.argmin(axis=1), ref.argmin(axis=1))
+    assert distance_matrix(A[:0], B).shape == (0, 300)

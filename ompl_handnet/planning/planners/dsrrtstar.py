@@ -39,6 +39,7 @@ from ..verify import densify
 from .base import CONTROL_PERIOD_S, StepResult, follow_path
 from .rrtstar import LAZY_POINTS_HELP, VariableStepRRTstar, VariableStepRRTstarSettings
 from .settings import OnlineSettings, param
+from .tree import distance_matrix
 
 __all__ = ["DSRRTstar", "DSRRTstarSettings", "DSRun", "TreeExecutor", "StepResult"]
 
@@ -408,7 +409,7 @@ class TreeExecutor:
         detached = np.flatnonzero((t.parent < 0) & free)
         detached = detached[detached != t.root]
         if len(back) and len(detached):
-            near = np.linalg.norm(t.q[detached][:, None] - t.q[back][None], axis=2).min(axis=1)
+            near = distance_matrix(t.q[detached], t.q[back]).min(axis=1)
             detached = detached[near <= s.reattach_radius]
         else:
             detached = detached[:0]

@@ -17,7 +17,7 @@ import numpy as np
 
 from .base import HandPlanner
 from .settings import PlannerSettings, param
-from .tree import Tree
+from .tree import Tree, distance_matrix
 
 __all__ = ["VariableStepRRTstar", "VariableStepRRTstarSettings", "PRRTstar", "PRRTstarSettings", "TreeSettings"]
 
@@ -73,7 +73,7 @@ def nearest_pairs(A: np.ndarray, B: np.ndarray, radius: float, k: int) -> tuple[
     """The edges worth checking to join two node sets: each state of ``A`` ``(n, dim)`` paired with
     its nearest of ``B`` ``(m, dim)``; of the pairs at most ``radius`` apart the ``k`` shortest.
     Returns ``(rows of A, rows of B, lengths)``, shortest first."""
-    D = np.linalg.norm(A[:, None] - B[None], axis=2)
+    D = distance_matrix(A, B)
     near = D.argmin(axis=1)
     gap = D[np.arange(len(A)), near]
     i = np.flatnonzero(gap <= radius)
@@ -175,7 +175,7 @@ class VariableStepRRTstar(HandPlanner):
         free = np.flatnonzero((t.d > self.checker.d_safe) & np.isfinite(t.cost))
         if len(free) == 0:
             return none
-        dist = np.linalg.norm(S[:, None, :] - t.q[None, free], axis=2)
+        dist = distance_matrix(S, t.q[free])
         near = free[dist.argmin(axis=1)]
         vec = S - t.q[near]
         gap = np.linalg.norm(vec, axis=1)
@@ -242,7 +242,7 @@ class VariableStepRRTstar(HandPlanner):
         to every node."""
         t, s = self.tree, self.settings
         free = (t.d > self.checker.d_safe) & np.isfinite(t.cost)
-        ND = np.linalg.norm(Qn[:, None, :] - t.q[None], axis=2)  # (b, n): one matrix, not a row per state
+        ND = distance_matrix(Qn, t.q)  # (b, n): one matrix, not a row per state
         score = np.where((ND <= s.rewire_radius) & free[None], t.cost[None] + ND, np.inf)
         rows = np.arange(len(Qn))
         score[rows, near] = t.cost[near] + ND[rows, near]
@@ -386,7 +386,7 @@ class VariableStepRRTstar(HandPlanner):
             conn = np.flatnonzero(free & np.isfinite(t.cost))
             if len(orphans) == 0 or len(conn) == 0:
                 break
-            D = np.linalg.norm(t.q[orphans][:, None] - t.q[conn][None], axis=2)
+            D = distance_matrix(t.q[orphans], t.q[conn])
             score = np.where(D <= self._reattach_radius, t.cost[conn][None] + D, np.inf)
             k = min(8, len(conn))
             cand = np.argsort(score, axis=1)[:, :k]

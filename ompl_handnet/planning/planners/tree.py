@@ -9,7 +9,18 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["Tree", "Columns"]
+__all__ = ["Tree", "Columns", "distance_matrix"]
+
+
+def distance_matrix(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Euclidean distances ``(n, m)`` (rad) between the rows of ``A`` ``(n, dim)`` and ``B`` ``(m, dim)``
+    as ``|a|^2 + |b|^2 - 2 a.b``: one BLAS product instead of an ``(n, m, dim)`` temporary (64 samples
+    against a 4,000-node 16-D tree: ~1 ms against ~10). The rounding of the squares (~1e-15 of
+    ``|a|^2``) puts coincident rows up to ~1e-7 apart; the trees only compare and add these
+    distances, where that is far below any step (0.1-0.5 rad)."""
+    A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+    D2 = np.einsum("ij,ij->i", A, A)[:, None] + np.einsum("ij,ij->i", B, B)[None] - 2.0 * (A @ B.T)
+    return np.sqrt(np.maximum(D2, 0.0, out=D2), out=D2)
 
 
 class Columns:
