@@ -73,11 +73,16 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     the median solve 0.116 -> 0.071 s (fist16 0.159 -> 0.093, cloud16 0.318 -> 0.166), success 99 ->
     100 %; of the edges confirmed 0-25 % were invalid and cut.
 
-    The DS check: ``K`` 50 steps of ``dt`` 0.01 s (the paper's values); ``ds_gain`` 10
+    The DS check: ``K`` 50 steps (the paper's value) of ``dt`` 0.02 s (the paper: 0.01); ``ds_gain`` 10
     (f = -ds_gain (q - q_g)) and ``ds_speed`` 4 rad/s (cap): the DS then moves at constant speed
-    until 0.4 rad from the goal, so one check reaches up to 2 rad. (With the authors' gain 2 and cap
-    2 the exponential approach covers only ~0.3 rad in K dt = 0.5 s, and 4 of 6 seeds of the 16-D
-    problem exhausted 1,000 nodes; with these, 9 of 9 solved, median 5.5 s.) ``ds_probability`` 0.3
+    until 0.4 rad from the goal, so one check reaches up to 4 rad (0.08 rad a step; the curve's
+    segments are checked at the space's resolution like any edge). On the train splits (25 problems
+    per family, ``benchmarks/results/sweep_dsrrtstar_dt.md``) dt 0.01 took 1.28x the time of 0.02 in
+    16-D (paired), 1.09x in 2-D and 8-D, every family 100 % both ways; 0.03 and 0.04 were faster again
+    but missed one cloud16 problem each; online (dynamic16 train) the goal counts were within the
+    runs' spread and the median replanning latency fell from 3.1 to 2.5 ms. (With the authors' gain
+    2 and cap 2 the exponential approach covers only ~0.3 rad in K dt = 0.5 s, and 4 of 6 seeds of
+    the 16-D problem exhausted 1,000 nodes; with gain 10 and cap 4, 9 of 9 solved.) ``ds_probability`` 0.3
     (the paper: 10 %): the check runs in that fraction of iterations, from the ``ds_nodes`` (16)
     nodes nearest the goal among those added since the last one; ``ds_margin`` (1 mm) and
     ``ds_stall`` (0.05 rad per 10 steps) keep the integration off d_safe and drop stalled
@@ -94,7 +99,7 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
                                    "joined to the start tree (VariableStepRRTstarSettings; 0: never)", low=0)
     ds_probability: float = param(0.3, "probability of running the DS solution check in an iteration", low=0.0, high=1.0)
     K: int = param(50, "DS integration steps of the solution check", low=0)
-    dt: float = param(0.01, "s per DS integration step", low=0.0)
+    dt: float = param(0.02, "s per DS integration step (the paper: 0.01; chosen on the train splits)", low=0.0)
     ds_gain: float = param(10.0, "nominal DS gain (1/s): f = -ds_gain (q - q_goal)", low=0.0)
     ds_speed: float = param(4.0, "rad/s, the DS speed cap (and the online speed along the tree)", low=0.0)
     alpha1: float = param(100.0, "1/m, the modulation's Γ scale: Γ = alpha1 (d - d_safe) + 1", low=0.0)
@@ -179,7 +184,7 @@ class DSRRTstar(VariableStepRRTstar):
     def root_check(self, q_goal: np.ndarray, tol: float):
         """The DS from the start, before any sampling: where the modulated DS alone reaches the goal
         (half of regrasp8's and dynamic16's train problems), that is the path, in one integration.
-        Its horizon is :meth:`ds_horizon` (``K`` steps reach 2 rad; starts are up to 4 rad from their
+        Its horizon is :meth:`ds_horizon` (``K`` steps reach 4 rad; starts are up to 4 rad from their
         goals)."""
         root = np.array([self.tree.root])
         return self.ds_check(root, q_goal, self.ds_horizon(root, q_goal))
