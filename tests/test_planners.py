@@ -39,7 +39,8 @@ def test_registry_and_namespace():
 @pytest.mark.parametrize("problem_fn", [middle_finger_2d, open_hand_to_fist])
 def test_planners_through_simple_setup(hand, model, gt, name, problem_fn):
     """Every planner runs on both problems; DSRRTstar and DynamicPRMstar solve them. Whatever is
-    reported as an exact solution verifies collision-free on the exact ground truth."""
+    reported as an exact solution verifies collision-free on the exact ground truth, and where the
+    planner vouches for its own paths (``checks_own_paths``) the learned checker finds it valid."""
     problem = problem_fn()
     ss, si, space, chk = simple_setup(hand, model, problem)
     params = {"seed": 0} if name in OURS else ({"range": 0.5} if name == "RRTConnect" else {})
@@ -52,6 +53,10 @@ def test_planners_through_simple_setup(hand, model, gt, name, problem_fn):
         path = og.PathGeometric(ss.getSolutionPath())
         check = verify_path(path, gt, problem.scene, resolution=0.01, space=space)
         assert check.collision_free, check.min_distance
+        planner = ss.getPlanner()
+        if getattr(planner, "checks_own_paths", False):  # solve() took the planner's word: hold it to it
+            Q = np.array([space.read(s) for s in ss.getSolutionPath().getStates()])
+            assert planner.path_valid(Q)
     if name in SOLVERS:  # reusable after clear()
         assert ss.getPlanner().counters["nodes"] >= 1
         ss.clear()

@@ -93,6 +93,13 @@ class HandPlanner(ob.Planner):
     #: to poll inside an iteration too (one iteration's batched work can outlast the time left);
     #: never true outside a solve (OMPL's ptc does not outlive it)
     _stop = staticmethod(lambda: False)
+    #: whether every segment of an exact path :meth:`_solve` returns was already checked by the
+    #: planner's checker at the motion validator's states in that solve (the lazy search's and the
+    #: tree's full edge checks, the DS curve's check). Where False, :meth:`solve` checks the path
+    #: again (:meth:`path_valid`) before it reports an exact solution; where True that second
+    #: check is skipped: on dynamic16 it was ~1.5 ms of a 13 ms DynamicPRMstar solve.
+    #: ``tests/test_planners.py`` holds the planners that set it to their word.
+    checks_own_paths: bool = False
 
     def __init__(self, si, name: str | None = None, **params):
         super().__init__(si, name or type(self).__name__)
@@ -177,7 +184,8 @@ class HandPlanner(ob.Planner):
             self.counters["time_s"] = time.perf_counter() - t0
             if path is None:
                 return status("TIMEOUT")
-            ok = exact and np.linalg.norm(path[-1] - q_goal) <= tol + 1e-12 and self.path_valid(path)
+            ok = (exact and np.linalg.norm(path[-1] - q_goal) <= tol + 1e-12
+                  and (self.checks_own_paths or self.path_valid(path)))
             self._publish(path, approximate=not ok, q_goal=q_goal)
             return status("EXACT_SOLUTION" if ok else "APPROXIMATE_SOLUTION")
         except Exception:

@@ -133,6 +133,9 @@ class DSRRTstar(VariableStepRRTstar):
     (the :class:`~ompl_handnet.planning.planners.base.OnlinePlanner` protocol)."""
 
     Settings = DSRRTstarSettings
+    #: a solution's tree edges are confirmed in full (confirm_path), its DS curve and the straight
+    #: segment to the goal checked by DSRun.finish, a goal tree's join edge by _join
+    checks_own_paths = True
 
     def clear(self):
         super().clear()

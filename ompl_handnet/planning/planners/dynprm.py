@@ -84,6 +84,8 @@ class DynamicPRMstar(HandPlanner):
     (the :class:`~ompl_handnet.planning.planners.base.OnlinePlanner` protocol) and :meth:`query`."""
 
     Settings = DynamicPRMstarSettings
+    #: the lazy search returns a path only once every edge on it was checked in full
+    checks_own_paths = True
     roadmap: Roadmap | None = None
 
     def clear(self):
