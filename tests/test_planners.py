@@ -217,12 +217,13 @@ def test_choose_parent_is_the_first_valid_candidate_in_cost_order(hand, model):
     rng = np.random.default_rng(3)
     near = rng.integers(0, len(p.nodes), 40)
     Qn = np.clip(p.nodes[near] + rng.normal(0, 0.3, (40, space.dim)), space.lower, space.upper)
-    plans = p._parent_plans(Qn, near)
-    parent, _ = p._choose_parents(Qn, plans)
-    for q, (cands, _), par in zip(Qn, plans, parent):
+    cand, _ = p._parent_plans(Qn, near)
+    parent, _ = p._choose_parents(Qn, cand)
+    for q, cands, par in zip(Qn, cand, parent):
+        cands = cands[cands >= 0]
         ok = p.edges_valid(p.nodes[cands], np.repeat(q[None], len(cands), axis=0))
         assert par == (cands[np.argmax(ok)] if ok.any() else -1)
-    assert (parent >= 0).any() and len({len(c) for c, _ in plans}) > 1
+    assert (parent >= 0).any() and len({int((c >= 0).sum()) for c in cand}) > 1
 
 
 def test_lazy_edges_are_checked_in_full_before_a_solution_uses_them(hand, model, gt):

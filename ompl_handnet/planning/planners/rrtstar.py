@@ -236,10 +236,11 @@ class VariableStepRRTstar(HandPlanner):
         self.goal_tree = None
         return off + g.root
 
-    def _parent_plans(self, Qn: np.ndarray, near: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Per new state: its candidate parents (connected, collision-free, within ``rewire_radius``,
-        cheapest first, at most ``max_parents``; the nearest node always among them) and its distances
-        to every node."""
+    def _parent_plans(self, Qn: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per new state, its candidate parents (connected, collision-free, within ``rewire_radius``,
+        cheapest first, at most ``max_parents``; the nearest node always among them): ``(cand (b, m),
+        ND (b, n))``, ``cand[k]`` the candidates in cost order padded with -1, ``ND`` the distances
+        (rad) to every node."""
         t, s = self.tree, self.settings
         free = (t.d > self.checker.d_safe) & np.isfinite(t.cost)
         ND = distance_matrix(Qn, t.q)  # (b, n): one matrix, not a row per state
@@ -254,51 +255,53 @@ class VariableStepRRTstar(HandPlanner):
         sc = np.take_along_axis(score, best, axis=1)
         order = np.argsort(sc, axis=1, kind="stable")
         best, sc = np.take_along_axis(best, order, axis=1), np.take_along_axis(sc, order, axis=1)
-        return [(b[np.isfinite(c)], nd) for b, c, nd in zip(best, sc, ND)]
+        return np.where(np.isfinite(sc), best, -1), ND
 
-    def _choose_parents(self, Qn: np.ndarray, plans) -> tuple[np.ndarray, np.ndarray]:
-        """``(parent, edge clearance)`` per new state (parent -1: none valid), the candidate edges of
-        all new states checked together in rounds of 1, 2, 6, 18, ... candidates (the cheapest
-        parent is valid for 95-99 % of new states): one batched check for all still open states per
-        round. The parent is the first valid candidate in cost order, whatever the rounds."""
-        d_safe, m = self.checker.d_safe, self.settings.max_parents
+    def _choose_parents(self, Qn: np.ndarray, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(parent, edge clearance)`` per new state (parent -1: none valid) from its candidates
+        ``cand`` ``(b, m)`` (:meth:`_parent_plans`), the candidate edges of all new states checked
+        together in rounds of 1, 2, 6, 18, ... candidates (the cheapest parent is valid for 95-99 % of
+        new states): one batched check for all still open states per round. The parent is the first
+        valid candidate in cost order, whatever the rounds."""
+        d_safe, m = self.checker.d_safe, cand.shape[1]
         parent = np.full(len(Qn), -1)
         pclear = np.zeros(len(Qn))
         bounds = [0, 1]
         while bounds[-1] < m:
             bounds.append(min(m, 3 * bounds[-1]))
         for s0, s1 in zip(bounds[:-1], bounds[1:]):
-            open_ = [k for k in range(len(Qn)) if parent[k] < 0 and len(plans[k][0]) > s0]
-            if not open_ or (s0 and self._stop()):  # out of time: the states without a parent yet are dropped
+            open_ = np.flatnonzero((parent < 0) & (cand[:, s0] >= 0))
+            if not len(open_) or (s0 and self._stop()):  # out of time: the states without a parent yet are dropped
                 break
-            chunks = [plans[k][0][s0:s1] for k in open_]
-            A = np.concatenate([self.tree.q[c] for c in chunks])
-            B = np.concatenate([np.repeat(Qn[k][None], len(c), axis=0) for k, c in zip(open_, chunks)])
-            clear = np.split(self._tree_edges(A, B), np.cumsum([len(c) for c in chunks])[:-1])
-            for k, c, e in zip(open_, chunks, clear):
-                v = ~(e <= d_safe)  # NaN: screened, not yet checked in full (lazy_points)
-                if v.any():
-                    parent[k], pclear[k] = c[np.argmax(v)], e[np.argmax(v)]
+            C = cand[open_, s0:s1]
+            rk, ck = np.nonzero(C >= 0)  # row-major: each state's candidates in cost order
+            e = np.full(C.shape, -np.inf)
+            e[rk, ck] = self._tree_edges(self.tree.q[C[rk, ck]], Qn[open_[rk]])
+            v = ~(e <= d_safe) & (C >= 0)  # NaN: screened, not yet checked in full (lazy_points)
+            hit = v.any(axis=1)
+            first = np.argmax(v, axis=1)[hit]
+            parent[open_[hit]] = C[hit, first]
+            pclear[open_[hit]] = e[hit, first]
         return parent, pclear
 
     def _insert(self, Qn: np.ndarray, dn: np.ndarray, gn: np.ndarray, near: np.ndarray) -> list[int]:
         """Add new states with RRT*'s choose-parent and rewiring; returns the indices of those added."""
         t = self.tree
-        plans = self._parent_plans(Qn, near)
-        parent, pclear = self._choose_parents(Qn, plans)
+        cand, ND = self._parent_plans(Qn, near)
+        parent, pclear = self._choose_parents(Qn, cand)
         ok = np.flatnonzero(parent >= 0)
         if len(ok) == 0:
             return []
         par = parent[ok]
-        cost = t.cost[par] + np.array([plans[k][1][p] for k, p in zip(ok, par)])
+        cost = t.cost[par] + ND[ok, par]
         new_idx = t.add(Qn[ok], par, cost, dn[ok], gn[ok], pclear[ok])
-        rewire = []
-        for i, k, p in zip(new_idx, ok, par):
-            order, nd = plans[k]
-            others = order[order != p]
-            rewire += [(int(i), j, nd[j]) for j in others[t.cost[i] + nd[others] < t.cost[others]]]
-        if rewire and not self._stop():
-            self._rewire(rewire)
+        # rewiring: a new node's other candidates that a path through it makes cheaper, in cost order
+        C = cand[ok]
+        Cj = np.maximum(C, 0)
+        dij = np.take_along_axis(ND[ok], Cj, axis=1)
+        r, c = np.nonzero((C >= 0) & (C != par[:, None]) & (t.cost[new_idx][:, None] + dij < t.cost[Cj]))
+        if len(r) and not self._stop():
+            self._rewire(list(zip(new_idx[r].tolist(), C[r, c].tolist(), dij[r, c].tolist())))
         return new_idx.tolist()
 
     def _rewire(self, rewire: list[tuple[int, int, float]]) -> None:
