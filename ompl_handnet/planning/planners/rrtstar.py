@@ -275,9 +275,9 @@ class VariableStepRRTstar(HandPlanner):
                 break
             C = cand[open_, s0:s1]
             rk, ck = np.nonzero(C >= 0)  # row-major: each state's candidates in cost order
-            e = np.full(C.shape, -np.inf)
+            e = np.full(C.shape, -np.inf)  # the padding stays -inf: never valid
             e[rk, ck] = self._tree_edges(self.tree.q[C[rk, ck]], Qn[open_[rk]])
-            v = ~(e <= d_safe) & (C >= 0)  # NaN: screened, not yet checked in full (lazy_points)
+            v = ~(e <= d_safe)  # NaN: screened, not yet checked in full (lazy_points)
             hit = v.any(axis=1)
             first = np.argmax(v, axis=1)[hit]
             parent[open_[hit]] = C[hit, first]
@@ -301,19 +301,21 @@ class VariableStepRRTstar(HandPlanner):
         dij = np.take_along_axis(ND[ok], Cj, axis=1)
         r, c = np.nonzero((C >= 0) & (C != par[:, None]) & (t.cost[new_idx][:, None] + dij < t.cost[Cj]))
         if len(r) and not self._stop():
-            self._rewire(list(zip(new_idx[r].tolist(), C[r, c].tolist(), dij[r, c].tolist())))
+            self._rewire(new_idx[r], C[r, c], dij[r, c])
         return new_idx.tolist()
 
-    def _rewire(self, rewire: list[tuple[int, int, float]]) -> None:
-        """Rewire ``(new node i, node j, |q_i - q_j|)`` where the path through ``i`` is cheaper: one
-        batched check of every rewiring edge; never makes a node its own ancestor."""
+    def _rewire(self, I: np.ndarray, J: np.ndarray, D: np.ndarray) -> None:
+        """Rewire node ``J[k]`` to new node ``I[k]`` (``D[k] = |q_i - q_j|``, rad) where the path through
+        it is cheaper: one batched check of every rewiring edge, then the valid ones in order (each
+        rewiring changes costs the next ones compare); never makes a node its own ancestor."""
         t, d_safe = self.tree, self.checker.d_safe
-        ci = self._tree_edges(t.q[[i for i, _, _ in rewire]], t.q[[j for _, j, _ in rewire]])
-        for (i, j, dij), e in zip(rewire, ci):
-            if e <= d_safe or t.cost[i] + dij >= t.cost[j] or t.is_ancestor(j, i):
+        e = self._tree_edges(t.q[I], t.q[J])
+        for k in np.flatnonzero(~(e <= d_safe)):  # NaN: screened, not yet checked in full (lazy_points)
+            i, j, dij = int(I[k]), int(J[k]), float(D[k])
+            if t.cost[i] + dij >= t.cost[j] or t.is_ancestor(j, i):
                 continue
             delta = t.cost[i] + dij - t.cost[j]
-            t.parent[j], t.edge_d[j] = i, e
+            t.parent[j], t.edge_d[j] = i, e[k]
             t.propagate(j, delta)
             self.counters["rewires"] = self.counters.get("rewires", 0) + 1
 
