@@ -175,14 +175,15 @@ class DSRRTstar(VariableStepRRTstar):
         run.advance(self._stop)
         return run.finish()
 
-    def ds_velocity(self, Q: np.ndarray, d: np.ndarray, g: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
+    def ds_velocity(self, Q: np.ndarray, d: np.ndarray, g: np.ndarray, q_goal: np.ndarray,
+                    gain: float | None = None) -> np.ndarray:
         """``(B, dim)`` rad/s, the modulated DS at states ``Q`` ``(B, dim)`` with learned distances ``d``
-        ``(B,)`` (m) and gradients ``g`` ``(B, dim)`` (m/rad): the nominal DS to ``q_goal`` modulated
-        with Γ = alpha1 (d - d_safe - ds_margin) + 1 (what the DS check integrates and the robot
-        follows)."""
+        ``(B,)`` (m) and gradients ``g`` ``(B, dim)`` (m/rad): the nominal DS to ``q_goal`` (gain
+        ``gain``, default ``ds_gain``) modulated with Γ = alpha1 (d - d_safe - ds_margin) + 1 (what the
+        DS check integrates and the robot follows)."""
         s = self.settings
-        return modulated_velocity(Q, q_goal, s.ds_gain, s.ds_speed, d, g, s.alpha1, self.checker.d_safe + s.ds_margin,
-                                  s.rho)
+        return modulated_velocity(Q, q_goal, s.ds_gain if gain is None else gain, s.ds_speed, d, g, s.alpha1,
+                                  self.checker.d_safe + s.ds_margin, s.rho)
 
     def root_check(self, q_goal: np.ndarray, tol: float):
         """The DS from the start, before any sampling: where the modulated DS alone reaches the goal
@@ -538,7 +539,10 @@ class TreeExecutor:
         idx = t.path_indices(node)
         if len(idx) == 1:  # the DS node is the root: follow the modulated DS from where the robot is
             d, g = self.checker.distances_and_gradients(x[None])
-            v = p.ds_velocity(x[None], np.atleast_1d(d), np.atleast_2d(g), self.q_goal)[0]  # as the DS check integrates
+            # the DS the check integrated, at ds_speed up to the goal: the modulation is linear in the
+            # nominal velocity, so the gain changes the flow's speed, not its path; the linear DS's
+            # exponential tail (0.2 s from 0.4 to 0.05 rad at gain 10) was time the robot lost
+            v = p.ds_velocity(x[None], np.atleast_1d(d), np.atleast_2d(g), self.q_goal, max(s.ds_gain, 1.0 / dt))[0]
             path = np.concatenate([x[None], curve])
             self._held = curve, np.full(len(curve), -1)
         else:
