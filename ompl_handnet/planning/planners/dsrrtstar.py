@@ -541,8 +541,9 @@ class TreeExecutor:
             d, g = self.checker.distances_and_gradients(x[None])
             # the DS the check integrated, at ds_speed up to the goal: the modulation is linear in the
             # nominal velocity, so the gain changes the flow's speed, not its path; the linear DS's
-            # exponential tail (0.2 s from 0.4 to 0.05 rad at gain 10) was time the robot lost
-            v = p.ds_velocity(x[None], np.atleast_1d(d), np.atleast_2d(g), self.q_goal, max(s.ds_gain, 1.0 / dt))[0]
+            # exponential tail (0.2 s from 0.4 to 0.05 rad at gain 10) was time the robot lost. At
+            # 0.5/dt a step halves the gap (the modulation's tangential gain, at most 2, cannot overshoot)
+            v = p.ds_velocity(x[None], np.atleast_1d(d), np.atleast_2d(g), self.q_goal, max(s.ds_gain, 0.5 / dt))[0]
             path = np.concatenate([x[None], curve])
             self._held = curve, np.full(len(curve), -1)
         else:
