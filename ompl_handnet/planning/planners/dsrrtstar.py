@@ -73,6 +73,14 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     the median solve 0.116 -> 0.071 s (fist16 0.159 -> 0.093, cloud16 0.318 -> 0.166), success 99 ->
     100 %; of the edges confirmed 0-25 % were invalid and cut.
 
+    ``dq_u`` 1.0 rad (the paper: 0.5), the step where the sample direction does not lower the
+    distance: on the 16-D train splits (25 problems per family x 2 runs,
+    ``benchmarks/results/sweep_dsrrtstar_dq.md``) 0.5 / 1.0 / 1.5 took paired 1.000 / 0.799 / 0.833,
+    fist16 0.051 / 0.024 / 0.028 s at the median; on 50 problems per family 0.75 / 1.0 / 1.25 took
+    1.082 / 1.000 / 0.996, every run solved; 8-D and 2-D 0.96 (finger2 0.044 -> 0.031 s). In 16-D
+    the tree reaches around the obstacles sooner: fist16 train problem 31, which no seed of 1-3
+    solved in 5 s with 0.5, took 0.28-1.2 s.
+
     The DS check: ``K`` 50 steps (the paper's value) of ``dt`` 0.02 s (the paper: 0.01); ``ds_gain`` 10
     (f = -ds_gain (q - q_g)) and ``ds_speed`` 4 rad/s (cap): the DS then moves at constant speed
     until 0.4 rad from the goal, so one check reaches up to 4 rad (0.08 rad a step; the curve's
@@ -94,6 +102,8 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     """
 
     batch: int = param(0, "samples per iteration; 0: by the problem's dimension (16 up to 8-D, 64 above)", low=0)
+    dq_u: float = param(1.0, "rad, the largest extension step (the paper: 0.5; chosen on the train splits)", low=0.0,
+                        open_low=True)
     lazy_points: int = param(1, LAZY_POINTS_HELP, low=0)
     bidirectional_dim: int = param(8, "problems of at most this many dimensions also grow a tree from the goal, "
                                    "joined to the start tree (VariableStepRRTstarSettings; 0: never)", low=0)
