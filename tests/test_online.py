@@ -75,6 +75,10 @@ def test_online_step_of_both_paper_planners(hand, model, gt, name):
     r = planner.step(s, blocked, dt=0.005)
     assert not r.feasible and r.path is None
     assert chk.valid(r.waypoint[None])[0]
+    for bad, msg in ((0.0, "dt must be > 0"), (np.nan, "dt must be finite"), ([0.005, 0.005], "dt must be a number"),
+                     ("5ms", "dt must be a number")):
+        with pytest.raises(ValueError, match=msg):
+            planner.step(s, blocked, dt=bad)
 
 
 def test_barrier_qp_is_the_penalised_projection():

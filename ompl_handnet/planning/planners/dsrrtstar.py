@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...jit import numba
+from ...validation import as_number
 from ..ds import evasive_velocity, modulated_row, modulated_velocity
 from ..verify import densify
 from .base import CONTROL_PERIOD_S, StepResult, follow_path
@@ -50,6 +51,9 @@ _APPROACH_RES = 0.02  # rad between the states of a blocked plan checked before 
 _APPROACH_BAND = 0.003  # m above d_safe the robot keeps while it goes on (3 control steps of a 0.2 m/s obstacle)
 _SHORTCUT_NODES = 6  # nodes of a plan's tree path (farthest along first) the root tries to see straight
 _SHORTCUT_REACH = 1.5  # rad, the longest such edge (at 0.03 rad: 50 states)
+# of the gap to the goal the robot's DS closes per control step at most (its gain: this / dt); at 0.5
+# the modulation's tangential gain, at most 2, cannot overshoot the goal
+_GOAL_STEP = 0.5
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -520,6 +524,7 @@ class TreeExecutor:
         """
         t0 = time.perf_counter()
         t, s, p = self.tree, self.settings, self.planner
+        dt = as_number(dt, "dt", positive=True)
         p.online = True
         x, single = self.space.check(q_actual, "q_actual")
         if not single:
@@ -551,9 +556,9 @@ class TreeExecutor:
             d, g = self.checker.distances_and_gradients(x[None])
             # the DS the check integrated, at ds_speed up to the goal: the modulation is linear in the
             # nominal velocity, so the gain changes the flow's speed, not its path; the linear DS's
-            # exponential tail (0.2 s from 0.4 to 0.05 rad at gain 10) was time the robot lost. At
-            # 0.5/dt a step halves the gap (the modulation's tangential gain, at most 2, cannot overshoot)
-            v = p.ds_velocity(x[None], np.atleast_1d(d), np.atleast_2d(g), self.q_goal, max(s.ds_gain, 0.5 / dt))[0]
+            # exponential tail (0.2 s from 0.4 to 0.05 rad at gain 10) was time the robot lost
+            gain = max(s.ds_gain, _GOAL_STEP / dt)
+            v = p.ds_velocity(x[None], np.atleast_1d(d), np.atleast_2d(g), self.q_goal, gain)[0]
             path = np.concatenate([x[None], curve])
             self._held = curve, np.full(len(curve), -1)
         else:

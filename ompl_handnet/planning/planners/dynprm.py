@@ -32,6 +32,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from ...learn.threads import small_batch_threads
+from ...validation import as_number
 from ..ds import evasive_velocity
 from ..sliding import node_update
 from .base import CONTROL_PERIOD_S, HandPlanner, StepResult, follow_path
@@ -326,6 +327,7 @@ class DynamicPRMstar(HandPlanner):
         path; without a path, the evasive command of :func:`~ompl_handnet.planning.ds.evasive_velocity`."""
         t0 = time.perf_counter()
         self._require_roadmap()
+        dt = as_number(dt, "dt", positive=True)
         self.online = True
         x, single = self.space.check(q_actual, "q_actual")
         if not single:
