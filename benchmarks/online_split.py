@@ -48,12 +48,13 @@ def main(argv=None) -> int:
     reached, latency, gaps, arrival = 0, [], [], []
     for entry in load_index(folder)["problems"][: a.problems]:
         p = load_scene(folder / entry["file"], validate=False)
-        ss, space, chk = make_setup(hand, p.start, p.goal, p.scene, p.d_safe, p.joints, model, 0.03)
+        scene0 = p.scene_at(0)  # the obstacles at step 0, as the replanning benchmark solves
+        ss, space, chk = make_setup(hand, p.start, p.goal, scene0, p.d_safe, p.joints, model, 0.03)
         planner = make_planner(a.planner, ss.getSpaceInformation(), seed=a.seed, **params)
         ss.setPlanner(planner)
         interrupts.solve(ss, 5.0)
         q, goal, dt = space.from_full(p.start), space.from_full(p.goal), p.motion.dt
-        scene = Scene(p.scene.points, p.scene.radii, t=0.0)
+        scene = Scene(scene0.points, scene0.radii, t=0.0)
         invalid, first = 0, None
         for k in range(1, a.steps + 1):
             scene.set_points(p.scene_at(k).points, t=k * dt)

@@ -366,12 +366,12 @@ def _load_problem(args):
 
     if args.problem_file:
         P = load_problem_file(args.problem_file, hand=args.hand)
-        return P.start, P.goal, P.scene, P.joints, P.d_safe
+        return P.start, P.goal, P.scene_at(0), P.joints, P.d_safe
     builders = {"open_hand_to_fist": problems.open_hand_to_fist, "middle_finger_2d": problems.middle_finger_2d}
     if args.problem not in builders:
         raise ValueError(f"unknown problem {args.problem!r}; built-in: {', '.join(builders)}")
     P = builders[args.problem]()
-    return P.start, P.goal, P.scene, P.joints, P.d_safe
+    return P.start, P.goal, P.scene_at(0), P.joints, P.d_safe
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:

@@ -69,7 +69,7 @@ def test_online_step_of_both_paper_planners(hand, model, gt, name):
     s = space.from_full(p.start)
     r = planner.step(s, p.scene, dt=0.005)
     assert r.feasible and r.path is not None and r.waypoint.shape == s.shape
-    assert np.linalg.norm(r.waypoint - s) <= 4.0 * 0.005 + 1e-9
+    assert np.linalg.norm(r.waypoint - s) <= planner.online_speed * 0.005 + 1e-9
     goal_tip = hand.fk(p.goal, ["link_7.0_tip"])[0, :3, 3]
     blocked = Scene(np.vstack([p.scene.points, goal_tip]), np.r_[p.scene.radii, 0.01], t=0.0)  # a sphere on the goal
     r = planner.step(s, blocked, dt=0.005)
@@ -349,7 +349,7 @@ def test_tree_reroot_at_a_node_that_is_not_a_child_of_the_root():
 
 def test_the_robot_goes_on_along_a_blocked_plan_up_to_the_obstacle(hand, model):
     """With the goal blocked, the robot goes on along the last plan (valid commands, at most
-    ``ds_speed``) and stops short of the obstacle; with ``approach`` 0 it only evades."""
+    ``online_speed``) and stops short of the obstacle; with ``approach`` 0 it only evades."""
     problem, space, p = _solved_2d(hand, model)
     s = space.from_full(problem.start)
     r = p.step(s, problem.scene, dt=0.005)
@@ -362,7 +362,7 @@ def test_the_robot_goes_on_along_a_blocked_plan_up_to_the_obstacle(hand, model):
         blocked.set_points(blocked.points, t=0.005 * (k + 1))
         r = p.step(q, blocked, dt=0.005)
         assert not r.feasible and chk.valid(r.waypoint[None])[0]
-        assert np.linalg.norm(r.waypoint - q) <= p.ds_speed * 0.005 + 1e-9
+        assert np.linalg.norm(r.waypoint - q) <= p.online_speed * 0.005 + 1e-9
         moved.append(float(np.linalg.norm(r.waypoint - q)))
         q = r.waypoint
     assert moved[0] > 0  # it went on
@@ -391,3 +391,49 @@ def test_the_root_moves_to_the_robot_when_an_obstacle_took_its_state(hand, model
     assert t.d[t.root] > p.checker.d_safe and p.counters["root_moves"] == 1
 
 
+
+
+def test_the_online_loop_shortens_the_plan_it_follows(hand, model):
+    """TreeExecutor._improve: random shortcuts of the plan, made tree rewirings, shorten it; the plan
+    still runs from the root through valid edges to the goal, and the tree's costs stay its path
+    lengths."""
+    problem = open_hand_to_fist()
+    ss, si, space, chk = _setup(hand, model, problem)
+    p = planning.make_planner("DSRRTstar", si, seed=1, shortcut_time=0.0)
+    ss.setPlanner(p)
+    assert ss.solve(5.0).getStatus() == ob.PlannerStatus.EXACT_SOLUTION
+    ex, t = p.executor, p.tree
+    before = ex._plan_cost(*ex.plan)
+    ex._improve(time.perf_counter() + 0.5)
+    node, curve = ex.plan
+    assert ex._plan_cost(node, curve) < before and p.counters["shortcuts"] >= 1
+    idx = t.path_indices(node)
+    assert idx[0] == t.root
+    P = np.concatenate([t.q[idx], curve])
+    assert p.edges_valid(P[:-1], P[1:]).all()
+    np.testing.assert_allclose(curve[-1], space.from_full(problem.goal))
+    np.testing.assert_allclose(t.cost[node], np.linalg.norm(np.diff(t.q[idx], axis=0), axis=1).sum())
+    assert np.all(t.d[idx] > chk.d_safe)
+
+
+def test_a_cut_edge_is_restored_once_the_obstacles_may_have_freed_it(hand, model):
+    """A cut edge remembers its parent and an upper bound of its clearance; while the obstacles have
+    not moved enough to raise the bound above d_safe the edge is not re-checked, then it is, and a
+    valid one hangs its subtree back."""
+    problem, space, p = _solved_2d(hand, model)
+    ex, t, d_safe = p.executor, p.tree, p.checker.d_safe
+    p.step(space.from_full(problem.start), problem.scene, dt=0.005)
+    child = np.flatnonzero((t.parent >= 0) & (t.parent != t.root) & np.isfinite(t.cost))
+    c = int(child[0])
+    parent = int(t.parent[c])
+    t.cut(np.array([c]), d_safe - 1e-3)  # as if an obstacle had crossed the edge, 1 mm inside d_safe
+    t.recompute_costs()
+    assert t.cut_parent[c] == parent and not np.isfinite(t.cost[c])
+    scene = problem.scene
+    scene.set_points(scene.points, t=0.005)  # a new scene version, nothing moved
+    assert ex.update(scene)["restored"] == 0 and t.parent[c] == -1
+    shift = 2e-3 / p.lipschitz  # the points move far enough for the bound to pass d_safe
+    scene.set_points(scene.points + [shift, 0.0, 0.0], t=0.01)
+    info = ex.update(scene)
+    assert info["restored"] >= 1 and t.parent[c] == parent and t.cut_parent[c] == -1
+    assert t.edge_d[c] > d_safe and np.isfinite(t.cost[c])

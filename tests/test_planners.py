@@ -442,7 +442,7 @@ def test_dsrrtstar_dynamic_loop(hand, model, gt):
     np.testing.assert_allclose(r.path[0], s0)
     np.testing.assert_allclose(r.path[-1], space.from_full(problem.goal), atol=1e-3)
     assert verify_path(space.to_full(r.path), gt, problem.scene, resolution=0.01).collision_free
-    assert np.linalg.norm(r.waypoint - s0) <= p.ds_speed * 0.005 + 1e-9
+    assert np.linalg.norm(r.waypoint - s0) <= p.online_speed * 0.005 + 1e-9
     # the robot follows it to the goal, the obstacle oscillating (the authors' x += 0.018 sin(k/20)),
     # with a control loop's replanning budget again
     p.replan_time = 0.02

@@ -64,7 +64,8 @@ def replanning_benchmark(db, cfg, problem, *, hand, model, gt, entries, runs: in
     dt = problem.motion.dt
     for e in entries:
         for r in range(runs):
-            ss, space, chk = make_setup(hand, problem.start, problem.goal, problem.scene, problem.d_safe, problem.joints,
+            scene0 = problem.scene_at(0)  # the initial solve sees the obstacles where they are at step 0
+            ss, space, chk = make_setup(hand, problem.start, problem.goal, scene0, problem.d_safe, problem.joints,
                                         model, cfg.resolution)
             planner = e.make(ss.getSpaceInformation(), cfg.seed + r)
             solved = _solve_initial(planner, ss, limit)
@@ -76,7 +77,7 @@ def replanning_benchmark(db, cfg, problem, *, hand, model, gt, entries, runs: in
             # the solve built and, while there is no path, commands an evasive (safe) state
             q = space.from_full(problem.start)
             goal = space.from_full(problem.goal)
-            scene = Scene(problem.scene.points, problem.scene.radii, t=0.0)  # one cloud, moved: velocity estimate
+            scene = Scene(scene0.points, scene0.radii, t=0.0)  # one cloud, moved: velocity estimate
             for k in range(1, steps + 1):
                 scene.set_points(problem.scene_at(k).points, t=k * dt)
                 res = planner.step(q, scene, dt=dt)  # the online protocol: scene update, path, next command

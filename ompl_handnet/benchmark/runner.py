@@ -376,8 +376,9 @@ def _run_experiment(problem, exp_name: str, checker: str, entries: list[PlannerE
     from ..planning.api import make_setup, seed_ompl
     from ..planning.planners import HandPlanner
 
-    ss, space, chk = make_setup(hand, problem.start, problem.goal, problem.scene, problem.d_safe, problem.joints,
-                                model, cfg.resolution, checker=checker, groundtruth=gt)
+    # a moving scene is planned where its obstacles are at step 0 (as its exact baseline was)
+    ss, space, chk = make_setup(hand, problem.start, problem.goal, problem.scene_at(0), problem.d_safe,
+                                problem.joints, model, cfg.resolution, checker=checker, groundtruth=gt)
     b = ot.Benchmark(ss, exp_name)
     b.addExperimentParameter("scene", "VARCHAR(64)", problem.name)
     b.addExperimentParameter("checker", "VARCHAR(16)", checker)
@@ -460,7 +461,7 @@ def _verified_row(planner, problem, gt, space, queries: int, limit: float = np.i
     row = {"model_queries": int(queries), "verified_success": False}
     if pdef.hasSolution():
         path = og.PathGeometric(pdef.getSolutionPath())
-        check = verify_path(path, gt, problem.scene, space=space)
+        check = verify_path(path, gt, problem.scene_at(0), space=space)
         row["exact_collision_free"] = bool(check.collision_free)
         row["min_exact_clearance"] = float(check.min_distance - problem.d_safe)
         row["verified_success"] = bool(pdef.hasExactSolution() and check.valid)  # collision-free and inside the limits

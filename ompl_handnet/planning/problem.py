@@ -16,7 +16,9 @@ class Problem:
     """A planning problem: full start/goal configurations (canonical order, rad), obstacles, margin.
 
     ``motion`` (a :class:`~ompl_handnet.planning.scenefile.Motion`, optional) moves the obstacles:
-    :meth:`scene_at` gives them at a step.
+    :meth:`scene_at` gives them at a step. ``scene`` holds the points' reference positions (a periodic
+    track's centre), not necessarily where they are at step 0: a plan made at step 0 is made on
+    ``scene_at(0)``.
     """
 
     name: str

@@ -11,11 +11,13 @@ curve, goal.
 Dynamic loop (Algorithm 1, lines 2-8) and execution (Algorithm 3), online after ``solve``
 (:meth:`DSRRTstar.update`, :meth:`DSRRTstar.step`, carried out by :class:`TreeExecutor`): every node
 the obstacles' motion can have invalidated is re-evaluated in one batch, as are the edges, invalid
-edges are cut and the detached subtrees reconnected; ``step`` takes the robot's joints and the
+edges are cut and the detached subtrees reconnected (and a cut edge re-checked once the obstacles
+have moved far enough to have freed it); ``step`` takes the robot's joints and the
 current scene and returns the next waypoint and velocity: along the modulated DS when the best DS
 node is the root, else towards the next tree node, re-rooting the tree as the robot reaches it.
 Online work keeps the step's budget ``replan_time`` (a DS integration that needs more goes on at the
-next step; the tree grows by at least one iteration), the tree at its node budget drops the subtrees
+next step; the tree grows by at least one iteration), the plan followed is shortened by random
+shortcuts for ``shortcut_time`` a step, the tree at its node budget drops the subtrees
 cut off from the root, the robot waits up to ``wait_time`` before it takes a detour, and while no path
 is known it goes on along the last plan up to the obstacle that blocks it (``approach``).
 
@@ -51,6 +53,8 @@ _APPROACH_RES = 0.02  # rad between the states of a blocked plan checked before 
 _APPROACH_BAND = 0.003  # m above d_safe the robot keeps while it goes on (3 control steps of a 0.2 m/s obstacle)
 _SHORTCUT_NODES = 6  # nodes of a plan's tree path (farthest along first) the root tries to see straight
 _SHORTCUT_REACH = 1.5  # rad, the longest such edge (at 0.03 rad: 50 states)
+_SHORTCUT_TRIES = 4  # random shortcuts of the followed plan checked per batch (TreeExecutor._improve)
+_SHORTCUT_MIN = 1e-3  # rad, the least saving a shortcut is worth checking for
 # of the gap to the goal the robot's DS closes per control step at most (its gain: this / dt); at 0.5
 # the modulation's tangential gain, at most 2, cannot overshoot the goal
 _GOAL_STEP = 0.5
@@ -85,6 +89,12 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     the tree reaches around the obstacles sooner: fist16 train problem 31, which no seed of 1-3
     solved in 5 s with 0.5, took 0.28-1.2 s.
 
+    Online (the dynamic16 train split, 50 problems, ``benchmarks/online_split.py``; docs/planners.md
+    "Session 26"): ``online_speed`` 6 rad/s (the goal in 44 / 47 / 48 / 49 of 50 runs at 4 / 5 / 6 /
+    7 rad/s; 7 is the Allegro's joint velocity limit, which the safety filter and the evasive command
+    need room above) and ``shortcut_time`` 4 ms a control step (48 of 50 against 45 without, at 6
+    rad/s; latency median 6.5 against 2.8 ms, p90 20.0 against 11.4 ms).
+
     The DS check: ``K`` 50 steps (the paper's value) of ``dt`` 0.02 s (the paper: 0.01); ``ds_gain`` 10
     (f = -ds_gain (q - q_g)) and ``ds_speed`` 4 rad/s (cap): the DS then moves at constant speed
     until 0.4 rad from the goal, so one check reaches up to 4 rad (0.08 rad a step; the curve's
@@ -115,7 +125,10 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     K: int = param(50, "DS integration steps of the solution check", low=0)
     dt: float = param(0.02, "s per DS integration step (the paper: 0.01; chosen on the train splits)", low=0.0)
     ds_gain: float = param(10.0, "nominal DS gain (1/s): f = -ds_gain (q - q_goal)", low=0.0)
-    ds_speed: float = param(4.0, "rad/s, the DS speed cap (and the online speed along the tree)", low=0.0)
+    ds_speed: float = param(4.0, "rad/s, the DS speed cap of the solution check", low=0.0)
+    online_speed: float = param(6.0, "rad/s, how fast step() moves the robot: along the tree and, as the DS speed "
+                                "cap, along the DS (the same curve: the cap scales the flow, not its path; chosen "
+                                "on the train split)", low=0.0, open_low=True)
     alpha1: float = param(100.0, "1/m, the modulation's Γ scale: Γ = alpha1 (d - d_safe) + 1", low=0.0)
     rho: float = param(1.0, "the modulation's reactivity exponent", low=0.0, open_low=True)
     ds_nodes: int = param(16, "most nodes (those nearest the goal) a solution check integrates from; 0: all new "
@@ -125,7 +138,8 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
                             "steps is dropped (0: never)", low=0.0)
     ds_connect: float = param(0.1, "rad, distance to the goal at which a DS trajectory is joined to it straight",
                               low=0.0)
-    replan_time: float = param(0.02, "s of tree expansion online when a scene change left no path", low=0.0)
+    replan_time: float = param(0.02, "s a control step works online at most (beyond one tree iteration): the scene "
+                               "update, replanning when a scene change left no path, the shortcuts", low=0.0)
     replan_nodes: int = param(32, "connected nodes (closest to the goal) whose DS is re-integrated on replanning",
                               low=0)
     eager_rows: int = param(5_000, "network rows (states x (1 + 5 points)) up to which edges that may have become "
@@ -137,6 +151,9 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
                             "for the robot to go on up to the obstacle (0: it holds where the plan was lost)",
                             low=0.0)
     reroot_tol: float = param(0.02, "rad, the robot has reached the next tree node", low=0.0)
+    shortcut_time: float = param(0.004, "s per control step spent shortening the plan the robot follows (random "
+                                 "shortcuts of its tree path and DS curve, checked on the learned model; 0: none)",
+                                 low=0.0)
     reattach_radius: float = param(1.0, "rad, online: how far from a connected node a subtree the obstacles cut "
                                    "off is reattached (and searched near nodes that became free again)", low=0.0,
                                    open_low=True)
@@ -190,13 +207,14 @@ class DSRRTstar(VariableStepRRTstar):
         return run.finish()
 
     def ds_velocity(self, Q: np.ndarray, d: np.ndarray, g: np.ndarray, q_goal: np.ndarray,
-                    gain: float | None = None) -> np.ndarray:
+                    gain: float | None = None, speed: float | None = None) -> np.ndarray:
         """``(B, dim)`` rad/s, the modulated DS at states ``Q`` ``(B, dim)`` with learned distances ``d``
         ``(B,)`` (m) and gradients ``g`` ``(B, dim)`` (m/rad): the nominal DS to ``q_goal`` (gain
         ``gain``, default ``ds_gain``) modulated with Γ = alpha1 (d - d_safe - ds_margin) + 1 (what the
         DS check integrates and the robot follows)."""
         s = self.settings
-        return modulated_velocity(Q, q_goal, s.ds_gain if gain is None else gain, s.ds_speed, d, g, s.alpha1,
+        return modulated_velocity(Q, q_goal, s.ds_gain if gain is None else gain,
+                                  s.ds_speed if speed is None else speed, d, g, s.alpha1,
                                   self.checker.d_safe + s.ds_margin, s.rho)
 
     def root_check(self, q_goal: np.ndarray, tol: float):
@@ -377,6 +395,7 @@ class TreeExecutor:
         # the last plan followed, ahead of the robot: (K, dim) states and their tree nodes (-1: a DS
         # curve's state, or a node since dropped); the robot goes on along it while it is blocked
         self._held: tuple[np.ndarray, np.ndarray] | None = None
+        self._s_per_state = 2e-5  # s per state of an edge check, measured by _improve as it goes
         planner.snapshot_scene(self.checker.scene)
 
     @property
@@ -389,14 +408,16 @@ class TreeExecutor:
         return self.planner.settings
 
     # -------------------------------------------------------------- scene changes
-    def update(self, scene) -> dict:
+    def update(self, scene, deadline: float | None = None) -> dict:
         """Re-evaluate the tree under a changed ``scene``: the nodes the motion can have invalidated in
         one batch (every node keeps a lower bound of its distance, like the edges); edges that may have
         become invalid are checked at once when cheap (``eager_rows``), else marked unknown and checked
-        lazily when a plan's tree path uses them; edges at invalid nodes are cut and the detached
-        subtrees reconnected to the cheapest valid parents (batched, up to 3 rounds). The current plan
-        is dropped (:meth:`step` re-checks its curve and tree path before searching anew). Returns
-        counts: nodes that changed state, edges marked unknown, cut, reconnected."""
+        lazily when a plan's tree path uses them; edges at invalid nodes are cut, cut edges the
+        motion may have freed re-checked (:meth:`_restore_cut_edges`) and the detached subtrees
+        reconnected to the cheapest valid parents (batched, up to 3 rounds, until ``deadline``, a
+        ``time.perf_counter`` time; default ``replan_time`` from now). The current plan is dropped
+        (:meth:`step` re-checks its curve and tree path before searching anew). Returns counts:
+        nodes that changed state, edges marked unknown, cut, restored, reconnected."""
         t0 = time.perf_counter()
         t, s, p = self.tree, self.settings, self.planner
         chk, d_safe = self.checker, self.checker.d_safe
@@ -415,6 +436,7 @@ class TreeExecutor:
         child = np.flatnonzero(t.parent >= 0)
         ends = free[child] & free[t.parent[child]]
         t.edge_d[child] -= s.lipschitz * shift  # still a lower bound after the motion
+        t.cut_ub[t.cut_parent >= 0] += s.lipschitz * shift  # and the cut edges' upper bounds rise
         risky = child[ends & (t.edge_d[child] <= d_safe)]
         if len(risky):
             A, B = t.q[t.parent[risky]], t.q[risky]
@@ -423,8 +445,11 @@ class TreeExecutor:
             else:
                 t.edge_d[risky] = np.nan  # unknown: checked lazily when a plan's tree path uses it
         cut = child[~ends | (t.edge_d[child] <= d_safe)]
-        t.cut(cut)
+        # the cut edge's clearance is at most its invalid end's distance, or its own (checked) one
+        t.cut(cut, np.where(ends[np.searchsorted(child, cut)], t.edge_d[cut],
+                            np.minimum(t.d[cut], t.d[t.parent[cut]])))
         t.recompute_costs()
+        restored = self._restore_cut_edges(free)
         flipped = np.flatnonzero(was_free != free)
         # subtree roots to reconnect: the nodes whose edge was just cut, and the detached subtrees near
         # nodes that became free again (they may be reachable through them now)
@@ -436,14 +461,49 @@ class TreeExecutor:
             detached = detached[near <= s.reattach_radius]
         else:
             detached = detached[:0]
-        with p.deadline(t0 + s.replan_time):  # the reconnection's later rounds wait for a later update
+        # the reconnection's later rounds wait for a later update (step: the control step's deadline)
+        with p.deadline(t0 + s.replan_time if deadline is None else deadline):
             rec = p._reconnect(np.unique(np.r_[cut, back, detached]))
-        self.plan = None
-        p.curves = {k: c for k, c in p.curves.items() if np.isfinite(t.cost[k])}
-        info = dict(flipped=int(len(flipped)), unknown=int(len(risky)), cut=int(len(cut)), reconnected=rec)
+        self.plan = None  # the curves of detached nodes stay: a restored edge makes them plans again
+        info = dict(flipped=int(len(flipped)), unknown=int(len(risky)), cut=int(len(cut)), restored=restored,
+                    reconnected=rec)
         for k, v in info.items():
             self.counters["update_" + k] = self.counters.get("update_" + k, 0) + v
         return info
+
+    def _restore_cut_edges(self, free: np.ndarray) -> int:
+        """Re-check the cut edges the obstacles' motion may have freed (their upper bound
+        ``cut_ub`` rose above d_safe) whose parent is connected and free, cheapest parents first,
+        up to ``eager_rows`` rows in all (a few passes: a restored subtree's own cut edges come
+        next); the valid ones hang their subtrees back. Returns how many. Why: a moving obstacle
+        that crosses an edge between two free nodes cuts it, and nothing else re-tried the edge once
+        it had passed (only nodes that became free again were searched near), so each pass of a
+        periodic obstacle took a part of the tree away."""
+        t, p, d_safe = self.tree, self.planner, self.checker.d_safe
+        rows_left, done = self.settings.eager_rows, 0
+        for _ in range(3):
+            cand = np.flatnonzero((t.parent < 0) & (t.cut_parent >= 0) & free & (t.cut_ub > d_safe))
+            cand = cand[cand != t.root]
+            par = t.cut_parent[cand]
+            keep = np.isfinite(t.cost[par]) & free[par]
+            cand, par = cand[keep], par[keep]
+            if len(cand) == 0 or rows_left <= 0:
+                break
+            order = np.argsort(t.cost[par], kind="stable")
+            cand, par = cand[order], par[order]
+            rows = np.maximum(p.space.segment_count(t.q[par], t.q[cand]), 1) * self.checker.rows_per_state()
+            n = max(1, int(np.searchsorted(np.cumsum(rows), rows_left, side="right")))
+            cand, par = cand[:n], par[:n]
+            rows_left -= int(rows[:n].sum())
+            e = p.edge_clearance(t.q[par], t.q[cand])
+            ok = e > d_safe
+            t.cut_ub[cand[~ok]] = e[~ok]
+            if not ok.any():
+                break
+            t.parent[cand[ok]], t.edge_d[cand[ok]], t.cut_parent[cand[ok]] = par[ok], e[ok], -1
+            t.recompute_costs()
+            done += int(ok.sum())
+        return done
 
     # -------------------------------------------------------------- replanning
     def _find_plan(self, budget: float):
@@ -519,7 +579,7 @@ class TreeExecutor:
         ``scene`` (a :class:`Scene`, optional): the current obstacles; when it changed since the last
         call, the tree is updated first (:meth:`update`). ``dt`` (s): the control period (the
         Allegro's 200 Hz: 0.005). The robot follows the modulated DS when the best DS node is the root,
-        else moves at up to ``ds_speed`` towards the next node of the tree path; when it is within
+        else moves at up to ``online_speed`` towards the next node of the tree path; when it is within
         ``reroot_tol`` of that node, the node becomes the root.
         """
         t0 = time.perf_counter()
@@ -530,14 +590,15 @@ class TreeExecutor:
         if not single:
             raise ValueError(f"q_actual must be one state of shape ({self.space.dim},)")
         x = x[0]
+        t_end = t0 + s.replan_time  # the step's work: the update, the search and the shortcuts
         if scene is not None and (scene is not self.checker.scene or scene.version != self._scene_version):
-            self.update(scene)
+            self.update(scene, t_end)
         self._scene_version = self.checker.scene.version
         replanned = self.plan is None
         if replanned and not (t.d[t.root] > self.checker.d_safe):
-            self._root_to_robot(x, t0 + s.replan_time)
+            self._root_to_robot(x, t_end)
         if replanned:
-            self.plan = self._find_plan(s.replan_time)
+            self.plan = self._find_plan(t_end - time.perf_counter())
             if self.plan is not None:
                 cost = self._plan_cost(*self.plan)
                 if cost > _DETOUR * self._cost and self._waited < s.wait_time:  # wait for the obstacle to pass
@@ -558,13 +619,13 @@ class TreeExecutor:
             # nominal velocity, so the gain changes the flow's speed, not its path; the linear DS's
             # exponential tail (0.2 s from 0.4 to 0.05 rad at gain 10) was time the robot lost
             gain = max(s.ds_gain, _GOAL_STEP / dt)
-            v = p.ds_velocity(x[None], np.atleast_1d(d), np.atleast_2d(g), self.q_goal, gain)[0]
+            v = p.ds_velocity(x[None], np.atleast_1d(d), np.atleast_2d(g), self.q_goal, gain, s.online_speed)[0]
             path = np.concatenate([x[None], curve])
             self._held = curve, np.full(len(curve), -1)
         else:
             e = t.q[idx[1]] - x
             dist = float(np.linalg.norm(e))
-            v = e / max(dist, 1e-12) * min(s.ds_speed, dist / dt)
+            v = e / max(dist, 1e-12) * min(s.online_speed, dist / dt)
             path = np.concatenate([x[None], t.q[idx[1:]], curve])
             self._held = path[1:], np.r_[idx[1:], np.full(len(curve), -1)]
             if dist <= s.reroot_tol:
@@ -573,7 +634,120 @@ class TreeExecutor:
         v, w = p.command(x, v, dt)
         if len(idx) == 1:
             self._root_follows(w)
+        if s.shortcut_time > 0:
+            self._improve(min(time.perf_counter() + s.shortcut_time, t_end))
         return StepResult(True, w, v, path, time.perf_counter() - t0, replanned)
+
+    def _improve(self, t_end: float) -> None:
+        """Shorten the plan until ``t_end`` (s, ``time.perf_counter``): random shortcuts, as OMPL's
+        ``PathSimplifier::shortcutPath`` takes them, made tree rewirings.
+
+        Each round draws :data:`_SHORTCUT_TRIES` pairs of points ``a`` before ``b`` along the plan by arc
+        length (``a`` on its tree path, ``b`` on the tree path or a state of its DS curve before the
+        goal), checks their straight edges in one batch and takes the valid one that saves the most:
+        a point inside a tree edge becomes a node splitting it (both halves keep the edge's clearance,
+        a lower bound of theirs), ``b`` (or the node after it) hangs from ``a`` (an ancestor: the
+        costs below it only fall), and a curve state becomes a node whose curve is the rest of the DS
+        curve (the DS is autonomous: from that state it is the same curve). Why: the first solution's
+        tree path wanders (dynamic16 train: 8.6-10.9 rad plans where OMPL's simplifier finds 4.9-5.8),
+        and online the robot follows it at ``online_speed``; a moving obstacle leaves no time for more
+        iterations, but a few ms per control step of shortcuts shorten the plan ahead of the robot."""
+        t, p, chk = self.tree, self.planner, self.checker
+        d_safe, rng = chk.d_safe, p._rng
+        while self.plan is not None and time.perf_counter() < t_end:
+            node, curve = self.plan
+            idx = np.asarray(t.path_indices(node), dtype=np.int64)
+            if idx[0] != t.root or len(curve) < 2:
+                return
+            n = len(idx)
+            P = np.concatenate([t.q[idx], curve])
+            arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
+            sa = rng.uniform(0.0, arc[n - 1], _SHORTCUT_TRIES)
+            sb = rng.uniform(sa, arc[-2])
+            ia, qa, fa = self._plan_point(P, arc, n, sa)
+            ib, qb, fb = self._plan_point(P, arc, n, sb)
+            on_curve = (ib >= n) | ((ib == n - 1) & (fb > 0))  # segment n - 1: the plan's node -> the curve
+            ib = np.where(on_curve, np.searchsorted(arc, sb).clip(n, len(P) - 2), ib)  # there: its states only
+            qb = np.where(on_curve[:, None], P[ib], qb)
+            fb = np.where(on_curve, 0.0, fb)
+            sb = np.where(on_curve, arc[ib], sb)
+            saving = sb - sa - np.linalg.norm(qb - qa, axis=1)
+            # a point inside a tree edge splits it: only a known-valid edge (online: its clearance)
+            e_ab = np.where(fa > 0, t.edge_d[idx[np.minimum(ia + 1, n - 1)]], np.inf)
+            e_bb = np.where((ib < n - 1) & (fb > 0), t.edge_d[idx[np.minimum(ib + 1, n - 1)]], np.inf)
+            ok = (saving > _SHORTCUT_MIN) & (e_ab > d_safe) & (e_bb > d_safe)
+            if not ok.any():
+                continue
+            # as many as the time left pays for, at the cost per checked state measured so far
+            cand = np.flatnonzero(ok)
+            states = np.maximum(p.space.segment_count(qa[cand], qb[cand]), 1)
+            left = t_end - time.perf_counter()
+            one = states * self._s_per_state <= left
+            if not one.any():
+                return
+            cand, states = cand[one], states[one]
+            fits = np.cumsum(states) * self._s_per_state <= left
+            cand, states = cand[fits], states[fits]
+            t1 = time.perf_counter()
+            e = p.edge_bounds(qa[cand], qb[cand])
+            self._s_per_state = 0.5 * self._s_per_state + 0.5 * (time.perf_counter() - t1) / states.sum()
+            self.counters["shortcut_tries"] = self.counters.get("shortcut_tries", 0) + len(cand)
+            good = cand[e > d_safe]
+            if len(good) == 0:
+                continue
+            k = good[np.argmax(saving[good])]
+            self._apply_shortcut(idx, curve, int(ia[k]), qa[k], float(fa[k]), int(ib[k]), qb[k], float(fb[k]),
+                                 float(e[cand == k][0]))
+
+    @staticmethod
+    def _plan_point(P: np.ndarray, arc: np.ndarray, n: int, s: np.ndarray):
+        """The points at arc lengths ``s`` ``(K,)`` (rad) along the plan's states ``P``: their segments
+        ``i`` (the point lies on ``P[i] -> P[i + 1]``), states ``(K, dim)`` and fractions of the segment
+        (0: the segment's first state). ``n``: the tree path's states (the first ``n`` of ``P``)."""
+        i = (np.searchsorted(arc, s, side="right") - 1).clip(0, len(P) - 2)
+        L = arc[i + 1] - arc[i]
+        f = np.where(L > 0, (s - arc[i]) / np.where(L > 0, L, 1.0), 0.0).clip(0.0, 1.0)
+        f = np.where(f < 1e-6, 0.0, f)
+        i = np.where(f > 1.0 - 1e-6, np.minimum(i + 1, len(P) - 1), i)  # at the segment's end: its last state
+        f = np.where(f > 1.0 - 1e-6, 0.0, f)
+        q = P[i] + f[:, None] * (P[np.minimum(i + 1, len(P) - 1)] - P[i])
+        return i, q, f
+
+    def _apply_shortcut(self, idx, curve, ia, qa, fa, ib, qb, fb, e_new) -> None:
+        """Make the valid straight edge ``qa -> qb`` (clearance ``e_new`` m) part of the plan (see
+        :meth:`_improve`): ``ia``/``ib`` the plan segments the points lie on at fractions ``fa``/``fb``
+        (0: the state ``P[i]`` itself; ``ib >= len(idx)``: a state of the curve)."""
+        t, p, n = self.tree, self.planner, len(idx)
+        new_q = [qa] if fa > 0 else []
+        new_q += [qb] if (ib >= n or fb > 0) else []
+        if new_q:
+            d, g = self.checker.distances_and_gradients(np.asarray(new_q))
+            d, g = np.atleast_1d(d), np.atleast_2d(g)
+            if not np.all(d > self.checker.d_safe):
+                return
+        r = 0
+        if fa > 0:  # a splits the edge idx[ia] -> idx[ia + 1]
+            a = int(t.add(qa[None], np.array([idx[ia]]), np.array([np.inf]), d[:1], g[:1],
+                          np.array([t.edge_d[idx[ia + 1]]]))[0])
+            t.parent[idx[ia + 1]] = a
+            r = 1
+        else:
+            a = int(idx[ia])
+        if ib >= n:  # a state of the curve: a node whose curve is the rest of it
+            c = ib - n
+            b = int(t.add(qb[None], np.array([a]), np.array([np.inf]), d[r : r + 1], g[r : r + 1],
+                          np.array([e_new]))[0])
+            p.curves[b] = curve[c + 1 :]
+            self.plan = b, p.curves[b]
+        elif fb > 0:  # b splits the edge idx[ib] -> idx[ib + 1]
+            b = int(t.add(qb[None], np.array([a]), np.array([np.inf]), d[r : r + 1], g[r : r + 1],
+                          np.array([e_new]))[0])
+            t.parent[idx[ib + 1]] = b
+        else:
+            t.parent[idx[ib]], t.edge_d[idx[ib]] = a, e_new
+        t.recompute_costs()
+        self._cost = self._plan_cost(*self.plan)
+        self.counters["shortcuts"] = self.counters.get("shortcuts", 0) + 1
 
     def _shortcut(self, node: int) -> None:
         """Hang the farthest node of the tree path to ``node`` that the root sees straight (a valid
@@ -619,7 +793,7 @@ class TreeExecutor:
 
         A moving obstacle that blocks the plan for part of its period blocks every plan part of the
         time: waiting where the plan was lost, the robot never gets past it (dynamic16: a sphere
-        oscillating 2 cm across the path). So it goes on along the plan, at ``ds_speed``, as far as
+        oscillating 2 cm across the path). So it goes on along the plan, at ``online_speed``, as far as
         the plan's states ``approach`` rad ahead (every :data:`_APPROACH_RES` rad, one batched query)
         keep :data:`_APPROACH_BAND` above d_safe, holds there, and passes the obstacle when it has
         moved away; where an obstacle near the hand approaches (the evasive command with that band
@@ -640,7 +814,7 @@ class TreeExecutor:
         reach = a[-1] if len(bad) == 0 else a[bad[0] - 1] if bad[0] > 0 else 0.0
         if reach <= 1e-9:  # at the obstacle: hold there (the evasive command's band would pull it back)
             return np.zeros_like(x), x.copy()
-        target = follow_path(x, P, min(s.ds_speed * dt, reach))
+        target = follow_path(x, P, min(s.online_speed * dt, reach))
         v, w = p.command(x, (target - x) / dt, dt)
         # the states passed: the last tree node among them becomes the root
         passed = np.flatnonzero(arc[1:] <= np.linalg.norm(w - x) + s.reroot_tol)

@@ -53,8 +53,10 @@ class DynamicPRMstarSettings(OnlineSettings):
     the midpoint finds 79 % of those (3 points 95 %), so the search needs a few rounds instead of
     about a hundred. Measured on the 16-D problem (median of 20 seeds static / of 2 runs x 100 online
     steps): 1 point 0.11 s / 28 ms, 3 points 0.10 s / 42 ms, 0 (off) 0.21 s / 58 ms.
-    ``online_speed``: at 1 rad/s the robot reached the goal within the 2 s horizon of 0 of 10
-    dynamic16 problems.
+    ``online_speed`` 6 rad/s, as DSRRTstar's (chosen on the dynamic16 train split: the goal in 42 of
+    50 runs at 4 rad/s, 49 at 6; 7 rad/s is the Allegro's joint velocity limit, which the safety
+    filter and the evasive command need room above); at 1 rad/s the robot reached the goal within
+    the 2 s horizon of 0 of 10 dynamic16 problems.
     ``n_samples`` 32 (the paper's 200 a round: the suites' train splits solved as often, 2.3x slower
     at the median) and ``online_samples`` 200 (the online loop's coverage is the roadmap): chosen on
     the train splits, docs/planners.md ("Round size").
@@ -77,7 +79,8 @@ class DynamicPRMstarSettings(OnlineSettings):
     lookahead: float = param(0.02, "s, obstacle motion anticipated by the node update", low=0.0)
     coarse_points: int = param(1, "states per new edge (evenly spaced; 1: the midpoint) screened in one batch before "
                                "the lazy search; 0: off", low=0)
-    online_speed: float = param(4.0, "rad/s, how fast step() moves the robot along the roadmap path", low=0.0)
+    online_speed: float = param(6.0, "rad/s, how fast step() moves the robot along the roadmap path (chosen on the "
+                                "train split)", low=0.0)
 
 
 class DynamicPRMstar(HandPlanner):

@@ -354,7 +354,7 @@ class VariableStepRRTstar(HandPlanner):
         if len(bad) == 0:
             return True
         self.counters["edges_refuted"] = self.counters.get("edges_refuted", 0) + len(bad)
-        t.cut(bad)
+        t.cut(bad, t.edge_d[bad])
         t.recompute_costs()
         self._reconnect(bad)
         return False

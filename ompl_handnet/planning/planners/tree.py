@@ -92,11 +92,15 @@ class Tree(Columns):
         obstacles' motion instead of querying)
     grad : (n, dim) its gradient (m/rad), as last evaluated
     edge_d : (n,) clearance (m) of the edge to the parent: a lower bound; inf at a root, NaN unknown
+    cut_parent : (n,) int, the parent a detached subtree's root had when its edge was cut (-1: none)
+    cut_ub : (n,) an upper bound (m) of that edge's clearance (the online update raises it by the
+        obstacles' motion; -inf: never worth re-checking)
     """
 
     def __init__(self, dim: int, capacity: int = 256):
         super().__init__({"q": (int(dim), float, 0.0), "parent": (None, np.int64, -1), "cost": (None, float, np.inf),
-                          "d": (None, float, np.nan), "grad": (int(dim), float, 0.0), "edge_d": (None, float, np.inf)},
+                          "d": (None, float, np.nan), "grad": (int(dim), float, 0.0), "edge_d": (None, float, np.inf),
+                          "cut_parent": (None, np.int64, -1), "cut_ub": (None, float, -np.inf)},
                          capacity)
         self.dim = int(dim)
         self.root = 0
@@ -111,7 +115,9 @@ class Tree(Columns):
     def add(self, q: np.ndarray, parent: np.ndarray, cost: np.ndarray, d: np.ndarray, grad: np.ndarray,
             edge_d: np.ndarray) -> np.ndarray:
         """Append ``m`` nodes (``q`` ``(m, dim)``, the others ``(m,)`` or ``(m, dim)``); returns their indices."""
-        return self.append(q=q, parent=parent, cost=cost, d=d, grad=grad, edge_d=edge_d)
+        m = len(q)
+        return self.append(q=q, parent=parent, cost=cost, d=d, grad=grad, edge_d=edge_d,
+                           cut_parent=np.full(m, -1), cut_ub=np.full(m, -np.inf))
 
     # -------------------------------------------------------------- structure
     def path_indices(self, i: int) -> list[int]:
@@ -156,9 +162,14 @@ class Tree(Columns):
             frontier = ch
         self.cost[:] = cost
 
-    def cut(self, idx: np.ndarray) -> None:
-        """Detach nodes ``idx`` from their parents (each becomes a detached subtree's root); costs are
-        not recomputed (call :meth:`recompute_costs`)."""
+    def cut(self, idx: np.ndarray, ub=-np.inf) -> None:
+        """Detach nodes ``idx`` from their parents (each becomes a detached subtree's root); each
+        remembers its parent and ``ub`` (m, scalar or per node), an upper bound of the cut edge's
+        clearance, for the edge to be re-checked once the obstacles' motion may have freed it. Costs
+        are not recomputed (call :meth:`recompute_costs`)."""
+        idx = np.asarray(idx, dtype=np.int64)
+        self.cut_parent[idx] = self.parent[idx]
+        self.cut_ub[idx] = ub
         self.parent[idx] = -1
         self.edge_d[idx] = np.inf
 
@@ -182,10 +193,12 @@ class Tree(Columns):
         if not mask[self.root]:
             raise ValueError("the root must be kept")
         remap = self.keep_rows(mask)
-        parent = self.parent
+        parent, former = self.parent, self.cut_parent
         has = parent >= 0
         parent[has] = remap[parent[has]]
         self.edge_d[parent < 0] = np.inf
+        had = former >= 0
+        former[had] = remap[former[had]]  # dropped: -1
         self.root = int(remap[self.root])
         return remap
 
