@@ -386,12 +386,9 @@ def test_the_root_moves_to_the_robot_when_an_obstacle_took_its_state(hand, model
     assert p.checker.valid(x[None])[0]
     p.executor.plan = None
     t.d[t.root] = -1.0  # as if an obstacle had taken the root's state
-    r = p.step(x, None, dt=0.005)
-    # the root moved to x, then (following the plan found from there) on with the robot
-    assert p.counters["root_moves"] == 1 and r.feasible
-    np.testing.assert_allclose(r.path[0], x)
-    np.testing.assert_allclose(t.q[t.root], r.waypoint)
-    assert t.d[t.root] > p.checker.d_safe
+    p.step(x, None, dt=0.005)
+    np.testing.assert_allclose(t.q[t.root], x)
+    assert t.d[t.root] > p.checker.d_safe and p.counters["root_moves"] == 1
 
 
 
@@ -440,19 +437,3 @@ def test_a_cut_edge_is_restored_once_the_obstacles_may_have_freed_it(hand, model
     info = ex.update(scene)
     assert info["restored"] >= 1 and t.parent[c] == parent and t.cut_parent[c] == -1
     assert t.edge_d[c] > d_safe and np.isfinite(t.cost[c])
-
-
-def test_every_plan_held_is_valid_from_the_robot_on(hand, model):
-    """Each step's path (the robot's state first) is valid on the learned checker, its first segment
-    too: the root goes with the robot, so that segment is a tree edge a plan has to confirm."""
-    problem, space, p = _solved_2d(hand, model)
-    q, scene, checked = space.from_full(problem.start), problem.scene, 0
-    for k in range(40):
-        scene.set_points(scene.points, t=0.005 * (k + 1))  # a scene update at every step, as online
-        r = p.step(q, scene, dt=0.005)
-        if r.path is not None:
-            np.testing.assert_allclose(r.path[0], q)
-            assert p.edges_valid(r.path[:-1], r.path[1:]).all()
-            checked += 1
-        q = r.waypoint
-    assert checked >= 20

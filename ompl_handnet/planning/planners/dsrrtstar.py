@@ -632,8 +632,8 @@ class TreeExecutor:
                 t.reroot(idx[1])
                 self._shortcut(node)
         v, w = p.command(x, v, dt)
-        if len(idx) == 1 or t.root != idx[1]:  # not re-rooted at the next node: the root goes with the robot
-            self._root_follows(w, recheck=len(idx) == 1)
+        if len(idx) == 1:
+            self._root_follows(w)
         if s.shortcut_time > 0:
             self._improve(min(time.perf_counter() + s.shortcut_time, t_end))
         return StepResult(True, w, v, path, time.perf_counter() - t0, replanned)
@@ -828,14 +828,9 @@ class TreeExecutor:
             self._root_follows(w)
         return v, w
 
-    def _root_follows(self, w: np.ndarray, recheck: bool = True) -> None:
-        """The root moves with the robot to ``w`` ``(dim,)``, so that a plan's first edge starts where
-        the robot is. Along a DS curve its edges are re-checked at the next update (``recheck``);
-        on the way to the next tree node they become unknown (NaN: a plan that uses one checks it
-        first). Why: the robot is not on the tree edge it follows once a shortcut re-hung the next
-        node from the root or the safety filter bent its motion, and the segment from the robot to
-        the next node, which no check had covered, was what the exact checks of the path held found
-        in collision (dynamic16 test: 4 of 844 in session 26, on the learned model too)."""
+    def _root_follows(self, w: np.ndarray) -> None:
+        """Along a DS curve the root moves with the robot to ``w`` ``(dim,)``; its edges are
+        re-checked at the next update."""
         t = self.tree
         t.q[t.root] = w
-        t.edge_d[t.parent == t.root] = -np.inf if recheck else np.nan
+        t.edge_d[t.parent == t.root] = -np.inf
