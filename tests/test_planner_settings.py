@@ -54,7 +54,15 @@ def test_ranges_are_checked():
                        ({"lazy_points": float("nan")}, "lazy_points' must be"),
                        ({"lazy_points": 1.5}, "lazy_points' must be an integer"),
                        ({"lazy_points": -1}, "lazy_points' must be >= 0"),
-                       ({"lazy_point": 1}, "has no parameters")):
+                       ({"lazy_point": 1}, "has no parameters"),
+                       ({"online_speed": float("nan")}, "online_speed' must be finite"),
+                       ({"online_speed": [6.0]}, "online_speed' must be a number"),
+                       ({"online_speed": 0.0}, "online_speed' must be > 0"),
+                       ({"online_sped": 6.0}, "has no parameters"),
+                       ({"shortcut_time": float("nan")}, "shortcut_time' must be finite"),
+                       ({"shortcut_time": [0.004]}, "shortcut_time' must be a number"),
+                       ({"shortcut_time": -0.001}, "shortcut_time' must be >= 0"),
+                       ({"shortcut_tme": 0.004}, "has no parameters")):
         with pytest.raises(ValueError, match=match):
             S.from_params(bad, "DSRRTstar")
     assert S.from_params({"dq_u": 1, "batch": 16.0}).dq_u == 1.0  # int for a float, integral float for an int
@@ -62,7 +70,9 @@ def test_ranges_are_checked():
     for bad, match in (({"online_samples": float("nan")}, "online_samples' must be"),
                        ({"online_samples": [200]}, "online_samples' must be"),
                        ({"online_samples": -1}, "online_samples' must be >= 0"),
-                       ({"online_sample": 200}, "has no parameters"), ({"n_samples": 0}, "n_samples' must be >= 1")):
+                       ({"online_sample": 200}, "has no parameters"), ({"n_samples": 0}, "n_samples' must be >= 1"),
+                       ({"online_speed": float("nan")}, "online_speed' must be finite"),
+                       ({"online_speed": 0.0}, "online_speed' must be > 0")):
         with pytest.raises(ValueError, match=match):
             P.from_params(bad, "DynamicPRMstar")
 

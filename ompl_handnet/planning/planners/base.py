@@ -230,10 +230,14 @@ class HandPlanner(ob.Planner):
             return 0.0
         return float(np.max(np.linalg.norm(scene.points - X0, axis=1) + np.abs(scene.radii - r0)))
 
+    def edge_counts(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """``(M,)`` the states the motion validator checks on each edge A[i] -> B[i] (start excluded)."""
+        return np.maximum(self.space.segment_count(A, B), 1)
+
     def edge_states(self, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The states the motion validator checks on every edge A[i] -> B[i] (start excluded), stacked,
         and each edge's first row in the stack."""
-        counts = np.maximum(self.space.segment_count(A, B), 1)
+        counts = self.edge_counts(A, B)
         idx = np.repeat(np.arange(len(A)), counts)
         first = np.cumsum(counts) - counts
         t = (np.arange(counts.sum()) - np.repeat(first, counts) + 1) / np.repeat(counts, counts)
@@ -242,7 +246,7 @@ class HandPlanner(ob.Planner):
     def edge_rows(self, A: np.ndarray, B: np.ndarray) -> int:
         """Network rows a check of the edges A[i] -> B[i] costs: the checked states times the rows per
         state in the current scene (the budget ``eager_rows`` is in these)."""
-        return int(np.maximum(self.space.segment_count(A, B), 1).sum()) * self.checker.rows_per_state()
+        return int(self.edge_counts(A, B).sum()) * self.checker.rows_per_state()
 
     def edge_clearance(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
         """Smallest learned distance (m) over the checked states of every edge A[i] -> B[i] ``(M,)``

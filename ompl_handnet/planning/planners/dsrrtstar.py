@@ -126,9 +126,6 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     dt: float = param(0.02, "s per DS integration step (the paper: 0.01; chosen on the train splits)", low=0.0)
     ds_gain: float = param(10.0, "nominal DS gain (1/s): f = -ds_gain (q - q_goal)", low=0.0)
     ds_speed: float = param(4.0, "rad/s, the DS speed cap of the solution check", low=0.0)
-    online_speed: float = param(6.0, "rad/s, how fast step() moves the robot: along the tree and, as the DS speed "
-                                "cap, along the DS (the same curve: the cap scales the flow, not its path; chosen "
-                                "on the train split)", low=0.0, open_low=True)
     alpha1: float = param(100.0, "1/m, the modulation's Γ scale: Γ = alpha1 (d - d_safe) + 1", low=0.0)
     rho: float = param(1.0, "the modulation's reactivity exponent", low=0.0, open_low=True)
     ds_nodes: int = param(16, "most nodes (those nearest the goal) a solution check integrates from; 0: all new "
@@ -408,7 +405,13 @@ class TreeExecutor:
         return self.planner.settings
 
     # -------------------------------------------------------------- scene changes
-    def update(self, scene, deadline: float | None = None) -> dict:
+    def update(self, scene) -> dict:
+        """Re-evaluate the tree under a changed ``scene`` (:meth:`_update`, with ``replan_time`` from now
+        for the reconnection). Returns counts: nodes that changed state, edges marked unknown, cut,
+        restored, reconnected."""
+        return self._update(scene, None)
+
+    def _update(self, scene, deadline: float | None) -> dict:
         """Re-evaluate the tree under a changed ``scene``: the nodes the motion can have invalidated in
         one batch (every node keeps a lower bound of its distance, like the edges); edges that may have
         become invalid are checked at once when cheap (``eager_rows``), else marked unknown and checked
@@ -491,7 +494,7 @@ class TreeExecutor:
                 break
             order = np.argsort(t.cost[par], kind="stable")
             cand, par = cand[order], par[order]
-            rows = np.maximum(p.space.segment_count(t.q[par], t.q[cand]), 1) * self.checker.rows_per_state()
+            rows = p.edge_counts(t.q[par], t.q[cand]) * self.checker.rows_per_state()
             n = max(1, int(np.searchsorted(np.cumsum(rows), rows_left, side="right")))
             cand, par = cand[:n], par[:n]
             rows_left -= int(rows[:n].sum())
@@ -592,7 +595,7 @@ class TreeExecutor:
         x = x[0]
         t_end = t0 + s.replan_time  # the step's work: the update, the search and the shortcuts
         if scene is not None and (scene is not self.checker.scene or scene.version != self._scene_version):
-            self.update(scene, t_end)
+            self._update(scene, t_end)
         self._scene_version = self.checker.scene.version
         replanned = self.plan is None
         if replanned and not (t.d[t.root] > self.checker.d_safe):
@@ -680,7 +683,7 @@ class TreeExecutor:
                 continue
             # as many as the time left pays for, at the cost per checked state measured so far
             cand = np.flatnonzero(ok)
-            states = np.maximum(p.space.segment_count(qa[cand], qb[cand]), 1)
+            states = p.edge_counts(qa[cand], qb[cand])
             left = t_end - time.perf_counter()
             one = states * self._s_per_state <= left
             if not one.any():
@@ -725,23 +728,22 @@ class TreeExecutor:
             d, g = np.atleast_1d(d), np.atleast_2d(g)
             if not np.all(d > self.checker.d_safe):
                 return
-        r = 0
+        def node(k: int, q: np.ndarray, parent: int, edge_d: float) -> int:  # k: its row of (d, g)
+            return int(t.add(q[None], np.array([parent]), np.array([np.inf]), d[k : k + 1], g[k : k + 1],
+                             np.array([edge_d]))[0])
+
         if fa > 0:  # a splits the edge idx[ia] -> idx[ia + 1]
-            a = int(t.add(qa[None], np.array([idx[ia]]), np.array([np.inf]), d[:1], g[:1],
-                          np.array([t.edge_d[idx[ia + 1]]]))[0])
+            a = node(0, qa, idx[ia], t.edge_d[idx[ia + 1]])
             t.parent[idx[ia + 1]] = a
-            r = 1
         else:
             a = int(idx[ia])
+        r = int(fa > 0)
         if ib >= n:  # a state of the curve: a node whose curve is the rest of it
-            c = ib - n
-            b = int(t.add(qb[None], np.array([a]), np.array([np.inf]), d[r : r + 1], g[r : r + 1],
-                          np.array([e_new]))[0])
-            p.curves[b] = curve[c + 1 :]
+            b = node(r, qb, a, e_new)
+            p.curves[b] = curve[ib - n + 1 :]
             self.plan = b, p.curves[b]
         elif fb > 0:  # b splits the edge idx[ib] -> idx[ib + 1]
-            b = int(t.add(qb[None], np.array([a]), np.array([np.inf]), d[r : r + 1], g[r : r + 1],
-                          np.array([e_new]))[0])
+            b = node(r, qb, a, e_new)
             t.parent[idx[ib + 1]] = b
         else:
             t.parent[idx[ib]], t.edge_d[idx[ib]] = a, e_new

@@ -79,8 +79,6 @@ class DynamicPRMstarSettings(OnlineSettings):
     lookahead: float = param(0.02, "s, obstacle motion anticipated by the node update", low=0.0)
     coarse_points: int = param(1, "states per new edge (evenly spaced; 1: the midpoint) screened in one batch before "
                                "the lazy search; 0: off", low=0)
-    online_speed: float = param(6.0, "rad/s, how fast step() moves the robot along the roadmap path (chosen on the "
-                                "train split)", low=0.0)
 
 
 class DynamicPRMstar(HandPlanner):

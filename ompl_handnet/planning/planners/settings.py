@@ -99,6 +99,10 @@ class OnlineSettings(PlannerSettings):
     safety_filter: bool = param(True, "every online command goes through the barrier filter (SafetyFilter)")
     barrier_rate: float = param(50.0, "the filter's rate (1/s): a distance x above d_safe closes at most at rate * x",
                                 low=0.0, open_low=True)
+    online_speed: float = param(6.0, "rad/s, how fast step() moves the robot along its path (DSRRTstar: along the tree "
+                                "and, as the DS speed cap, along the DS: the same curve, the cap scales the flow, not "
+                                "its path; chosen on the dynamic16 train split, docs/planners.md)", low=0.0,
+                                open_low=True)
 
 
 def _checked(f: dataclasses.Field, v, what: str):
