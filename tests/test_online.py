@@ -437,3 +437,30 @@ def test_a_cut_edge_is_restored_once_the_obstacles_may_have_freed_it(hand, model
     info = ex.update(scene)
     assert info["restored"] >= 1 and t.parent[c] == parent and t.cut_parent[c] == -1
     assert t.edge_d[c] > d_safe and np.isfinite(t.cost[c])
+
+
+def test_a_blocked_segment_from_the_robot_to_the_plan_is_replanned(hand, model):
+    """The plan's first segment, from the robot to its next tree node, is checked (the robot is off
+    the tree edge it follows once a shortcut or the safety filter has moved it): blocked, the robot
+    replans from where it is, and every path the step returns is valid from the robot on."""
+    problem, space, p = _solved_2d(hand, model)
+    ex, t = p.executor, p.tree
+    idx = t.path_indices(ex.plan[0])
+    assert len(idx) > 1
+    nxt = t.q[idx[1]]
+    g = np.linspace(0.0, 0.6, 13)  # states near the root, inside the limits, seeing the next node blocked
+    X = t.q[t.root] + np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    p.online = True
+    X = X[p.checker.valid(X) & ~p.edges_valid(X, np.repeat(nxt[None], len(X), axis=0))]
+    assert len(X)
+    x = X[np.argmin(np.linalg.norm(X - t.q[t.root], axis=1))]
+    r = p.step(x, None, dt=0.005)
+    assert p.counters["robot_segment_blocked"] == 1
+    np.testing.assert_allclose(t.q[t.root], x)  # the plans start at the robot now
+    q = x
+    for _ in range(20):
+        if r.path is not None:
+            np.testing.assert_allclose(r.path[0], q)
+            assert p.edges_valid(r.path[:-1], r.path[1:]).all()
+        q = r.waypoint
+        r = p.step(q, None, dt=0.005)

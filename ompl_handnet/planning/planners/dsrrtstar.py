@@ -360,6 +360,14 @@ def _ds_step(T, pos, alive, reached, live, ok, d, g, q_goal, lo, hi, gain, speed
                 alive[i] = False
 
 
+def _on_segment(x: np.ndarray, a: np.ndarray, b: np.ndarray, tol: float = 1e-9) -> bool:
+    """Whether ``x`` lies on the straight segment ``a`` -> ``b`` (all ``(dim,)``, rad; ``tol`` rad)."""
+    ab = b - a
+    n2 = float(ab @ ab)
+    s = float((x - a) @ ab) / n2 if n2 > 0 else 0.0
+    return -tol <= s <= 1 + tol and float(np.linalg.norm(x - a - min(max(s, 0.0), 1.0) * ab)) <= tol
+
+
 def warm_up_kernels() -> None:
     """Call the DS kernels once with the argument types :class:`DSRun` passes, so that numba compiles
     them (or loads them from its cache) before a solve is timed: a cold compile took 1-2 s of the
@@ -392,6 +400,9 @@ class TreeExecutor:
         # the last plan followed, ahead of the robot: (K, dim) states and their tree nodes (-1: a DS
         # curve's state, or a node since dropped); the robot goes on along it while it is blocked
         self._held: tuple[np.ndarray, np.ndarray] | None = None
+        # the held path's first segment, from the robot, as last checked: (from (dim,), to (dim,), a
+        # lower bound of its learned clearance (m), lowered by the obstacles' motion at each update)
+        self._segment: tuple[np.ndarray, np.ndarray, float] | None = None
         self._s_per_state = 2e-5  # s per state of an edge check, measured by _improve as it goes
         planner.snapshot_scene(self.checker.scene)
 
@@ -440,6 +451,9 @@ class TreeExecutor:
         ends = free[child] & free[t.parent[child]]
         t.edge_d[child] -= s.lipschitz * shift  # still a lower bound after the motion
         t.cut_ub[t.cut_parent >= 0] += s.lipschitz * shift  # and the cut edges' upper bounds rise
+        if self._segment is not None:
+            a, b, e = self._segment
+            self._segment = a, b, e - s.lipschitz * shift
         risky = child[ends & (t.edge_d[child] <= d_safe)]
         if len(risky):
             A, B = t.q[t.parent[risky]], t.q[risky]
@@ -609,6 +623,15 @@ class TreeExecutor:
                 else:
                     self._cost, self._waited = cost, 0.0
                     self._shortcut(self.plan[0])
+        if self.plan is not None and not self._robot_segment_valid(x):
+            # the plan's first segment, from the robot, is blocked: plan again from the robot
+            self.counters["robot_segment_blocked"] = self.counters.get("robot_segment_blocked", 0) + 1
+            self.plan = None
+            if self._root_to_robot(x, t_end):
+                self.plan = self._find_plan(t_end - time.perf_counter())
+            replanned = True
+            if self.plan is not None:
+                self._cost, self._waited = self._plan_cost(*self.plan), 0.0
         if self.plan is None:  # no feasible path: go on up to the obstacle, else evade (Algorithm 3 stays)
             out = self._approach(x, dt)
             if out is None:
@@ -773,15 +796,45 @@ class TreeExecutor:
             t.recompute_costs()
             self.counters["shortcuts"] = self.counters.get("shortcuts", 0) + 1
 
-    def _root_to_robot(self, x: np.ndarray, t_end: float) -> None:
-        """The root's state is in collision while the robot, on its way to the next node, is not (a
-        moving obstacle took the state it left; then no plan can start there): the root moves to the
-        robot, its edges become unknown (checked when a plan uses them), and the detached subtrees
-        nearest it are reattached (:meth:`~.rrtstar.VariableStepRRTstar._reconnect`, until ``t_end``)."""
+    def _robot_segment_valid(self, x: np.ndarray) -> bool:
+        """Whether the plan's first segment, from the robot ``x`` ``(dim,)`` to the plan's next state,
+        is valid. The tree edge it lies on is checked, but the robot leaves the edge: it stops within
+        ``reroot_tol`` of a node and heads for the next one, a shortcut re-hangs the next node from the
+        root, the safety filter bends its command. So the segment itself is checked (one edge, learned,
+        as every tree edge), and the check holds while the robot goes along it and the obstacles'
+        motion (``lipschitz`` × their displacement) leaves its clearance above d_safe. Why: on dynamic16
+        4 of 844 held paths failed their exact check, each on this segment, 6.7-13.5 mm inside an
+        obstacle on the learned model too."""
+        t, d_safe = self.tree, self.checker.d_safe
+        node, curve = self.plan
+        idx = t.path_indices(node)
+        if len(idx) > 1:
+            target = t.q[idx[1]]
+            if t.edge_d[idx[1]] > d_safe and _on_segment(x, t.q[t.root], target):
+                return True  # on the tree edge itself
+        elif len(curve):
+            target = curve[0]
+        else:
+            return True  # at the goal
+        seg = self._segment
+        if seg is not None and seg[2] > d_safe and np.array_equal(seg[1], target) and _on_segment(x, seg[0], target):
+            return True
+        e = float(self.planner.edge_clearance(x[None], target[None])[0])
+        self._segment = x.copy(), target.copy(), e
+        return e > d_safe
+
+    def _root_to_robot(self, x: np.ndarray, t_end: float) -> bool:
+        """Plans start at the robot: the root moves to ``x``, its edges become unknown (checked when a
+        plan uses them), and the detached subtrees nearest it are reattached
+        (:meth:`~.rrtstar.VariableStepRRTstar._reconnect`, until ``t_end``). Used where the root's state
+        is in collision while the robot, on its way to the next node, is not (a moving obstacle took
+        the state it left; then no plan can start there), and where the plan's first segment from the
+        robot is blocked (:meth:`_robot_segment_valid`). Returns False, changing nothing, where the
+        robot's own state is not valid."""
         t, d_safe = self.tree, self.checker.d_safe
         d = float(np.atleast_1d(self.checker.distances(x[None]))[0])
         if not d > d_safe:
-            return
+            return False
         t.q[t.root], t.d[t.root] = x, d
         t.edge_d[t.parent == t.root] = np.nan  # not -inf (_root_follows): this step's update is done, a plan comes next
         detached = np.flatnonzero((t.parent < 0) & (t.d > d_safe) & (np.arange(len(t)) != t.root))
@@ -789,6 +842,7 @@ class TreeExecutor:
         with self.planner.deadline(t_end):
             self.planner._reconnect(near)
         self.counters["root_moves"] = self.counters.get("root_moves", 0) + 1
+        return True
 
     def _approach(self, x: np.ndarray, dt: float):
         """``(velocity, next state)`` along the last plan while no path is known, or None (hold).
