@@ -43,7 +43,8 @@ class StepResult:
     velocity : (dim,) rad/s; when no path is known, the evasive command of
         :func:`~ompl_handnet.planning.ds.evasive_velocity` (zero unless an obstacle is near or
         approaching; Algorithm 3 would stay)
-    path : (K, dim) from ``q_actual`` to the goal, or None
+    path : (K, dim) from ``q_actual`` to the goal, or None; every segment of it, the first one from
+        ``q_actual`` included, valid on the planner's (learned) checker in this step's scene
     latency : s spent in this call (scene update and replanning included)
     replanned : the previous path was invalid (or there was none) and a new one was searched
     """
