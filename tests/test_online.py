@@ -293,6 +293,45 @@ def test_a_ds_integration_in_slices_equals_one_integration(hand, model):
         np.testing.assert_array_equal(sliced.T[i, : n + 1], whole.T[i, : n + 1])
 
 
+@pytest.mark.parametrize("joints", [None, [0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14]])
+def test_the_compiled_ds_loop_integrates_what_the_python_loop_does(hand, model, joints):
+    """DSRun in a static solve: the compiled chunks (query, step and bookkeeping in one call) give
+    the trajectories, decisions and counts of the one-step Python loop, state for state, also
+    where a state comes within d_safe (the checker decides it) and in a reduced space (12 of the 16
+    joints, every group still moving: no rows decided exactly)."""
+    import dataclasses
+
+    from ompl_handnet.planning.planners.dsrrtstar import DSRun
+
+    p = open_hand_to_fist()
+    if joints is not None:  # the other joints stay where they start; 0.8 of the way (the fist collides)
+        goal = p.start.copy()
+        goal[joints] += 0.8 * (p.goal[joints] - p.start[joints])
+        p = dataclasses.replace(p, joints=joints, goal=goal)
+    ss, si, space, chk = _setup(hand, model, p)
+    planner = planning.make_planner("DSRRTstar", si, seed=1)
+    ss.setPlanner(planner)
+    ss.solve(0.5)
+    t, q_goal = planner.tree, space.from_full(p.goal)
+    idx = np.unique(np.r_[t.root, np.argsort(np.linalg.norm(t.q - q_goal, axis=1))[:12]])
+    assert chk.compiled_query_args(len(idx)) is not None
+    runs = {}
+    for compiled in (True, False):
+        if not compiled:
+            chk.compiled_query_args = lambda batch: None  # the Python loop
+        steps0, checks0 = planner.counters.get("ds_steps", 0), chk.state_checks
+        run = DSRun(planner, idx, q_goal, planner.ds_horizon(idx, q_goal))
+        assert run.advance(lambda: False)
+        runs[compiled] = run, planner.counters["ds_steps"] - steps0, chk.state_checks - checks0
+    (a, na, ca), (b, nb, cb) = runs[True], runs[False]
+    for name in ("pos", "alive", "reached"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    for i in range(len(idx)):
+        np.testing.assert_array_equal(a.T[i, : a.pos[i] + 1], b.T[i, : b.pos[i] + 1])
+    assert na == nb and ca == cb and na > len(idx)
+    assert (~a.alive).any()  # trajectories that came within d_safe: the checker's decisions were taken
+
+
 def test_online_tree_at_its_budget_drops_detached_subtrees(hand, model):
     """At the node budget online the subtrees cut off from the root are dropped (curves and pending
     nodes renumbered); the connected tree is kept as it was."""

@@ -217,6 +217,32 @@ class HandValidityChecker(DistanceChecker):
         sc = self.scene
         return (None, None) if sc.empty else (sc.points, sc.radii)
 
+    def compiled_query_args(self, batch: int) -> tuple | None:
+        """The arguments, after the states, of one compiled distance-and-gradient query
+        (``learn.compiled._field``) of up to ``batch`` of this checker's own reduced states, giving what
+        :meth:`own_distances_and_gradients` gives; None where its queries take another path (a
+        subclass that refines the model's answers, rows decided exactly, bfloat16, a batch too big for
+        one compiled call). ``(f32, i64, f64, header, X3 (1, N, 3) m, radii (N,) m, has_radii, prune,
+        limit_tolerance rad, fixed (dof,) rad, joints (dim,))``: for loops compiled around the query
+        (``DSRun``: one compiled call for many DS steps)."""
+        m = self._model
+        if type(self) is not HandValidityChecker or self.frozen_groups or self.precision == "bfloat16":
+            return None
+        X, r = self._pts()
+        G, N = len(m.hand.groups), 0 if X is None else len(X)
+        prune = bool(m.prune and m.spheres is not None)
+        rows = 1 if prune else 1 + G * N
+        if batch * rows > m.compiled_max_rows or batch * N * G > m.compiled_max_entries:
+            return None
+        f = m._packed
+        if X is None:
+            X3, radii, has_radii = np.zeros((1, 0, 3)), np.zeros(0), False
+        else:
+            X3, radii, has_radii = np.require(X, np.float64, "CAW")[None], np.require(r, np.float64, "CAW"), True
+        sp = self.space
+        return (f.f32, f.i64, f.f64, f.header, X3, radii, has_radii, prune and f.n_bodies > 0, float(m.limit_tolerance),
+                np.ascontiguousarray(sp.fixed, dtype=np.float64), np.ascontiguousarray(sp.joints, dtype=np.int64))
+
     def _min_distance(self, Q: np.ndarray) -> np.ndarray:
         X, r = self._pts()
         return self._with_frozen(np.atleast_1d(self._model.min_distance(Q, X, radii=r, precision=self.precision)))

@@ -29,13 +29,13 @@ in one batch. Bounds of unchecked edges are lowered, so the test stays sound ove
 """
 from __future__ import annotations
 
-import itertools
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from ...jit import numba
+from ...learn.compiled import _field
 from ...validation import as_number
 from ..ds import evasive_velocity, modulated_row, modulated_velocity
 from ..verify import densify
@@ -171,7 +171,8 @@ class DSRRTstar(VariableStepRRTstar):
 
     def setup(self):
         super().setup()
-        warm_up_kernels()  # compiled (or loaded from the disk cache) here, not in the first timed solve
+        # compiled (or loaded from the disk cache) here, not in the first timed solve
+        warm_up_kernels(self._si.getStateValidityChecker())
 
     executor: "TreeExecutor | None" = None
 
@@ -291,22 +292,60 @@ class DSRun:
         return not np.any(self.alive & ~self.reached & (self.pos < self.steps))
 
     def advance(self, stop, min_steps: int = 0) -> bool:
-        """Integrate until :attr:`done` or ``stop()`` (polled after the first ``min_steps`` steps);
-        returns :attr:`done`."""
+        """Integrate until :attr:`done` or ``stop()`` (polled after the first ``min_steps`` steps; in a
+        static solve every :data:`_DS_CHUNK` steps); returns :attr:`done`.
+
+        In a static solve the steps run in compiled chunks (:func:`_ds_advance`: the query, the step
+        and the trajectories' bookkeeping in one call) where the checker's queries are the model's
+        compiled ones (``checker.compiled_query_args``); a step where a state is not clear of d_safe (the
+        checker's decision then: :meth:`~.base.HandPlanner.admit`) or where that query would not
+        answer runs here. The same trajectories either way; one state's DS step cost ~100 µs in the
+        Python loop against a ~30 µs query (dynamic16 train: 30 steps, 2.8 ms of a 5.6 ms solve)."""
         p, T, pos, alive, reached = self.planner, self.T, self.pos, self.alive, self.reached
-        s, q_goal = p.settings, self.q_goal
+        s, q_goal, chk = p.settings, self.q_goal, p.checker
         lo, hi = (np.ascontiguousarray(b, dtype=np.float64) for b in (p.space.lower, p.space.upper))
-        for taken in itertools.count():
+        # static solves only: online, the control step's budget is polled at every step, as measured
+        fast = None if p.online or not hasattr(chk, "compiled_query_args") else chk.compiled_query_args(len(self.idx))
+        if fast is not None:
+            d_left, g_left = np.empty(len(self.idx)), np.empty((len(self.idx), T.shape[2]))
+        taken = 0
+        while True:
             live = np.flatnonzero(alive & ~reached & (pos < self.steps))
             if len(live) == 0 or (taken >= min_steps and stop()):
                 return len(live) == 0
-            Q = T[live, pos[live]]
+            known = None
+            if fast is not None:
+                n, queried, status = _ds_advance(*fast, chk.d_safe, T, pos, alive, reached, self.steps, q_goal, lo, hi,
+                                                 s.ds_gain, s.ds_speed, s.alpha1, chk.d_safe + s.ds_margin, s.rho,
+                                                 s.dt, s.ds_connect, s.ds_stall, _STALL_WINDOW,
+                                                 min_steps - taken if taken < min_steps else _DS_CHUNK, d_left, g_left)
+                taken += n
+                p.counters["ds_steps"] = p.counters.get("ds_steps", 0) + queried
+                chk.state_checks += queried
+                if status in (_DS_DONE, _DS_CHUNK_END):
+                    continue
+                live = np.flatnonzero(alive & ~reached & (pos < self.steps))
+                if status == _DS_LEFT:  # queried (and counted) already: the checker decides the low states
+                    known = d_left[: len(live)].copy(), g_left[: len(live)].copy()
+            self._python_step(live, lo, hi, known)
+            taken += 1
+
+    def _python_step(self, live: np.ndarray, lo: np.ndarray, hi: np.ndarray, known=None) -> None:
+        """One DS step of the trajectories ``live`` through the checker (every state decided as the
+        tree's: :meth:`~.base.HandPlanner.admit`); ``lo``, ``hi``: the joint limits (rad); ``known``:
+        their states' distances and gradients, where already queried."""
+        p, s = self.planner, self.planner.settings
+        Q = self.T[live, self.pos[live]]
+        if known is None:
             d, g = p.checker.own_distances_and_gradients(Q)
             p.counters["ds_steps"] = p.counters.get("ds_steps", 0) + len(live)
-            ok, d = p.admit(Q, d)
-            _ds_step(T, pos, alive, reached, live, np.asarray(ok, dtype=bool), np.asarray(d, dtype=np.float64),
-                     np.ascontiguousarray(g, dtype=np.float64), q_goal, lo, hi, s.ds_gain, s.ds_speed, s.alpha1,
-                     p.checker.d_safe + s.ds_margin, s.rho, s.dt, s.ds_connect, s.ds_stall, _STALL_WINDOW)
+        else:
+            d, g = known
+        ok, d = p.admit(Q, d)
+        _ds_step(self.T, self.pos, self.alive, self.reached, live, np.asarray(ok, dtype=bool),
+                 np.asarray(d, dtype=np.float64), np.ascontiguousarray(g, dtype=np.float64), self.q_goal, lo, hi,
+                 s.ds_gain, s.ds_speed, s.alpha1, p.checker.d_safe + s.ds_margin, s.rho, s.dt, s.ds_connect, s.ds_stall,
+                 _STALL_WINDOW)
 
     def finish(self):
         """``(node, curve)`` of the cheapest trajectory that reached the goal and whose states and
@@ -325,6 +364,59 @@ class DSRun:
                 p.curves[node] = curve
                 return node, curve
         return None
+
+
+_DS_CHUNK = 4  # compiled DS steps between two polls of the termination condition (~0.15 ms for one trajectory)
+_DS_DONE, _DS_CHUNK_END, _DS_LEFT, _DS_REFUSED = 0, 1, 2, 3  # what _ds_advance returns
+
+
+@numba.njit(cache=True, nogil=True)
+def _ds_advance(f32, i64, f64, header, X3, radii, has_radii, prune, tol, fixed, joints, d_safe, T, pos, alive, reached,
+                steps, q_goal, lo, hi, gain, speed, alpha1, d_ref, rho, dt, connect, stall, window, max_steps,
+                d_left, g_left):  # pragma: no cover (compiled)
+    """Up to ``max_steps`` steps of :meth:`DSRun.advance` in one call: each the live trajectories'
+    states queried with gradients (``learn.compiled._field``, the arguments of
+    ``checker.compiled_query_args``), then :func:`_ds_step`. Returns ``(steps taken, states queried,
+    status)``: :data:`_DS_DONE` (no live trajectory left), :data:`_DS_CHUNK_END`, :data:`_DS_LEFT`
+    where a state is at or below ``d_safe`` (m): that step is left to the Python loop (the checker
+    decides such states) with its live states' distances and gradients in ``d_left`` ``(n,)`` and
+    ``g_left`` ``(n, dim)`` (their first rows, in the order of the live trajectories; counted in the
+    states queried), or :data:`_DS_REFUSED` where the query refused a value (the Python loop's query
+    names it). Nothing of a step left is written to the trajectories."""
+    n_traj, dim, dof, N = T.shape[0], T.shape[2], fixed.shape[0], X3.shape[1]
+    buf = np.empty(n_traj, np.int64)
+    grad, no_stop = n_traj >= 0, np.inf  # typed as the Python callers' (a literal would compile _field again)
+    queried = 0
+    for taken in range(max_steps):
+        B = 0
+        for i in range(n_traj):
+            if alive[i] and not reached[i] and pos[i] < steps[i]:
+                buf[B] = i
+                B += 1
+        if B == 0:
+            return taken, queried, 0
+        live = buf[:B].copy()
+        Q = np.empty((B, dof))
+        for j in range(B):
+            Q[j] = fixed
+            for c in range(dim):
+                Q[j, joints[c]] = T[live[j], pos[live[j]], c]
+        d, gq, gx = np.empty(B), np.zeros((B, dof)), np.zeros((B, N, 3))
+        if _field(f32, i64, f64, header, Q, X3, radii, has_radii, grad, prune, tol, no_stop, d, gq, gx) != 0:
+            return taken, queried, 3
+        queried += B
+        g = np.empty((B, dim))
+        for j in range(B):
+            for c in range(dim):
+                g[j, c] = gq[j, joints[c]]
+        for j in range(B):
+            if not d[j] > d_safe:
+                d_left[:B] = d
+                g_left[:B] = g
+                return taken, queried, 2
+        _ds_step(T, pos, alive, reached, live, np.ones(B, np.bool_), d, g, q_goal, lo, hi, gain, speed, alpha1, d_ref,
+                 rho, dt, connect, stall, window)
+    return max_steps, queried, 1
 
 
 @numba.njit(cache=True, nogil=True)
@@ -368,10 +460,18 @@ def _on_segment(x: np.ndarray, a: np.ndarray, b: np.ndarray, tol: float = 1e-9) 
     return -tol <= s <= 1 + tol and float(np.linalg.norm(x - a - min(max(s, 0.0), 1.0) * ab)) <= tol
 
 
-def warm_up_kernels() -> None:
+def warm_up_kernels(checker=None) -> None:
     """Call the DS kernels once with the argument types :class:`DSRun` passes, so that numba compiles
     them (or loads them from its cache) before a solve is timed: a cold compile took 1-2 s of the
-    first benchmark problem."""
+    first benchmark problem. With ``checker`` (the planner's), also the compiled DS loop
+    (:func:`_ds_advance`, for no step) where its queries take it."""
+    args = checker.compiled_query_args(1) if hasattr(checker, "compiled_query_args") else None
+    if args is not None:
+        n = len(args[-1])  # the reduced dimension
+        T = np.zeros((1, 2, n))
+        _ds_advance(*args, 0.0, T, np.zeros(1, dtype=np.int64), np.ones(1, dtype=bool), np.zeros(1, dtype=bool),
+                    np.ones(1, dtype=np.int64), np.zeros(n), np.zeros(n), np.ones(n), 1.0, 1.0, 1.0, 0.0, 1.0, 0.01, 0.1,
+                    0.05, 10, 0, np.empty(1), np.empty((1, n)))
     dim = 2
     T = np.zeros((1, 2, dim))
     one = np.zeros(1, dtype=np.int64)
