@@ -19,7 +19,7 @@ import torch
 
 from .geometry import HandGeometry
 
-__all__ = ["BodySpheres", "SphereKinematics", "bounding_capsule", "segment_distances"]
+__all__ = ["BodySpheres", "SphereKinematics", "bounding_capsule", "point_segment_distances", "segment_distances"]
 
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
 
@@ -72,14 +72,15 @@ def bounding_capsule(vertices: np.ndarray, center: np.ndarray, radius: float,
             if t0 > t1:  # a sphere on the axis holds them
                 t0 = t1 = 0.5 * (t0 + t1)
             ends = np.stack([mean + t0 * u, mean + t1 * u])
-            Rc = float(_segment_distances(V, ends[0], ends[1]).max()) + 1e-9
+            Rc = float(point_segment_distances(V, ends[0], ends[1]).max()) + 1e-9
             if Rc < best[1]:
                 best = (ends, Rc)
     return best
 
 
-def _segment_distances(V: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distances ``(V,)`` of the points ``V`` ``(V, 3)`` from the segment ``[a, b]`` (set-up only)."""
+def point_segment_distances(V: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distances ``(V,)`` of the points ``V`` ``(V, n)`` from the segment ``[a, b]`` (``(n,)`` each) in any
+    dimension: the capsules' set-up (3-D, m) and whether the robot lies on a tree edge (joint space, rad)."""
     s = b - a
     ss = float(s @ s)
     t = np.clip((V - a) @ s / ss, 0.0, 1.0) if ss > 0 else np.zeros(len(V))

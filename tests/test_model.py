@@ -154,7 +154,7 @@ def test_body_spheres_pose_like_pinocchio_and_bound_the_exact_distance(hand, gt,
 
 
 def test_bounding_capsules_hold_their_bodies_and_pose_like_pinocchio(hand, rng):
-    from ompl_handnet.bounds import BodySpheres, _segment_distances
+    from ompl_handnet.bounds import BodySpheres, point_segment_distances
     from ompl_handnet.geometry import HandGeometry
 
     geo = HandGeometry(hand)
@@ -163,7 +163,7 @@ def test_bounding_capsules_hold_their_bodies_and_pose_like_pinocchio(hand, rng):
     P = geo.body_placement
     for m, body in enumerate(geo.bodies):  # every hull vertex inside its capsule (so the hull is)
         V = np.einsum("ij,vj->vi", P[m, :3, :3], body.vertices) + P[m, :3, 3]  # in the joint frame
-        assert _segment_distances(V, *k.segment[m]).max() <= k.segment_radius[m]
+        assert point_segment_distances(V, *k.segment[m]).max() <= k.segment_radius[m]
     assert (spheres.segment_radius <= spheres.radius).all()
     assert (spheres.segment_radius < 0.6 * spheres.radius).sum() >= 7  # the long finger links: about half
     Q = hand.sample(20, rng)

@@ -590,12 +590,11 @@ class DistanceModel:
             if radii is not None and (type(radii) is not np.ndarray or radii.dtype != _F64 or radii.shape != (N,)
                                       or not radii.flags.carray):
                 return None
-        prune = self.prune and self.spheres is not None
-        G = len(self.hand.groups)
-        rows = 1 if prune else 1 + G * N  # network rows per state (pruned: about one)
+        prune, rows = self._compiled_rows(N)
         if B == 0:
             return None
-        if B * rows > self.compiled_max_rows or B * N * G > self.compiled_max_entries:
+        G = len(self.hand.groups)
+        if B * rows > self.compiled_max_rows or B * N * G > self.compiled_max_entries:  # fits_one_compiled_call, inline (hot path)
             if single or self.compiled_max_rows <= 0 or not self._compiled_beats_torch(precision, B * (2 if prune and N else rows)):
                 return None
             step = max(1, min(self.compiled_max_rows // rows, self.compiled_max_entries // max(N * G, 1)))
@@ -610,6 +609,19 @@ class DistanceModel:
         if not grad:
             return float(out[0])
         return float(out[0][0]), out[1][0], None if out[2] is None else out[2][0]
+
+    def _compiled_rows(self, n_points: int) -> tuple[bool, int]:
+        """``(prune, network rows per state)`` of a compiled query with ``n_points`` obstacle points
+        (pruned: about one row)."""
+        prune = self.prune and self.spheres is not None
+        return prune, 1 if prune else 1 + len(self.hand.groups) * n_points
+
+    def fits_one_compiled_call(self, batch: int, n_points: int) -> bool:
+        """Whether a query of ``batch`` states and ``n_points`` points runs as one compiled call
+        (within :attr:`compiled_max_rows` rows and :attr:`compiled_max_entries` point entries); larger
+        ones run in chunks or through torch."""
+        _, rows = self._compiled_rows(n_points)
+        return batch * rows <= self.compiled_max_rows and batch * n_points * len(self.hand.groups) <= self.compiled_max_entries
 
     def _compiled_beats_torch(self, precision: str | None, rows: int) -> bool:
         """Whether a big numpy batch runs faster as compiled chunks than through torch: on a CPU model

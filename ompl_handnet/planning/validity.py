@@ -229,12 +229,10 @@ class HandValidityChecker(DistanceChecker):
         if type(self) is not HandValidityChecker or self.frozen_groups or self.precision == "bfloat16":
             return None
         X, r = self._pts()
-        G, N = len(m.hand.groups), 0 if X is None else len(X)
-        prune = bool(m.prune and m.spheres is not None)
-        rows = 1 if prune else 1 + G * N
-        if batch * rows > m.compiled_max_rows or batch * N * G > m.compiled_max_entries:
+        N = 0 if X is None else len(X)
+        if not m.fits_one_compiled_call(batch, N):
             return None
-        f = m._packed
+        prune, f = m._compiled_rows(N)[0], m._packed
         if X is None:
             X3, radii, has_radii = np.zeros((1, 0, 3)), np.zeros(0), False
         else:

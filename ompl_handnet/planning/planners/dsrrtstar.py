@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...bounds import point_segment_distances
 from ...jit import numba
 from ...learn.compiled import _field
 from ...validation import as_number
@@ -454,10 +455,7 @@ def _ds_step(T, pos, alive, reached, live, ok, d, g, q_goal, lo, hi, gain, speed
 
 def _on_segment(x: np.ndarray, a: np.ndarray, b: np.ndarray, tol: float = 1e-9) -> bool:
     """Whether ``x`` lies on the straight segment ``a`` -> ``b`` (all ``(dim,)``, rad; ``tol`` rad)."""
-    ab = b - a
-    n2 = float(ab @ ab)
-    s = float((x - a) @ ab) / n2 if n2 > 0 else 0.0
-    return -tol <= s <= 1 + tol and float(np.linalg.norm(x - a - min(max(s, 0.0), 1.0) * ab)) <= tol
+    return bool(point_segment_distances(x[None], a, b)[0] <= tol)
 
 
 def warm_up_kernels(checker=None) -> None:
