@@ -265,6 +265,42 @@ def test_lazy_edges_are_checked_in_full_before_a_solution_uses_them(hand, model,
     assert verify_path(space.to_full(Q), gt, problem.scene).valid
 
 
+def test_a_start_the_model_refuses_is_left_by_edges_checked_in_full(hand, model, gt):
+    """random16 train problem 5's start is refused by the model (3.9 mm, d_safe 5 mm) and admitted on
+    the exact geometry (5.8 mm). DSRRTstar's tree leaves it only by its escape edges: each checked in
+    full (not screened), ending 1.5 x the exact-decision radius out where the model accepts the
+    state; no other node hangs from the start, whose stored distance is restored after the solve.
+    The path verifies on the exact geometry. With ``escape_edges=0`` the tree grows from the start
+    as from any node."""
+    from ompl_handnet.planning.api import make_setup
+    from ompl_handnet.planning.scenefile import load_scene
+    from ompl_handnet.planning.planners.rrtstar import ESCAPE_REACH
+    from ompl_handnet.suite.generate import suite_path
+
+    p = load_scene(suite_path("random16/train") / "problem_0005.toml", validate=False)
+    sc = p.scene_at(0)
+    for escape in (4, 0):
+        ss, space, chk = make_setup(hand, p.start, p.goal, sc, p.d_safe, p.joints, model, groundtruth=gt)
+        s0 = space.from_full(p.start)
+        assert chk.distances(s0) <= p.d_safe and chk.valid(s0[None])[0]
+        pl = planning.make_planner("DSRRTstar", ss.getSpaceInformation(), seed=0, escape_edges=escape)
+        ss.setPlanner(pl)
+        assert ss.solve(20.0).getStatus() == ob.PlannerStatus.EXACT_SOLUTION
+        t = pl.tree
+        kids = np.flatnonzero(t.parent == t.root)
+        assert t.d[t.root] == np.nextafter(p.d_safe, np.inf)  # the admitted start's distance, as before the solve
+        if escape == 0:
+            assert "escape_edges" not in pl.counters and len(kids)  # the tree grew from the start itself
+            continue
+        assert 1 <= pl.counters["escape_edges"] == len(kids) <= escape
+        np.testing.assert_allclose(np.linalg.norm(t.q[kids] - s0, axis=1)[np.all((t.q[kids] > space.lower)
+                                   & (t.q[kids] < space.upper), axis=1)], ESCAPE_REACH * chk.endpoint_radius)
+        assert (t.edge_d[kids] > p.d_safe).all() and (chk.distances(t.q[kids]) > p.d_safe).all()
+        assert pl.edges_valid(np.repeat(s0[None], len(kids), axis=0), t.q[kids]).all()
+        Q = np.array([space.read(s) for s in ss.getSolutionPath().getStates()])
+        assert verify_path(space.to_full(Q), gt, sc).valid
+
+
 def test_admit_follows_the_checkers_decision(hand, model):
     """admit: a state whose learned distance is within d_safe is valid where the checker's decision
     (isValid's) says so, its distance then the next float above d_safe; others keep theirs."""

@@ -41,7 +41,7 @@ from ...validation import as_number
 from ..ds import evasive_velocity, modulated_row, modulated_velocity
 from ..verify import densify
 from .base import CONTROL_PERIOD_S, StepResult, follow_path
-from .rrtstar import LAZY_POINTS_HELP, VariableStepRRTstar, VariableStepRRTstarSettings
+from .rrtstar import ESCAPE_EDGES_HELP, LAZY_POINTS_HELP, VariableStepRRTstar, VariableStepRRTstarSettings
 from .settings import OnlineSettings, param
 from .tree import distance_matrix
 
@@ -120,6 +120,7 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     dq_u: float = param(1.0, "rad, the largest extension step (the paper: 0.5; chosen on the train splits)", low=0.0,
                         open_low=True)
     lazy_points: int = param(1, LAZY_POINTS_HELP, low=0)
+    escape_edges: int = param(4, ESCAPE_EDGES_HELP, low=0)
     bidirectional_dim: int = param(8, "problems of at most this many dimensions also grow a tree from the goal, "
                                    "joined to the start tree (VariableStepRRTstarSettings; 0: never)", low=0)
     ds_probability: float = param(0.3, "probability of running the DS solution check in an iteration", low=0.0, high=1.0)

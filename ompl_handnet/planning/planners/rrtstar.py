@@ -26,6 +26,11 @@ LAZY_POINTS_HELP = ("static solves without a goal tree: a new tree edge is scree
                     "states and checked in full only when a solution's tree path uses it (confirm_path; invalid "
                     "edges are cut there and their subtrees reattached); 0: every edge in full at once")
 
+ESCAPE_EDGES_HELP = ("static solves without a goal tree, from a start the model refuses (admitted on the exact "
+                     "geometry): the tree grows from up to this many edges out of the region decided exactly, each "
+                     "checked in full and ending where the model accepts the state, never from the start itself "
+                     "(none found: from the start); 0: from the start")
+
 
 @dataclass(frozen=True, kw_only=True)
 class TreeSettings(PlannerSettings):
@@ -46,6 +51,7 @@ class TreeSettings(PlannerSettings):
     connect_edges: int = param(8, "most joining edges (shortest first, each at most rewire_radius) checked per "
                                "iteration to the goal tree (bidirectional_dim)", low=1)
     lazy_points: int = param(0, LAZY_POINTS_HELP, low=0)
+    escape_edges: int = param(0, ESCAPE_EDGES_HELP, low=0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -67,6 +73,12 @@ class PRRTstarSettings(TreeSettings):
     rgd_steps: int = param(3, "randomized gradient descent steps per sample", low=0)
     rgd_step: float = param(0.05, "rad per descent step", low=0.0)
     d_star: float = param(0.02, "m, the repulsive potential acts below this distance", low=0.0)
+
+
+#: :meth:`VariableStepRRTstar._escape_root`: edge length in units of the checker's exact-decision radius
+#: around a refused start (``endpoint_radius``; :data:`ESCAPE_RADIUS` rad where it has none), directions
+#: per fan, and fans at most
+ESCAPE_REACH, ESCAPE_RADIUS, ESCAPE_FAN, ESCAPE_ROUNDS = 1.5, 0.25, 32, 8
 
 
 def nearest_pairs(A: np.ndarray, B: np.ndarray, radius: float, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -438,6 +450,7 @@ class VariableStepRRTstar(HandPlanner):
         self._rng = np.random.default_rng(self.settings.seed)
         self.q_goal, self.tol = q_goal.copy(), tol
         self._init_tree(q_start)
+        refused = not (self.tree.d[self.tree.root] > self.checker.d_safe)  # by the model
         if not self._admit_root(self.tree):
             return None, False
         self._node_budget = self.settings.i_max
@@ -446,6 +459,8 @@ class VariableStepRRTstar(HandPlanner):
             self.hit = hit
             return self._solution_path(hit), True
         self.goal_tree = self._make_goal_tree(q_goal) if self.space.dim <= self.settings.bidirectional_dim else None
+        root_d = self.tree.d[self.tree.root]
+        sealed = refused and self.goal_tree is None and self._escape_root(q_goal)
         try:
             while not ptc():
                 if len(self.tree) >= self._node_budget:  # the node budget never ends a solve: it grows (x2) until the ptc
@@ -457,9 +472,56 @@ class VariableStepRRTstar(HandPlanner):
                     return self._solution_path(hit), True
         finally:
             self.goal_tree = None  # only a static solve grows it; online the start tree (grafted or not) grows alone
+            if sealed:
+                self.tree.d[self.tree.root] = root_d
         # no solution: the node closest to the goal, as an approximate path
         best = int(np.argmin(np.linalg.norm(self.tree.q - q_goal, axis=1)))
         return self.tree.path(best), False
+
+    def _escape_root(self, q_goal: np.ndarray) -> bool:
+        """Grow the tree out of a start the model refuses (``escape_edges``): edges of
+        :data:`ESCAPE_REACH` times the checker's exact-decision radius from the root in random
+        directions (the goal's first), checked in full where the model accepts the far end, in fans of
+        :data:`ESCAPE_FAN` up to :data:`ESCAPE_ROUNDS` times, until ``escape_edges`` are valid. Their
+        ends join the tree with their edges known valid, and the root's stored distance is held at
+        ``d_safe`` for the solve (restored after it): no other edge leaves the start.
+
+        Why: near such a start the model refuses most states (it errs low by up to ~3 mm near
+        d_safe), the checker decides them on the exact geometry (~2-4 ms each on a point cloud), and
+        edges from the root screened lazily were refuted when a solution used them, each taking its
+        subtree with it (cloud16 train problem 19, learned 4.58 mm, exact 5.04 mm: 1,600 of 1,624
+        nodes cut off at 5 s). Returns whether any edge was found (else the tree grows from the start)."""
+        s, chk, t = self.settings, self.checker, self.tree
+        want, d_safe = s.escape_edges, chk.d_safe
+        if want == 0 or self.online:
+            return False
+        q0 = t.q[t.root].copy()
+        reach = ESCAPE_REACH * (getattr(chk, "endpoint_radius", 0.0) or ESCAPE_RADIUS)
+        lo, hi = self.space.lower, self.space.upper
+        found = 0
+        for r in range(ESCAPE_ROUNDS):
+            if self._stop():
+                break
+            U = self._rng.normal(size=(ESCAPE_FAN, len(q0)))
+            if r == 0:
+                U[0] = q_goal - q0
+            U /= np.linalg.norm(U, axis=1, keepdims=True)
+            B = np.clip(q0 + reach * U, lo, hi)
+            d, g = self.checker.distances_and_gradients(B)
+            d, g = np.atleast_1d(d), np.atleast_2d(g)
+            k = np.flatnonzero(d > d_safe)  # the tree grows on from states the model accepts
+            if len(k):
+                k = k[self.edges_valid(np.repeat(q0[None], len(k), axis=0), B[k])][: want - found]
+            if len(k):
+                t.add(B[k], np.full(len(k), t.root), np.linalg.norm(B[k] - q0, axis=1), d[k], g[k],
+                      np.full(len(k), np.nextafter(d_safe, np.inf)))
+                found += len(k)
+            if found >= want:
+                break
+        self.counters["escape_edges"] = found
+        if found:
+            t.d[t.root] = d_safe  # not free: never extended, never a parent
+        return found > 0
 
     def _make_goal_tree(self, q_goal: np.ndarray) -> Tree | None:
         """The goal tree's root, or None where the planner's validity does not admit the goal."""
