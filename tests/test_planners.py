@@ -274,7 +274,7 @@ def test_a_start_the_model_refuses_is_left_by_edges_checked_in_full(hand, model,
     as from any node."""
     from ompl_handnet.planning.api import make_setup
     from ompl_handnet.planning.scenefile import load_scene
-    from ompl_handnet.planning.planners.rrtstar import ESCAPE_REACH
+    from ompl_handnet.planning.planners.base import ESCAPE_REACH
     from ompl_handnet.suite.generate import suite_path
 
     p = load_scene(suite_path("random16/train") / "problem_0005.toml", validate=False)
@@ -299,6 +299,40 @@ def test_a_start_the_model_refuses_is_left_by_edges_checked_in_full(hand, model,
         assert pl.edges_valid(np.repeat(s0[None], len(kids), axis=0), t.q[kids]).all()
         Q = np.array([space.read(s) for s in ss.getSolutionPath().getStates()])
         assert verify_path(space.to_full(Q), gt, sc).valid
+
+
+@pytest.mark.parametrize("family, index, end", [("random16", 5, 0), ("dynamic16", 40, 1)])
+def test_dynamic_prm_joins_a_refused_endpoint_by_checked_edges_alone(hand, model, gt, family, index, end):
+    """random16 train problem 5's start and dynamic16 train problem 40's goal are refused by the model
+    and admitted on the exact geometry. DynamicPRMstar joins that endpoint to the roadmap only by its
+    escape nodes, each at the end of an edge checked in full and accepted by the model: the path's
+    first (last) segment ends at one of them. It verifies on the exact geometry. With
+    ``escape_edges=0`` there are none and the endpoint joins its nearest nodes."""
+    from ompl_handnet.planning.api import make_setup
+    from ompl_handnet.planning.scenefile import load_scene
+    from ompl_handnet.suite.generate import suite_path
+
+    p = load_scene(suite_path(f"{family}/train") / f"problem_{index:04d}.toml", validate=False)
+    sc = p.scene_at(0)
+    for escape in (4, 0):
+        ss, space, chk = make_setup(hand, p.start, p.goal, sc, p.d_safe, p.joints, model, groundtruth=gt)
+        q = space.from_full((p.start, p.goal)[end])
+        assert chk.distances(q) <= p.d_safe and chk.valid(q[None])[0]
+        pl = planning.make_planner("DynamicPRMstar", ss.getSpaceInformation(), seed=0, escape_edges=escape)
+        ss.setPlanner(pl)
+        assert ss.solve(20.0).getStatus() == ob.PlannerStatus.EXACT_SOLUTION
+        Q = np.array([space.read(s) for s in ss.getSolutionPath().getStates()])
+        assert verify_path(space.to_full(Q), gt, sc).valid
+        if escape == 0:
+            assert "escape_edges" not in pl.counters and pl._escapes == (None, None)
+            continue
+        x = pl._escapes[end]
+        assert x is not None and 1 <= len(x[1]) == pl.counters["escape_edges"] <= escape
+        np.testing.assert_array_equal(pl.roadmap.q[x[1]], x[2])
+        assert (chk.distances(x[2]) > p.d_safe).all()
+        assert pl.edges_valid(np.repeat(q[None], len(x[2]), axis=0), x[2]).all()
+        step = Q[1] if end == 0 else Q[-2]
+        assert np.abs(x[2] - step).max(axis=1).min() < 1e-12  # the path leaves (reaches) it by an escape node
 
 
 def test_admit_follows_the_checkers_decision(hand, model):

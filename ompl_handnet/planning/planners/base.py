@@ -29,6 +29,10 @@ log = logging.getLogger("ompl_handnet")
 #: s, the online planners' default control period (``step``'s ``dt``): 1 / the hand's controller rate
 CONTROL_PERIOD_S = 1.0 / CONTROL_RATE_HZ
 
+#: :meth:`HandPlanner.escape_edges_from`: edge length in units of the checker's exact-decision radius
+#: around a refused endpoint (:data:`ESCAPE_RADIUS` rad where it has none), directions per fan, fans at most
+ESCAPE_REACH, ESCAPE_RADIUS, ESCAPE_FAN, ESCAPE_ROUNDS = 1.5, 0.25, 32, 8
+
 
 def status(kind: str) -> "ob.PlannerStatus":
     return ob.PlannerStatus(getattr(ob.PlannerStatus, kind))
@@ -313,6 +317,46 @@ class HandPlanner(ob.Planner):
             return np.zeros(0, dtype=bool)
         S, first = self.edge_states(np.atleast_2d(A), np.atleast_2d(B))
         return np.logical_and.reduceat(self.checker.valid(S), first)
+
+    def escape_edges_from(self, q0: np.ndarray, want: int, q_toward: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Up to ``want`` valid edges out of the region the checker decides exactly around an endpoint
+        ``q0`` ``(dim,)`` the model refuses: edges of :data:`ESCAPE_REACH` times the checker's
+        exact-decision radius (``endpoint_radius``; :data:`ESCAPE_RADIUS` rad where it has none) in
+        random directions (``rng``; towards ``q_toward`` first), in fans of :data:`ESCAPE_FAN`, at most
+        :data:`ESCAPE_ROUNDS` fans or until the termination condition holds; each is checked in full
+        (:meth:`edges_valid`) where the model accepts its far end, so a planner can go on from there
+        on the model alone. Returns their ends ``(m, dim)`` (rad), learned distances ``(m,)`` (m) and
+        gradients ``(m, dim)``.
+
+        Why: near such an endpoint the model refuses most states (it errs low by up to ~3 mm near
+        d_safe), each then decided on the exact geometry (2-4 ms on a point cloud), and most edges
+        leaving it fail there: a planner that tries its usual edges spends its time on exact
+        decisions of edges that fail (cloud16 train problem 19, start learned 4.58 mm, exact 5.04 mm:
+        55-60 % of DSRRTstar's solve, 1,622 exact states in 2.65 s). One edge in five of 0.1-1 rad
+        from that start is valid."""
+        chk, d_safe = self.checker, self.checker.d_safe
+        reach = ESCAPE_REACH * (getattr(chk, "endpoint_radius", 0.0) or ESCAPE_RADIUS)
+        lo, hi = self.space.lower, self.space.upper
+        out: list[tuple] = []
+        found = 0
+        for r in range(ESCAPE_ROUNDS):
+            if found >= want or self._stop():
+                break
+            U = rng.normal(size=(ESCAPE_FAN, len(q0)))
+            if r == 0 and np.linalg.norm(q_toward - q0) > 0:
+                U[0] = q_toward - q0
+            U /= np.linalg.norm(U, axis=1, keepdims=True)
+            B = np.clip(q0 + reach * U, lo, hi)
+            d, g = chk.distances_and_gradients(B)
+            d, g = np.atleast_1d(d), np.atleast_2d(g)
+            k = np.flatnonzero(d > d_safe)  # the planner goes on from states the model accepts
+            if len(k):
+                k = k[self.edges_valid(np.repeat(q0[None], len(k), axis=0), B[k])][: want - found]
+                out.append((B[k], d[k], g[k]))
+                found += len(k)
+        if not out:
+            return np.zeros((0, len(q0))), np.zeros(0), np.zeros((0, len(q0)))
+        return tuple(np.concatenate(c) for c in zip(*out))
 
     def path_valid(self, path: np.ndarray) -> bool:
         """Every state the motion validator would check on every segment is valid (one batched call)."""

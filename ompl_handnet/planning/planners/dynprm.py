@@ -79,6 +79,10 @@ class DynamicPRMstarSettings(OnlineSettings):
     lookahead: float = param(0.02, "s, obstacle motion anticipated by the node update", low=0.0)
     coarse_points: int = param(1, "states per new edge (evenly spaced; 1: the midpoint) screened in one batch before "
                                "the lazy search; 0: off", low=0)
+    escape_edges: int = param(4, "static solves, a start or goal the model refuses (admitted on the exact geometry): "
+                              "it is joined to the roadmap only by up to this many edges out of the region decided "
+                              "exactly, each checked in full and ending at a node the model accepts (none found: "
+                              "to its nearest nodes); 0: to its nearest nodes", low=0)
 
 
 class DynamicPRMstar(HandPlanner):
@@ -104,6 +108,7 @@ class DynamicPRMstar(HandPlanner):
         self.roadmap = Roadmap(self.space.dim)
         self._rng = np.random.default_rng(self.settings.seed)
         self._per_state = None  # measured seconds per added sample (checking and node update)
+        self._escapes = (None, None)  # their node indices were this roadmap's
         self.snapshot_scene(self.checker.scene)
 
     def _k(self, n: int) -> int:
@@ -214,11 +219,17 @@ class DynamicPRMstar(HandPlanner):
         free = np.r_[rm.d > d_safe, True, True]
         fi = np.flatnonzero(free[:n])
         att = self._knn(np.stack([s, g]), rm.q[fi], self._k(n), exclude_self=False) if len(fi) else np.zeros((2, 0), int)
-        tmp_a = np.r_[fi[att[0]], fi[att[1]], n]
-        tmp_b = np.r_[np.full(att.shape[1], n), np.full(att.shape[1], n + 1), n + 1]
+        esc = [self._escape_nodes(e, q) for e, q in enumerate((s, g))]
+        # each endpoint to its k nearest free nodes, or only to its escape nodes by their checked edges;
+        # straight to the other endpoint where neither has escape nodes
+        links = [(fi[att[e]], np.nan) if esc[e] is None else (esc[e], np.nextafter(d_safe, np.inf)) for e in (0, 1)]
+        direct = esc[0] is None and esc[1] is None
+        tmp_a = np.r_[links[0][0], links[1][0], [n] * direct].astype(np.int64)
+        tmp_b = np.r_[np.full(len(links[0][0]), n), np.full(len(links[1][0]), n + 1), [n + 1] * direct].astype(np.int64)
         ri, rj = rm.ends
         a, b = np.r_[ri, tmp_a], np.r_[rj, tmp_b]
-        ed = np.r_[rm.edge_d, np.full(len(tmp_a), np.nan)]
+        ed = np.r_[rm.edge_d, np.full(len(links[0][0]), links[0][1]), np.full(len(links[1][0]), links[1][1]),
+                   [np.nan] * direct]
         ne = len(rm.keys)
         if self.settings.coarse_points > 0:  # eager coarse check of every new edge; the invalid ones keep their bound
             coarse = np.r_[rm.coarse, np.zeros(len(tmp_a), dtype=bool)]
@@ -233,6 +244,38 @@ class DynamicPRMstar(HandPlanner):
         path = self._lazy_shortest_path(P, a, b, ed, free, max_rounds)
         rm.edge_d = ed[:ne]  # keep what was learned about roadmap edges
         return path
+
+    _escapes: tuple = (None, None)  # per endpoint (start, goal): (its configuration, escape nodes, their states) or None
+
+    def _escape_endpoints(self, q_start: np.ndarray, q_goal: np.ndarray) -> None:
+        """For a static solve: each endpoint the model refuses (admitted on the exact geometry) gets
+        up to ``escape_edges`` roadmap nodes joined to it by edges checked in full
+        (:meth:`~.base.HandPlanner.escape_edges_from`), and :meth:`query` joins it to those alone. The
+        edges the k-NN join gave it otherwise failed on their exact states near it, and the lazy
+        search checked them again in every round (cloud16 train problem 19: 2 of 6 seeds solved in 5 s)."""
+        self._escapes = (None, None)
+        want, d_safe = self.settings.escape_edges, self.checker.d_safe
+        if want == 0:
+            return
+        E = np.stack([q_start, q_goal])
+        refused = np.atleast_1d(self.checker.distances(E)) <= d_safe
+        out = []
+        for e in (0, 1):
+            if not refused[e] or not self.checker.valid(E[e][None])[0]:
+                out.append(None)
+                continue
+            B, d, _ = self.escape_edges_from(E[e], want, E[1 - e], self._rng)
+            self.counters["escape_edges"] = self.counters.get("escape_edges", 0) + len(B)
+            out.append((E[e].copy(), self.roadmap.add_nodes(B, d), B.copy()) if len(B) else None)
+        self._escapes = tuple(out)
+
+    def _escape_nodes(self, e: int, q: np.ndarray) -> np.ndarray | None:
+        """Endpoint ``e``'s (0 start, 1 goal) escape nodes where ``q`` is that endpoint and they have
+        not moved since their edges were checked, else None."""
+        x = self._escapes[e]
+        if x is None or not np.array_equal(x[0], q) or not np.array_equal(self.roadmap.q[x[1]], x[2]):
+            return None
+        return x[1]
 
     def _lazy_shortest_path(self, P: np.ndarray, a: np.ndarray, b: np.ndarray, ed: np.ndarray, free: np.ndarray,
                             max_rounds: int) -> np.ndarray | None:
@@ -351,6 +394,7 @@ class DynamicPRMstar(HandPlanner):
         self._reset()
         s = self.settings
         self.q_start, self.q_goal = q_start.copy(), q_goal.copy()
+        self._escape_endpoints(q_start, q_goal)
         budget = s.max_samples
         while not ptc():
             if len(self.roadmap) >= budget:  # the sample budget never ends a solve: it grows (x2) until the ptc

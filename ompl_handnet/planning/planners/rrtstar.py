@@ -75,12 +75,6 @@ class PRRTstarSettings(TreeSettings):
     d_star: float = param(0.02, "m, the repulsive potential acts below this distance", low=0.0)
 
 
-#: :meth:`VariableStepRRTstar._escape_root`: edge length in units of the checker's exact-decision radius
-#: around a refused start (``endpoint_radius``; :data:`ESCAPE_RADIUS` rad where it has none), directions
-#: per fan, and fans at most
-ESCAPE_REACH, ESCAPE_RADIUS, ESCAPE_FAN, ESCAPE_ROUNDS = 1.5, 0.25, 32, 8
-
-
 def nearest_pairs(A: np.ndarray, B: np.ndarray, radius: float, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The edges worth checking to join two node sets: each state of ``A`` ``(n, dim)`` paired with
     its nearest of ``B`` ``(m, dim)``; of the pairs at most ``radius`` apart the ``k`` shortest.
@@ -479,49 +473,23 @@ class VariableStepRRTstar(HandPlanner):
         return self.tree.path(best), False
 
     def _escape_root(self, q_goal: np.ndarray) -> bool:
-        """Grow the tree out of a start the model refuses (``escape_edges``): edges of
-        :data:`ESCAPE_REACH` times the checker's exact-decision radius from the root in random
-        directions (the goal's first), checked in full where the model accepts the far end, in fans of
-        :data:`ESCAPE_FAN` up to :data:`ESCAPE_ROUNDS` times, until ``escape_edges`` are valid. Their
-        ends join the tree with their edges known valid, and the root's stored distance is held at
-        ``d_safe`` for the solve (restored after it): no other edge leaves the start.
-
-        Why: near such a start the model refuses most states (it errs low by up to ~3 mm near
-        d_safe), the checker decides them on the exact geometry (~2-4 ms each on a point cloud), and
-        edges from the root screened lazily were refuted when a solution used them, each taking its
-        subtree with it (cloud16 train problem 19, learned 4.58 mm, exact 5.04 mm: 1,600 of 1,624
-        nodes cut off at 5 s). Returns whether any edge was found (else the tree grows from the start)."""
-        s, chk, t = self.settings, self.checker, self.tree
-        want, d_safe = s.escape_edges, chk.d_safe
-        if want == 0 or self.online:
+        """Grow the tree out of a start the model refuses (``escape_edges``): the edges of
+        :meth:`~.base.HandPlanner.escape_edges_from` join the tree with their ends, known valid, and the
+        root's stored distance is held at ``d_safe`` for the solve (restored after it): no other edge
+        leaves the start. Near such a start the edges screened lazily were refuted when a solution
+        used them, each taking its subtree with it (cloud16 train problem 19: 1,620 of 1,624 nodes cut
+        off at 5 s). Returns whether any edge was found (else the tree grows from the start)."""
+        t, d_safe = self.tree, self.checker.d_safe
+        if self.settings.escape_edges == 0 or self.online:
             return False
         q0 = t.q[t.root].copy()
-        reach = ESCAPE_REACH * (getattr(chk, "endpoint_radius", 0.0) or ESCAPE_RADIUS)
-        lo, hi = self.space.lower, self.space.upper
-        found = 0
-        for r in range(ESCAPE_ROUNDS):
-            if self._stop():
-                break
-            U = self._rng.normal(size=(ESCAPE_FAN, len(q0)))
-            if r == 0:
-                U[0] = q_goal - q0
-            U /= np.linalg.norm(U, axis=1, keepdims=True)
-            B = np.clip(q0 + reach * U, lo, hi)
-            d, g = self.checker.distances_and_gradients(B)
-            d, g = np.atleast_1d(d), np.atleast_2d(g)
-            k = np.flatnonzero(d > d_safe)  # the tree grows on from states the model accepts
-            if len(k):
-                k = k[self.edges_valid(np.repeat(q0[None], len(k), axis=0), B[k])][: want - found]
-            if len(k):
-                t.add(B[k], np.full(len(k), t.root), np.linalg.norm(B[k] - q0, axis=1), d[k], g[k],
-                      np.full(len(k), np.nextafter(d_safe, np.inf)))
-                found += len(k)
-            if found >= want:
-                break
-        self.counters["escape_edges"] = found
-        if found:
-            t.d[t.root] = d_safe  # not free: never extended, never a parent
-        return found > 0
+        B, d, g = self.escape_edges_from(q0, self.settings.escape_edges, q_goal, self._rng)
+        self.counters["escape_edges"] = len(B)
+        if len(B) == 0:
+            return False
+        t.add(B, np.full(len(B), t.root), np.linalg.norm(B - q0, axis=1), d, g, np.full(len(B), np.nextafter(d_safe, np.inf)))
+        t.d[t.root] = d_safe  # not free: never extended, never a parent
+        return True
 
     def _make_goal_tree(self, q_goal: np.ndarray) -> Tree | None:
         """The goal tree's root, or None where the planner's validity does not admit the goal."""
