@@ -209,8 +209,12 @@ class _Kernel:
 
     # ---------------------------------------------------------------- point distances
     def _local_points(self, q: np.ndarray, X: np.ndarray):
-        qu, inv = np.unique(q, axis=0, return_inverse=True)  # pruned queries repeat a state once per point
-        T = self.g.body_poses(qu)[inv.ravel()]
+        # pruned queries repeat a state once per point, in runs (their rows come from np.nonzero): the
+        # poses once per run (np.unique's row sort was a third of an exact decision near a point cloud)
+        new = np.ones(len(q), dtype=bool)
+        if len(q) > 1:
+            np.any(q[1:] != q[:-1], axis=1, out=new[1:])
+        T = self.g.body_poses(q[new])[np.cumsum(new) - 1]
         R, p = T[..., :3, :3], T[..., :3, 3]
         # x in each body frame: R^T (x - p), (B, N, M, 3)
         return np.einsum("bmji,bnmj->bnmi", R, X[:, :, None, :] - p[:, None, :, :])

@@ -102,6 +102,10 @@ def test_pruning_is_exact(gt, rng):
                 bp[b, n, g.body_group[m]] = min(bp[b, n, g.body_group[m]], d)
     np.testing.assert_allclose(gt.self_distances(Q), brute, atol=1e-7)
     np.testing.assert_allclose(gt.point_distances(Q, X), bp, atol=1e-6)
+    # states repeated in runs and out of order (the pruned queries' shape): the same per state
+    rep = np.array([3, 3, 3, 0, 7, 7, 3, 0])
+    np.testing.assert_array_equal(k.point_distances(Q[rep], np.repeat(X[None, :4], len(rep), axis=0)),
+                                  k.point_distances(Q, np.repeat(X[None, :4], 30, axis=0))[rep])
 
 
 def test_min_distance_below_a_value_is_exact_below_it(gt, rng):
