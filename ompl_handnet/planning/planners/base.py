@@ -324,8 +324,8 @@ class HandPlanner(ob.Planner):
         exact-decision radius (``endpoint_radius``; :data:`ESCAPE_RADIUS` rad where it has none) in
         random directions (``rng``; towards ``q_toward`` first), in fans of :data:`ESCAPE_FAN`, at most
         :data:`ESCAPE_ROUNDS` fans or until the termination condition holds; each is checked in full
-        (:meth:`edges_valid`) where the model accepts its far end, so a planner can go on from there
-        on the model alone. Returns their ends ``(m, dim)`` (rad), learned distances ``(m,)`` (m) and
+        (:meth:`edges_valid`, as many at a time as are still wanted) where the model accepts its far
+        end, so a planner can go on from there on the model alone. Returns their ends ``(m, dim)`` (rad), learned distances ``(m,)`` (m) and
         gradients ``(m, dim)``.
 
         Why: near such an endpoint the model refuses most states (it errs low by up to ~3 mm near
@@ -350,10 +350,11 @@ class HandPlanner(ob.Planner):
             d, g = chk.distances_and_gradients(B)
             d, g = np.atleast_1d(d), np.atleast_2d(g)
             k = np.flatnonzero(d > d_safe)  # the planner goes on from states the model accepts
-            if len(k):
-                k = k[self.edges_valid(np.repeat(q0[None], len(k), axis=0), B[k])][: want - found]
-                out.append((B[k], d[k], g[k]))
-                found += len(k)
+            while len(k) and found < want and not self._stop():  # as many edges as still wanted at a time:
+                c, k = k[: want - found], k[want - found :]  # each costs exact decisions near q0
+                c = c[self.edges_valid(np.repeat(q0[None], len(c), axis=0), B[c])]
+                out.append((B[c], d[c], g[c]))
+                found += len(c)
         if not out:
             return np.zeros((0, len(q0))), np.zeros(0), np.zeros((0, len(q0)))
         return tuple(np.concatenate(c) for c in zip(*out))
