@@ -306,8 +306,9 @@ def test_dynamic_prm_joins_a_refused_endpoint_by_checked_edges_alone(hand, model
     """random16 train problem 5's start and dynamic16 train problem 40's goal are refused by the model
     and admitted on the exact geometry. DynamicPRMstar joins that endpoint to the roadmap only by its
     escape nodes, each at the end of an edge checked in full and accepted by the model: the path's
-    first (last) segment ends at one of them. It verifies on the exact geometry. With
-    ``escape_edges=0`` there are none and the endpoint joins its nearest nodes."""
+    first (last) segment ends at one of them. It verifies on the exact geometry. Once the obstacles
+    move, those edges are no longer taken as checked. With ``escape_edges=0`` there are none and the
+    endpoint joins its nearest nodes."""
     from ompl_handnet.planning.api import make_setup
     from ompl_handnet.planning.scenefile import load_scene
     from ompl_handnet.suite.generate import suite_path
@@ -333,6 +334,11 @@ def test_dynamic_prm_joins_a_refused_endpoint_by_checked_edges_alone(hand, model
         assert pl.edges_valid(np.repeat(q[None], len(x[2]), axis=0), x[2]).all()
         step = Q[1] if end == 0 else Q[-2]
         assert np.abs(x[2] - step).max(axis=1).min() < 1e-12  # the path leaves (reaches) it by an escape node
+        # their edges were checked in this scene only: moved obstacles (or the online loop) join it as before
+        assert pl._escape_nodes(end, q) is not None
+        sc.set_points(sc.points + 1e-4, radii=sc.radii)
+        assert pl._escape_nodes(end, q) is None
+        sc.set_points(sc.points - 1e-4, radii=sc.radii)
 
 
 def test_admit_follows_the_checkers_decision(hand, model):

@@ -246,6 +246,7 @@ class DynamicPRMstar(HandPlanner):
         return path
 
     _escapes: tuple = (None, None)  # per endpoint (start, goal): (its configuration, escape nodes, their states) or None
+    _escape_scene: tuple = (None, None)  # the obstacles (points, radii) the escape edges were checked in
 
     def _escape_endpoints(self, q_start: np.ndarray, q_goal: np.ndarray) -> None:
         """For a static solve: each endpoint the model refuses (admitted on the exact geometry) gets
@@ -268,12 +269,17 @@ class DynamicPRMstar(HandPlanner):
             self.counters["escape_edges"] = self.counters.get("escape_edges", 0) + len(B)
             out.append((E[e].copy(), self.roadmap.add_nodes(B, d), B.copy()) if len(B) else None)
         self._escapes = tuple(out)
+        sc = self.checker.scene
+        self._escape_scene = (sc.points.copy(), sc.radii.copy())
 
     def _escape_nodes(self, e: int, q: np.ndarray) -> np.ndarray | None:
-        """Endpoint ``e``'s (0 start, 1 goal) escape nodes where ``q`` is that endpoint and they have
-        not moved since their edges were checked, else None."""
+        """Endpoint ``e``'s (0 start, 1 goal) escape nodes where ``q`` is that endpoint and neither they
+        nor the obstacles have moved since their edges were checked (never online), else None."""
         x = self._escapes[e]
-        if x is None or not np.array_equal(x[0], q) or not np.array_equal(self.roadmap.q[x[1]], x[2]):
+        if x is None or self.online or not np.array_equal(x[0], q) or not np.array_equal(self.roadmap.q[x[1]], x[2]):
+            return None
+        sc, (X0, r0) = self.checker.scene, self._escape_scene
+        if not (np.array_equal(sc.points, X0) and np.array_equal(sc.radii, r0)):
             return None
         return x[1]
 
