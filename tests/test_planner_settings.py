@@ -62,7 +62,11 @@ def test_ranges_are_checked():
                        ({"shortcut_time": float("nan")}, "shortcut_time' must be finite"),
                        ({"shortcut_time": [0.004]}, "shortcut_time' must be a number"),
                        ({"shortcut_time": -0.001}, "shortcut_time' must be >= 0"),
-                       ({"shortcut_tme": 0.004}, "has no parameters")):
+                       ({"shortcut_tme": 0.004}, "has no parameters"),
+                       ({"escape_edges": float("nan")}, "escape_edges' must be"),
+                       ({"escape_edges": [4]}, "escape_edges' must be"),
+                       ({"escape_edges": -1}, "escape_edges' must be >= 0"),
+                       ({"escape_edge": 4}, "has no parameters")):
         with pytest.raises(ValueError, match=match):
             S.from_params(bad, "DSRRTstar")
     assert S.from_params({"dq_u": 1, "batch": 16.0}).dq_u == 1.0  # int for a float, integral float for an int
@@ -72,7 +76,11 @@ def test_ranges_are_checked():
                        ({"online_samples": -1}, "online_samples' must be >= 0"),
                        ({"online_sample": 200}, "has no parameters"), ({"n_samples": 0}, "n_samples' must be >= 1"),
                        ({"online_speed": float("nan")}, "online_speed' must be finite"),
-                       ({"online_speed": 0.0}, "online_speed' must be > 0")):
+                       ({"online_speed": 0.0}, "online_speed' must be > 0"),
+                       ({"escape_edges": float("nan")}, "escape_edges' must be"),
+                       ({"escape_edges": 2.5}, "escape_edges' must be an integer"),
+                       ({"escape_edges": -1}, "escape_edges' must be >= 0"),
+                       ({"escape_edgs": 4}, "has no parameters")):
         with pytest.raises(ValueError, match=match):
             P.from_params(bad, "DynamicPRMstar")
 

@@ -246,7 +246,6 @@ class DynamicPRMstar(HandPlanner):
         return path
 
     _escapes: tuple = (None, None)  # per endpoint (start, goal): (its configuration, escape nodes, their states) or None
-    _escape_scene: tuple = (None, None)  # the obstacles (points, radii) the escape edges were checked in
 
     def _escape_endpoints(self, q_start: np.ndarray, q_goal: np.ndarray) -> None:
         """For a static solve: each endpoint the model refuses (admitted on the exact geometry) gets
@@ -269,8 +268,6 @@ class DynamicPRMstar(HandPlanner):
             self.counters["escape_edges"] = self.counters.get("escape_edges", 0) + len(B)
             out.append((E[e].copy(), self.roadmap.add_nodes(B, d), B.copy()) if len(B) else None)
         self._escapes = tuple(out)
-        sc = self.checker.scene
-        self._escape_scene = (sc.points.copy(), sc.radii.copy())
 
     def _escape_nodes(self, e: int, q: np.ndarray) -> np.ndarray | None:
         """Endpoint ``e``'s (0 start, 1 goal) escape nodes where ``q`` is that endpoint and neither they
@@ -278,10 +275,8 @@ class DynamicPRMstar(HandPlanner):
         x = self._escapes[e]
         if x is None or self.online or not np.array_equal(x[0], q) or not np.array_equal(self.roadmap.q[x[1]], x[2]):
             return None
-        sc, (X0, r0) = self.checker.scene, self._escape_scene
-        if not (np.array_equal(sc.points, X0) and np.array_equal(sc.radii, r0)):
-            return None
-        return x[1]
+        # the solve's snapshot (_reset) is the scene they were checked in; update() takes a new one online only
+        return x[1] if self.scene_shift(self.checker.scene) == 0 else None
 
     def _lazy_shortest_path(self, P: np.ndarray, a: np.ndarray, b: np.ndarray, ed: np.ndarray, free: np.ndarray,
                             max_rounds: int) -> np.ndarray | None:
