@@ -503,3 +503,83 @@ def test_a_blocked_segment_from_the_robot_to_the_plan_is_replanned(hand, model):
             assert p.edges_valid(r.path[:-1], r.path[1:]).all()
         q = r.waypoint
         r = p.step(q, None, dt=0.005)
+
+
+def _solved_16d_prm(hand, model):
+    problem = open_hand_to_fist()
+    ss, si, space, chk = _setup(hand, model, problem)
+    p = planning.make_planner("DynamicPRMstar", si, seed=1)
+    ss.setPlanner(p)
+    assert ss.solve(5.0).getStatus() == ob.PlannerStatus.EXACT_SOLUTION
+    return problem, space, p
+
+
+def test_dynamic_prm_skips_a_node_the_robot_has_passed(hand, model):
+    """A robot on its way from node a to node b, whose path still runs back through a (its k nearest
+    nodes are its way into the roadmap), goes on to b where the edge to b is valid; where it is not,
+    the path stays as it was."""
+    problem, space, p = _solved_16d_prm(hand, model)
+    p.online = True
+    path = p.query(space.from_full(problem.start), space.from_full(problem.goal))
+    assert path is not None and len(path) >= 3
+    a, b = path[1], path[2]
+    x = a + 0.4 * (b - a)  # between a and b, on a checked edge
+    back = np.stack([x, a, b, *path[3:]])
+    bounds = p.edge_bounds(back[:-1], back[1:])
+    kept, kb = p._skip_passed(back, bounds)
+    np.testing.assert_array_equal(kept, np.stack([x, b, *path[3:]]))
+    assert kb[0] > p.checker.d_safe and np.array_equal(kb[1:], bounds[2:])
+    tip = hand.fk(space.to_full(0.5 * (x + b)), ["link_3.0_tip"])[0, :3, 3]
+    p.checker.set_scene(Scene(np.vstack([p.checker.scene.points, tip]), np.r_[p.checker.scene.radii, 0.004], t=0.0))
+    assert not p.edges_valid(x[None], b[None])[0]  # a sphere on the index tip's way from x to b
+    same, sb = p._skip_passed(back, bounds)
+    np.testing.assert_array_equal(same, back)
+    np.testing.assert_array_equal(sb, bounds)
+
+
+def test_dynamic_prm_robot_never_turns_back_on_a_static_scene(hand, model):
+    """Online on an unchanging scene the robot follows one plan to the goal: the path left to go never
+    gets longer from one step to the next (before, the shortest path from each step's state could run
+    back through the node just passed, or switch to another), every path is valid from the robot on,
+    and the goal is reached."""
+    problem, space, p = _solved_16d_prm(hand, model)
+    q, goal = space.from_full(problem.start), space.from_full(problem.goal)
+    left = np.inf
+    for _ in range(1000):
+        r = p.step(q, problem.scene, dt=0.005)
+        assert r.feasible
+        np.testing.assert_allclose(r.path[0], q)
+        assert p.edges_valid(r.path[:-1], r.path[1:]).all()
+        now = float(np.linalg.norm(np.diff(r.path, axis=0), axis=1).sum())
+        assert now <= left + 1e-9
+        left, q = now, r.waypoint
+        if np.linalg.norm(q - goal) < 1e-9:
+            break
+    np.testing.assert_allclose(q, goal, atol=1e-9)
+    assert p.counters["plan_kept"] > 0
+
+
+def test_dynamic_prm_drops_its_plan_where_an_obstacle_arrives(hand, model):
+    """The plan's clearance bounds fall with the obstacles' motion and a segment is checked again once
+    its bound reaches d_safe: a sphere that comes down onto the plan ends it, and the path of every
+    step is valid in that step's scene."""
+    from ompl_handnet.planning.planners.base import follow_path
+
+    problem, space, p = _solved_16d_prm(hand, model)
+    q = space.from_full(problem.start)
+    sc = Scene(problem.scene.points, problem.scene.radii, t=0.0)
+    plan = p.step(q, sc, dt=0.005).path
+    target = follow_path(plan[0], plan, 0.8 * np.linalg.norm(np.diff(plan, axis=0), axis=1).sum())
+    tip = hand.fk(space.to_full(target), ["link_3.0_tip"])[0, :3, 3]  # where the index tip passes, late on
+    pts, radii = np.vstack([problem.scene.points, tip + [0.0, 0.0, 0.08]]), np.r_[problem.scene.radii, 0.006]
+    q = plan[0]
+    for k in range(1, 45):  # down onto the plan at 0.4 m/s
+        pts[-1] = tip + [0.0, 0.0, max(0.08 - 0.002 * k, 0.0)]
+        sc.set_points(pts, t=k * 0.005)
+        r = p.step(q, sc, dt=0.005)
+        if r.path is not None:
+            np.testing.assert_allclose(r.path[0], q)
+            assert p.edges_valid(r.path[:-1], r.path[1:]).all(), f"step {k}: a path through the sphere"
+        q = r.waypoint
+    assert not p.edges_valid(plan[:-1], plan[1:]).all()  # the sphere sits on the first plan
+    assert p.counters["plan_kept"] > 0

@@ -80,7 +80,11 @@ def test_ranges_are_checked():
                        ({"escape_edges": float("nan")}, "escape_edges' must be"),
                        ({"escape_edges": 2.5}, "escape_edges' must be an integer"),
                        ({"escape_edges": -1}, "escape_edges' must be >= 0"),
-                       ({"escape_edgs": 4}, "has no parameters")):
+                       ({"escape_edgs": 4}, "has no parameters"),
+                       ({"plan_hysteresis": float("nan")}, "plan_hysteresis' must be finite"),
+                       ({"plan_hysteresis": [0.25]}, "plan_hysteresis' must be a number"),
+                       ({"plan_hysteresis": -0.1}, "plan_hysteresis' must be >= 0"),
+                       ({"plan_hysteris": 0.25}, "has no parameters")):
         with pytest.raises(ValueError, match=match):
             P.from_params(bad, "DynamicPRMstar")
 

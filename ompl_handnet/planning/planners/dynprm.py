@@ -20,6 +20,8 @@ marks as unchecked only the edges whose validity the obstacles' motion can have 
 edge keeps a bound of its clearance: a lower bound if it was valid, an upper bound if not, moved by
 ``lipschitz`` x the largest obstacle displacement; see :mod:`~ompl_handnet.planning.planners.dsrrtstar`)
 and the edges of moved nodes, and rebuilds the k-NN graph; :meth:`DynamicPRMstar.query` returns the shortest valid path.
+:meth:`DynamicPRMstar.step` moves the robot along a plan it keeps while that stays valid and not much
+longer than the shortest path (``plan_hysteresis``), never back through a node it has passed.
 """
 from __future__ import annotations
 
@@ -60,6 +62,9 @@ class DynamicPRMstarSettings(OnlineSettings):
     ``n_samples`` 32 (the paper's 200 a round: the suites' train splits solved as often, 2.3x slower
     at the median) and ``online_samples`` 200 (the online loop's coverage is the roadmap): chosen on
     the train splits, docs/planners.md ("Round size").
+    ``plan_hysteresis`` 0.25 (chosen on the dynamic16 train split: 49/50 goals, median 144 steps to
+    the goal; 0.5: 49/50, 154 steps; the step's shortest path, with the passed-node rule: 48/50), docs/planners.md
+    ("The robot keeps its plan").
     """
 
     n_samples: int = param(32, "samples per round; rounds repeat until a path is found or the termination "
@@ -79,6 +84,8 @@ class DynamicPRMstarSettings(OnlineSettings):
     lookahead: float = param(0.02, "s, obstacle motion anticipated by the node update", low=0.0)
     coarse_points: int = param(1, "states per new edge (evenly spaced; 1: the midpoint) screened in one batch before "
                                "the lazy search; 0: off", low=0)
+    plan_hysteresis: float = param(0.25, "online: the robot keeps following its plan while it is valid and at most "
+                                   "1 + this times as long as the shortest path found at the step", low=0.0)
     escape_edges: int = param(4, "static solves, a start or goal the model refuses (admitted on the exact geometry): "
                               "it is joined to the roadmap only by up to this many edges out of the region decided "
                               "exactly, each checked in full and ending at a node the model accepts (none found: "
@@ -109,6 +116,7 @@ class DynamicPRMstar(HandPlanner):
         self._rng = np.random.default_rng(self.settings.seed)
         self._per_state = None  # measured seconds per added sample (checking and node update)
         self._escapes = (None, None)  # their node indices were this roadmap's
+        self._plan = None
         self.snapshot_scene(self.checker.scene)
 
     def _k(self, n: int) -> int:
@@ -209,6 +217,7 @@ class DynamicPRMstar(HandPlanner):
         or None. Start and goal are joined to their k nearest free nodes and to each other; edges are
         checked lazily (only those on candidate shortest paths, one batched query per round)."""
         rm = self._require_roadmap()
+        self._path_bounds = None
         s = self.space.check(start, "start")[0][0]
         g = self.space.check(goal, "goal")[0][0]
         d_safe = self.checker.d_safe
@@ -319,6 +328,7 @@ class DynamicPRMstar(HandPlanner):
             unknown = np.isnan(ed[entry_edge[entry]])
             todo = entry_edge[entry[unknown]]
             if len(todo) == 0:
+                self._path_bounds = ed[entry_edge[entry]].copy()
                 return P[chain]
             ed[todo] = self.edge_bounds(P[a[todo]], P[b[todo]])
             bad = entry[unknown][ed[todo] <= d_safe]
@@ -349,6 +359,8 @@ class DynamicPRMstar(HandPlanner):
         valid, invalid = rm.edge_d > d_safe, rm.edge_d <= d_safe
         rm.edge_d[valid] -= s.lipschitz * shift
         rm.edge_d[invalid] += s.lipschitz * shift
+        if self._plan is not None:  # the plan the robot follows keeps lower bounds too (_keep_plan)
+            self._plan = (self._plan[0], self._plan[1] - s.lipschitz * shift, *self._plan[2:])
         free = rm.d > d_safe
         a, b = rm.ends
         risky = ((valid & (rm.edge_d <= d_safe)) | (invalid & (rm.edge_d > d_safe))) & free[a] & free[b]
@@ -382,13 +394,79 @@ class DynamicPRMstar(HandPlanner):
             self.update(scene)
         self._stepped_version = self.checker.scene.version
         path = self.query(x, self.q_goal)
+        bounds = self._path_bounds
+        if path is not None:
+            path, bounds = self._skip_passed(path, bounds)
+        path, bounds = self._keep_plan(x, path, bounds)
         if path is None:
+            self._plan = None
             v, w = self.command(x, evasive_velocity(x[None], self.checker)[0], dt)
             return StepResult(False, w, v, None, time.perf_counter() - t0, True)
-        v, w = self.command(x, (follow_path(x, path, self.settings.online_speed * dt) - x) / dt, dt)
+        ahead = self.settings.online_speed * dt
+        target = follow_path(x, path, ahead)
+        v, w = self.command(x, (target - x) / dt, dt)  # w: target, or where the safety filter sends the robot
+        self._plan = (path, bounds, target, ahead)
         return StepResult(True, w, v, path, time.perf_counter() - t0, True)
 
-    _stepped_version = -1
+    _stepped_version = -1  # the scene version the last step saw
+    #: the path the robot follows online: ``(states (K, dim), lower bounds of its segments' learned
+    #: clearances (K - 1,) (m), the state on it the robot was sent to (before the safety filter), the
+    #: distance along it to that state (rad))``
+    _plan: tuple | None = None
+    #: the bounds (m) of the segments of the path :meth:`query` returned last (None: no path)
+    _path_bounds: np.ndarray | None = None
+
+    def _skip_passed(self, path: np.ndarray, bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``path`` ``(K, dim)`` from the robot's state ``path[0]`` and its segments' clearance bounds
+        ``bounds`` ``(K - 1,)`` without the nodes the robot has already passed: while the first node
+        lies behind (the robot is on its way to the next one, ``(path[1] - path[0]) . (path[2] -
+        path[1]) < 0``) and the straight edge to the next one is valid, the first is dropped. The
+        robot is joined to its k nearest nodes, so the node it just passed stays its way in and the
+        next one is often no neighbour: without this the robot went back to it and forward again at
+        every step (dynamic16 seed 2, problems 0, 25 and 27: up to 1.2 s on the spot, 2 rad short of
+        the goal, on a valid path)."""
+        d_safe = self.checker.d_safe
+        while len(path) > 2 and float((path[1] - path[0]) @ (path[2] - path[1])) < 0.0:
+            c = self.edge_bounds(path[:1], path[2:3])[0]
+            if not c > d_safe:
+                break
+            path, bounds = np.vstack([path[:1], path[2:]]), np.r_[c, bounds[2:]]
+            self.counters["passed_nodes"] = self.counters.get("passed_nodes", 0) + 1
+        return path, bounds
+
+    def _keep_plan(self, x: np.ndarray, path: np.ndarray | None, bounds: np.ndarray | None):
+        """``(path, bounds)`` the robot follows from ``x``: the rest of its plan (the last step's path
+        from where it was commanded to) while that is valid and at most ``1 + plan_hysteresis``
+        times the length of the new ``path`` (None: none found), else the new one. The plan's
+        clearance bounds fall by ``lipschitz`` x the obstacles' motion at each update, and only the
+        segments whose bound reaches ``d_safe`` are checked again (one batch). Without it the robot
+        followed whichever path was shortest at the step, and a periodic obstacle that opened and
+        closed a shorter one kept it wandering 1.3 rad from the goal (dynamic16 train 43)."""
+        plan, self._plan = self._plan, None
+        if plan is None:
+            return path, bounds
+        P, c, target, ahead = plan
+        if np.linalg.norm(x - target) > ahead:  # far from where it was sent: plan again
+            return path, bounds
+        arc = np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))
+        i = int(np.searchsorted(arc, min(ahead, arc[-1]), side="right"))  # target lies on segment i
+        if i + 1 >= len(P):
+            return path, bounds
+        old, oc = np.vstack([x[None], P[i + 1 :]]), np.array(c[i:], dtype=float)
+        if not np.array_equal(x, target):  # off the plan (the safety filter, a robot's tracking error):
+            oc[0] = np.nan  # a new first segment, not a piece of the plan's
+        if path is not None:
+            L = lambda Q: float(np.linalg.norm(np.diff(Q, axis=0), axis=1).sum())
+            if L(old) > (1.0 + self.settings.plan_hysteresis) * L(path):
+                return path, bounds
+        d_safe = self.checker.d_safe
+        redo = ~(oc > d_safe)  # NaN too
+        if redo.any():
+            oc[redo] = self.edge_bounds(old[:-1][redo], old[1:][redo])
+            if not (oc > d_safe).all():
+                return path, bounds
+        self.counters["plan_kept"] = self.counters.get("plan_kept", 0) + 1
+        return old, oc
 
     # -------------------------------------------------------------- static solve
     def _solve(self, q_start, q_goal, tol, ptc):
