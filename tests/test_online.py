@@ -583,3 +583,33 @@ def test_dynamic_prm_drops_its_plan_where_an_obstacle_arrives(hand, model):
         q = r.waypoint
     assert not p.edges_valid(plan[:-1], plan[1:]).all()  # the sphere sits on the first plan
     assert p.counters["plan_kept"] > 0
+
+
+def test_online_edges_to_a_goal_the_model_refuses_are_decided_exactly(hand, model):
+    """dynamic16 train 40: the model puts the goal at 4.64 mm, the exact geometry at 5.31 (d_safe 5).
+    Online, an edge into it is measured with its states near the goal decided exactly (they count
+    as just above d_safe), so the lazy search can end a path there and the robot reaches the goal;
+    before, every edge to it failed on the learned distance and the robot never moved."""
+    from ompl_handnet.planning.scenefile import load_scene
+    from ompl_handnet.suite.generate import suite_path
+
+    problem = load_scene(suite_path("dynamic16/train") / "problem_0040.toml", validate=False)
+    ss, si, space, chk = _setup(hand, model, problem)
+    p = planning.make_planner("DynamicPRMstar", si, seed=1)
+    ss.setPlanner(p)
+    assert ss.solve(5.0).getStatus() == ob.PlannerStatus.EXACT_SOLUTION
+    q, goal = space.from_full(problem.start), space.from_full(problem.goal)
+    assert chk.distances(goal[None])[0] <= chk.d_safe and chk.valid(goal[None])[0]
+    near = goal + 0.05 * (q - goal) / np.linalg.norm(q - goal)
+    S, _ = p.edge_states(near[None], goal[None])
+    p.online = True
+    assert chk.distances(S).min() <= chk.d_safe < p.edge_clearance(near[None], goal[None])[0]
+    assert chk.decides_exactly(S).all() and not chk.decides_exactly(q[None])[0]
+    dt = problem.motion.dt
+    sc = Scene(problem.scene_at(0).points, problem.scene_at(0).radii, t=0.0)
+    for k in range(1, 301):
+        sc.set_points(problem.scene_at(k).points, t=k * dt)
+        q = p.step(q, sc, dt=dt).waypoint
+        if np.linalg.norm(q - goal) <= 0.05:
+            break
+    assert np.linalg.norm(q - goal) <= 0.05, f"{np.linalg.norm(q - goal):.3f} rad from the goal after 300 steps"

@@ -117,6 +117,12 @@ class DistanceChecker(ob.StateValidityChecker):
         """``d_min > d_safe`` of full configurations ``(B, dof)``: bool ``(B,)``."""
         return self._min_distance(Q) > self.d_safe
 
+    def decides_exactly(self, S) -> np.ndarray:
+        """Which reduced states ``S`` ``(B, dim)`` :meth:`valid` decides on the exact geometry where
+        their distance is at most ``d_safe``: bool ``(B,)``. None here; the learned checker's are those
+        near a start or goal the model refuses (``decide_endpoints_exactly``)."""
+        return np.zeros(len(np.atleast_2d(S)), dtype=bool)
+
     def _one_free(self, q: np.ndarray) -> bool:
         """:meth:`_free` of one full configuration ``(dof,)`` (OMPL's one-state ``isValid``)."""
         return bool(self._free(q[None])[0])
@@ -332,6 +338,13 @@ class HandValidityChecker(DistanceChecker):
         # queries bought nothing and cost (random16 train problem 4: 785 states, 1.6 s of a 1.75 s solve)
         self._endpoints = E[refused].copy() if refused.any() else None
         self._endpoint_truth = groundtruth
+
+    def decides_exactly(self, S) -> np.ndarray:
+        S = np.atleast_2d(np.asarray(S, dtype=float))
+        if self._endpoints is None or self.endpoint_radius <= 0 or len(S) == 0:
+            return np.zeros(len(S), dtype=bool)
+        gap = np.linalg.norm(self.space.expand(S)[:, None] - self._endpoints[None], axis=2).min(axis=1)
+        return gap <= self.endpoint_radius
 
     def _near_endpoints_exact(self, Q: np.ndarray, ok: np.ndarray) -> np.ndarray:
         """``ok`` ``(B,)`` with the refused states near an endpoint decided on the exact geometry."""

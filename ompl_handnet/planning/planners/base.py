@@ -255,11 +255,21 @@ class HandPlanner(ob.Planner):
 
     def edge_clearance(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
         """Smallest learned distance (m) over the checked states of every edge A[i] -> B[i] ``(M,)``
-        (one batched query)."""
+        (one batched query), with the states the checker decides on the exact geometry admitted as
+        :meth:`admit` does (the next float above ``d_safe``): online, every edge to a goal the model
+        refuses and the exact geometry admits was invalid, and the robot never left its start
+        (dynamic16 train 40: learned 4.64 mm at the goal, exact 5.31, d_safe 5)."""
         if len(A) == 0:
             return np.zeros(0)
         S, first = self.edge_states(np.atleast_2d(A), np.atleast_2d(B))
-        return np.minimum.reduceat(np.atleast_1d(self.checker.distances(S)), first)
+        d = np.atleast_1d(self.checker.distances(S))
+        low = np.flatnonzero(d <= self.checker.d_safe)
+        if len(low):
+            near = low[self.checker.decides_exactly(S[low])]
+            if len(near):
+                d = np.array(d, dtype=float)
+                d[near] = self.admit(S[near], d[near])[1]
+        return np.minimum.reduceat(d, first)
 
     def admit(self, Q: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Validity of reduced states ``Q`` ``(B, dim)`` whose learned distances ``d`` ``(B,)`` (m) the
