@@ -434,7 +434,8 @@ class DynamicPRMstar(HandPlanner):
             self.counters["passed_nodes"] = self.counters.get("passed_nodes", 0) + 1
         return path, bounds
 
-    def _keep_plan(self, x: np.ndarray, path: np.ndarray | None, bounds: np.ndarray | None):
+    def _keep_plan(self, x: np.ndarray, path: np.ndarray | None, bounds: np.ndarray | None
+                   ) -> tuple[np.ndarray | None, np.ndarray | None]:
         """``(path, bounds)`` the robot follows from ``x``: the rest of its plan (the last step's path
         from where it was commanded to) while that is valid and at most ``1 + plan_hysteresis``
         times the length of the new ``path`` (None: none found), else the new one. The plan's
