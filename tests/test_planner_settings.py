@@ -29,6 +29,20 @@ def test_each_parameter_is_declared_once_with_a_doc_and_checked(name):
     assert s.replace(seed=4).seed == 4 and s.seed is None
 
 
+# the parameters both paper planners have (OnlineSettings, and each its own escape_edges)
+_BOTH_PAPER_PLANNERS_BAD = (
+    ({"online_speed": float("nan")}, "online_speed' must be finite"),
+    ({"online_speed": [6.0]}, "online_speed' must be a number"),
+    ({"online_speed": 0.0}, "online_speed' must be > 0"),
+    ({"online_sped": 6.0}, "has no parameters"),
+    ({"escape_edges": float("nan")}, "escape_edges' must be"),
+    ({"escape_edges": [4]}, "escape_edges' must be"),
+    ({"escape_edges": 2.5}, "escape_edges' must be an integer"),
+    ({"escape_edges": -1}, "escape_edges' must be >= 0"),
+    ({"escape_edge": 4}, "has no parameters"),
+)
+
+
 def test_ranges_are_checked():
     S = PYTHON_PLANNERS["DSRRTstar"].Settings
     for bad, match in (({"goal_bias": 1.5}, "goal_bias' must be <= 1"), ({"dq_u": 0.0}, "dq_u' must be > 0"),
@@ -55,18 +69,10 @@ def test_ranges_are_checked():
                        ({"lazy_points": 1.5}, "lazy_points' must be an integer"),
                        ({"lazy_points": -1}, "lazy_points' must be >= 0"),
                        ({"lazy_point": 1}, "has no parameters"),
-                       ({"online_speed": float("nan")}, "online_speed' must be finite"),
-                       ({"online_speed": [6.0]}, "online_speed' must be a number"),
-                       ({"online_speed": 0.0}, "online_speed' must be > 0"),
-                       ({"online_sped": 6.0}, "has no parameters"),
                        ({"shortcut_time": float("nan")}, "shortcut_time' must be finite"),
                        ({"shortcut_time": [0.004]}, "shortcut_time' must be a number"),
                        ({"shortcut_time": -0.001}, "shortcut_time' must be >= 0"),
-                       ({"shortcut_tme": 0.004}, "has no parameters"),
-                       ({"escape_edges": float("nan")}, "escape_edges' must be"),
-                       ({"escape_edges": [4]}, "escape_edges' must be"),
-                       ({"escape_edges": -1}, "escape_edges' must be >= 0"),
-                       ({"escape_edge": 4}, "has no parameters")):
+                       ({"shortcut_tme": 0.004}, "has no parameters"), *_BOTH_PAPER_PLANNERS_BAD):
         with pytest.raises(ValueError, match=match):
             S.from_params(bad, "DSRRTstar")
     assert S.from_params({"dq_u": 1, "batch": 16.0}).dq_u == 1.0  # int for a float, integral float for an int
@@ -75,12 +81,7 @@ def test_ranges_are_checked():
                        ({"online_samples": [200]}, "online_samples' must be"),
                        ({"online_samples": -1}, "online_samples' must be >= 0"),
                        ({"online_sample": 200}, "has no parameters"), ({"n_samples": 0}, "n_samples' must be >= 1"),
-                       ({"online_speed": float("nan")}, "online_speed' must be finite"),
-                       ({"online_speed": 0.0}, "online_speed' must be > 0"),
-                       ({"escape_edges": float("nan")}, "escape_edges' must be"),
-                       ({"escape_edges": 2.5}, "escape_edges' must be an integer"),
-                       ({"escape_edges": -1}, "escape_edges' must be >= 0"),
-                       ({"escape_edgs": 4}, "has no parameters"),
+                       *_BOTH_PAPER_PLANNERS_BAD,
                        ({"plan_hysteresis": float("nan")}, "plan_hysteresis' must be finite"),
                        ({"plan_hysteresis": [0.25]}, "plan_hysteresis' must be a number"),
                        ({"plan_hysteresis": -0.1}, "plan_hysteresis' must be >= 0"),

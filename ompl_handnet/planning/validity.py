@@ -341,18 +341,21 @@ class HandValidityChecker(DistanceChecker):
 
     def decides_exactly(self, S) -> np.ndarray:
         S = np.atleast_2d(np.asarray(S, dtype=float))
-        if self._endpoints is None or self.endpoint_radius <= 0 or len(S) == 0:
-            return np.zeros(len(S), dtype=bool)
-        gap = np.linalg.norm(self.space.expand(S)[:, None] - self._endpoints[None], axis=2).min(axis=1)
-        return gap <= self.endpoint_radius
+        return self._near_endpoints(self.space.expand(S)) if len(S) else np.zeros(0, dtype=bool)
+
+    def _near_endpoints(self, Q: np.ndarray) -> np.ndarray:
+        """Which full configurations ``Q`` ``(B, dof)`` lie within ``endpoint_radius`` of an endpoint
+        the model refuses: bool ``(B,)``."""
+        if self._endpoints is None or self.endpoint_radius <= 0:
+            return np.zeros(len(Q), dtype=bool)
+        return np.linalg.norm(Q[:, None] - self._endpoints[None], axis=2).min(axis=1) <= self.endpoint_radius
 
     def _near_endpoints_exact(self, Q: np.ndarray, ok: np.ndarray) -> np.ndarray:
         """``ok`` ``(B,)`` with the refused states near an endpoint decided on the exact geometry."""
         if self._endpoints is None or self.endpoint_radius <= 0 or ok.all():
             return ok
         no = np.flatnonzero(~ok)
-        gap = np.linalg.norm(Q[no][:, None] - self._endpoints[None], axis=2).min(axis=1)
-        near = no[gap <= self.endpoint_radius]
+        near = no[self._near_endpoints(Q[no])]
         if len(near) == 0:
             return ok
         gt = self._endpoint_truth

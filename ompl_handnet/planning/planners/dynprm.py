@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -90,6 +91,15 @@ class DynamicPRMstarSettings(OnlineSettings):
                               "it is joined to the roadmap only by up to this many edges out of the region decided "
                               "exactly, each checked in full and ending at a node the model accepts (none found: "
                               "to its nearest nodes); 0: to its nearest nodes", low=0)
+
+
+class _Plan(NamedTuple):
+    """The path a DynamicPRMstar robot follows online (:meth:`DynamicPRMstar._keep_plan`)."""
+
+    states: np.ndarray  #: (K, dim) rad, from where the robot was when it was planned
+    bounds: np.ndarray  #: (K - 1,) m, lower bounds of its segments' learned clearances
+    target: np.ndarray  #: (dim,) rad, the state on it the robot was sent to (before the safety filter)
+    ahead: float  #: rad, the distance along it to ``target``
 
 
 class DynamicPRMstar(HandPlanner):
@@ -216,13 +226,16 @@ class DynamicPRMstar(HandPlanner):
         """The shortest valid roadmap path ``(K, dim)`` from ``start`` to ``goal`` (reduced states, rad),
         or None. Start and goal are joined to their k nearest free nodes and to each other; edges are
         checked lazily (only those on candidate shortest paths, one batched query per round)."""
+        return self._query(start, goal, max_rounds)[0]
+
+    def _query(self, start, goal, max_rounds: int = 200) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """:meth:`query`'s path and the bounds (m) of its segments' clearances ``(K - 1,)`` (Nones)."""
         rm = self._require_roadmap()
-        self._path_bounds = None
         s = self.space.check(start, "start")[0][0]
         g = self.space.check(goal, "goal")[0][0]
         d_safe = self.checker.d_safe
         if not self.checker.valid(np.stack([s, g])).all():
-            return None
+            return None, None
         n = len(rm)
         P = np.vstack([rm.q, s, g])
         free = np.r_[rm.d > d_safe, True, True]
@@ -250,9 +263,9 @@ class DynamicPRMstar(HandPlanner):
                 coarse[todo[~bad]] = True
                 self.counters["edges_coarse"] = self.counters.get("edges_coarse", 0) + len(todo)
             rm.coarse = coarse[:ne]
-        path = self._lazy_shortest_path(P, a, b, ed, free, max_rounds)
+        out = self._lazy_shortest_path(P, a, b, ed, free, max_rounds)
         rm.edge_d = ed[:ne]  # keep what was learned about roadmap edges
-        return path
+        return out
 
     _escapes: tuple = (None, None)  # per endpoint (start, goal): (its configuration, escape nodes, their states) or None
 
@@ -288,10 +301,11 @@ class DynamicPRMstar(HandPlanner):
         return x[1] if self.scene_shift(self.checker.scene) == 0 else None
 
     def _lazy_shortest_path(self, P: np.ndarray, a: np.ndarray, b: np.ndarray, ed: np.ndarray, free: np.ndarray,
-                            max_rounds: int) -> np.ndarray | None:
+                            max_rounds: int) -> tuple[np.ndarray | None, np.ndarray | None]:
         """The shortest path from node ``n`` to ``n + 1`` (start, goal: the last two rows of ``P``) over
         the edges ``a[k] - b[k]`` not known to be invalid, checking its unchecked edges (``ed`` NaN;
-        updated in place) in one batch per round until a path is entirely valid or none is left."""
+        updated in place) in one batch per round until a path is entirely valid or none is left.
+        Returns the path and its edges' bounds, or Nones."""
         d_safe, n = self.checker.d_safe, len(P) - 2
         w = np.maximum(np.linalg.norm(P[a] - P[b], axis=1), 1e-12)
         key = np.minimum(a, b) * KEY + np.maximum(a, b)  # unique: roadmap keys are, and start/goal edges are new
@@ -328,13 +342,12 @@ class DynamicPRMstar(HandPlanner):
             unknown = np.isnan(ed[entry_edge[entry]])
             todo = entry_edge[entry[unknown]]
             if len(todo) == 0:
-                self._path_bounds = ed[entry_edge[entry]].copy()
-                return P[chain]
+                return P[chain], ed[entry_edge[entry]].copy()
             ed[todo] = self.edge_bounds(P[a[todo]], P[b[todo]])
             bad = entry[unknown][ed[todo] <= d_safe]
             G.data[bad] = G.data[twin[bad]] = np.inf
             self.counters["edges_checked"] = self.counters.get("edges_checked", 0) + len(todo)
-        return None
+        return None, None
 
     def update(self, scene) -> dict:
         """Re-evaluate the roadmap under a changed ``scene`` (incremental; see the module docstring).
@@ -360,7 +373,7 @@ class DynamicPRMstar(HandPlanner):
         rm.edge_d[valid] -= s.lipschitz * shift
         rm.edge_d[invalid] += s.lipschitz * shift
         if self._plan is not None:  # the plan the robot follows keeps lower bounds too (_keep_plan)
-            self._plan = (self._plan[0], self._plan[1] - s.lipschitz * shift, *self._plan[2:])
+            self._plan = self._plan._replace(bounds=self._plan.bounds - s.lipschitz * shift)
         free = rm.d > d_safe
         a, b = rm.ends
         risky = ((valid & (rm.edge_d <= d_safe)) | (invalid & (rm.edge_d > d_safe))) & free[a] & free[b]
@@ -393,8 +406,7 @@ class DynamicPRMstar(HandPlanner):
         if scene is not None and (scene is not self.checker.scene or scene.version != self._stepped_version):
             self.update(scene)
         self._stepped_version = self.checker.scene.version
-        path = self.query(x, self.q_goal)
-        bounds = self._path_bounds
+        path, bounds = self._query(x, self.q_goal)
         if path is not None:
             path, bounds = self._skip_passed(path, bounds)
         path, bounds = self._keep_plan(x, path, bounds)
@@ -405,16 +417,11 @@ class DynamicPRMstar(HandPlanner):
         ahead = self.settings.online_speed * dt
         target = follow_path(x, path, ahead)
         v, w = self.command(x, (target - x) / dt, dt)  # w: target, or where the safety filter sends the robot
-        self._plan = (path, bounds, target, ahead)
+        self._plan = _Plan(path, bounds, target, ahead)
         return StepResult(True, w, v, path, time.perf_counter() - t0, True)
 
     _stepped_version = -1  # the scene version the last step saw
-    #: the path the robot follows online: ``(states (K, dim), lower bounds of its segments' learned
-    #: clearances (K - 1,) (m), the state on it the robot was sent to (before the safety filter), the
-    #: distance along it to that state (rad))``
-    _plan: tuple | None = None
-    #: the bounds (m) of the segments of the path :meth:`query` returned last (None: no path)
-    _path_bounds: np.ndarray | None = None
+    _plan: "_Plan | None" = None  # the path the robot follows online
 
     def _skip_passed(self, path: np.ndarray, bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``path`` ``(K, dim)`` from the robot's state ``path[0]`` and its segments' clearance bounds
@@ -446,7 +453,7 @@ class DynamicPRMstar(HandPlanner):
         plan, self._plan = self._plan, None
         if plan is None:
             return path, bounds
-        P, c, target, ahead = plan
+        P, c, target, ahead = plan.states, plan.bounds, plan.target, plan.ahead
         if np.linalg.norm(x - target) > ahead:  # far from where it was sent: plan again
             return path, bounds
         arc = np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))
