@@ -3,9 +3,9 @@
 Distances come from coal (GJK, EPA for penetration) between the convex hulls of
 :class:`~ompl_handnet.geometry.HandGeometry`; negative values are penetration depths. Results are the
 *exact* minimum over bodies: a cheap lower bound (between bodies the better of their bounding spheres'
-and their bounding capsules' distance, :func:`~ompl_handnet.bounds.segment_distances`; the hull's
-half-spaces for points) prunes the body pairs that cannot be the minimum, and only the others reach
-coal. GJK starts from its default guess on every call, so results do not depend on call order,
+and their bounding capsules' distance; the hull's half-spaces for points; compiled,
+:mod:`~ompl_handnet.compiled_bounds`) prunes the body pairs that cannot be the minimum, and only the
+others reach coal. GJK starts from its default guess on every call, so results do not depend on call order,
 batch split or worker count.
 
 Large batches run in worker processes (the bindings hold the GIL, threads would not help).
@@ -78,16 +78,6 @@ def _grouped_min(lb: np.ndarray, col: np.ndarray, table: np.ndarray, exact, at_l
     return best
 
 
-def _plane_values(x: np.ndarray, planes: np.ndarray) -> np.ndarray:
-    """``n . x - o`` for points ``(K, 3)`` and planes ``(F, 4)`` -> ``(K, F)``.
-
-    Written out element-wise rather than as a matrix product: BLAS picks kernels by matrix size, so
-    ``@`` could round differently for the same point in batches of different sizes.
-    """
-    n = planes.T
-    return x[:, 0:1] * n[0] + x[:, 1:2] * n[1] + x[:, 2:3] * n[2] - n[3]
-
-
 def _spread_rows(planes: np.ndarray, k: int) -> np.ndarray:
     """At most ``k`` planes with well-spread normals (greedy farthest-point on the normals)."""
     if len(planes) <= k:
@@ -149,19 +139,25 @@ class _Kernel:
         self.eye = coal.Transform3s()
         self.tf = coal.Transform3s()
         self.point = coal.Sphere(0.0)
+        from . import compiled_bounds
+
+        self._compiled = compiled_bounds
         self.bound_planes = [_spread_rows(b.planes, _BOUND_PLANES) for b in geometry.bodies]
+        self._bound_planes = compiled_bounds.pack_planes(self.bound_planes)  # (M, F, 4), counts (M,)
+        self._all_planes = compiled_bounds.pack_planes([b.planes for b in geometry.bodies])
         self.centers = np.stack([b.center for b in geometry.bodies])
         self.radii = np.array([b.radius for b in geometry.bodies])
         # bounding capsules (body frames): a pair's segment distance bounds it tighter than the spheres
-        from .bounds import bounding_capsule, segment_distances
+        from .bounds import bounding_capsule
 
-        self._segment_distances = segment_distances
         caps = [bounding_capsule(b.vertices, b.center, b.radius) for b in geometry.bodies]
         self.capsule_ends = np.stack([c[0] for c in caps])  # (M, 2, 3)
         self.capsule_radii = np.array([c[1] for c in caps])
         hand = geometry.hand
         self.npairs = len(hand.group_pairs)
         self.pair_table = _column_table(geometry.self_pair_column, self.npairs)
+        self._pair_i = np.ascontiguousarray(geometry.self_pairs[:, 0])
+        self._pair_j = np.ascontiguousarray(geometry.self_pairs[:, 1])
         self.body_table = _column_table(geometry.body_group, len(hand.groups))
         # links (for exact-mesh distances) and which bodies belong to each
         self.links = list(dict.fromkeys(b.link for b in geometry.bodies))
@@ -181,15 +177,11 @@ class _Kernel:
     def self_distances(self, q: np.ndarray, at_least: np.ndarray | None = None) -> np.ndarray:
         g, coal = self.g, self.coal
         T = g.body_poses(q)
-        R, p = T[..., :3, :3], T[..., :3, 3]
-        cw = np.einsum("bmij,mj->bmi", R, self.centers) + p
-        i, j = g.self_pairs[:, 0], g.self_pairs[:, 1]
-        lb = np.linalg.norm(cw[:, i] - cw[:, j], axis=-1) - (self.radii[i] + self.radii[j])
+        R, p = np.ascontiguousarray(T[..., :3, :3]), np.ascontiguousarray(T[..., :3, 3])
+        i, j = self._pair_i, self._pair_j
         # the better of the spheres' and the capsules' bounds (both hold): on states near 16d_static's
         # path the exact pair distances computed fall from 59 to 37 per state (of 186 pairs)
-        ends = np.einsum("bmij,mej->bmei", R, self.capsule_ends) + p[:, :, None]
-        lb = np.maximum(lb, self._segment_distances(ends[:, i, 0], ends[:, i, 1], ends[:, j, 0], ends[:, j, 1])
-                        - (self.capsule_radii[i] + self.capsule_radii[j]))
+        lb = self._compiled.pair_lower_bounds(R, p, self.centers, self.radii, self.capsule_ends, self.capsule_radii, i, j)
 
         def exact(rows, cands):
             bi, bj = i[cands], j[cands]
@@ -225,20 +217,12 @@ class _Kernel:
         ``max_f (n_f . x - o_f)`` over a subset of the hull's faces (any subset bounds the distance
         from below); with all faces it is the exact depth of a point inside (see :meth:`_inside_depth`).
         """
-        xlm = np.ascontiguousarray(xl.transpose(1, 0, 2))
-        h = np.empty(xl.shape[:2])
-        for m, P in enumerate(self.bound_planes):  # loop over bodies; each step is batched over all points
-            h[:, m] = _plane_values(xlm[m], P).max(-1)
-        return h
+        return self._compiled.plane_maxima(np.ascontiguousarray(xl), *self._bound_planes)
 
     def _inside_depth(self, x: np.ndarray, bodies: np.ndarray) -> np.ndarray:
         """``max_f (n_f . x - o_f)`` over *all* faces: exact signed distance for points inside the hull."""
-        out = np.empty(len(x))
-        for m in np.unique(bodies):
-            sel = bodies == m
-            P = self.g.bodies[m].planes
-            out[sel] = _plane_values(x[sel], P).max(-1)
-        return out
+        return self._compiled.body_plane_maxima(np.ascontiguousarray(x), np.asarray(bodies, dtype=np.int64),
+                                                *self._all_planes)
 
     def _exact_points(self, xl: np.ndarray, h: np.ndarray, rows: np.ndarray, cands: np.ndarray) -> np.ndarray:
         """Exact signed distance of points ``xl[rows, cands]`` (body frames) to bodies ``cands``."""
@@ -480,7 +464,7 @@ class GroundTruth:
             # exact pruning: a point whose capsule bound is not below an upper bound of the state's
             # minimum cannot be it (bounds.BodySpheres: never above the exact distance). First each
             # state's most promising point, then those whose bound is below the minimum found so far.
-            lb = spheres.point_lower_bounds(q, P, r).min(axis=2)  # (B, N)
+            lb = self._capsule_bounds(q, P, r).min(axis=2)  # (B, N)
             b = np.arange(len(q))
             n = lb.argmin(axis=1)
             b, n = b[lb[b, n] < d], n[lb[b, n] < d]
@@ -530,7 +514,7 @@ class GroundTruth:
                 pd = self.point_distances(q, P)
                 d_obst = (pd - (0.0 if r is None else r[None, :, None])).min(axis=1)
             else:  # as min_distance, per group: a point whose sphere bound for a group is not below the
-                lb = spheres.point_lower_bounds(q, P, r)  # group's minimum so far cannot be its minimum
+                lb = self._capsule_bounds(q, P, r)  # group's minimum so far cannot be its minimum
                 clear = np.zeros((len(q), G), dtype=bool)
                 if at_least is not None:  # groups the bounds already put at or above at_least
                     low = lb.min(axis=1)
@@ -605,6 +589,25 @@ class GroundTruth:
             except ValueError:
                 self._body_spheres = None
         return self._body_spheres
+
+    def _capsule_bounds(self, q: np.ndarray, P: np.ndarray, r: np.ndarray | None) -> np.ndarray:
+        """:meth:`BodySpheres.point_lower_bounds <ompl_handnet.bounds.BodySpheres.point_lower_bounds>`
+        ``(B, N, G)`` (m) of points ``P`` ``(B, N, 3)`` (minus radii ``r``), in one compiled call
+        (:func:`~ompl_handnet.compiled_bounds.capsule_point_bounds`, the learned model's small-batch
+        bounds): the same bounds to rounding, without numpy's dozen temporaries per call (a
+        certificate asks for a dozen states at a time)."""
+        from .compiled_bounds import capsule_point_bounds
+
+        k = self.__dict__.get("_capsule_kinematics")
+        if k is None:
+            kin = self._spheres.kinematics()
+            k = self._capsule_kinematics = (kin.parent, kin.R0, kin.p0, kin.axis, kin.q_index,
+                                            np.repeat(kin.body_joint, 2), np.ascontiguousarray(kin.segment.reshape(-1, 3)),
+                                            kin.segment_radius, kin.body_group, len(self.groups))
+        X = P[:1] if len(P) and P.strides[0] == 0 else P  # shared points: one set
+        radii = np.zeros(P.shape[1]) if r is None else np.ascontiguousarray(r, dtype=np.float64)
+        return capsule_point_bounds(np.ascontiguousarray(q, dtype=np.float64), np.ascontiguousarray(X), radii, *k,
+                                    np.full(len(q), np.inf), np.ones(len(self.groups), dtype=np.int64))
 
     def close(self, kill: bool = False) -> None:
         """Shut the worker processes down (they are also shut down at exit); ``kill``: at once,

@@ -73,7 +73,11 @@ class MotionBounds:
         axes = hand.joint_axes
         if axes is None:
             raise ValueError(f"{hand.name}: MotionBounds handles 1-DoF revolute joints only")
-        self._axis_local = axes[self._pj]  # (L, 3) unit axes, joint frames
+        self._axis_local = np.ascontiguousarray(axes[self._pj])  # (L, 3) unit axes, joint frames
+        self._body_joint = np.asarray(geometry.body_joint, dtype=np.int64)
+        self._body_placement = np.ascontiguousarray(geometry.body_placement, dtype=np.float64)
+        self._centers = np.stack([b.center for b in geometry.bodies])
+        self._radii = np.array([b.radius for b in geometry.bodies])
 
     @staticmethod
     def _group_starts(geometry: HandGeometry) -> np.ndarray:
@@ -85,18 +89,12 @@ class MotionBounds:
     def axis_reach(self, Q: np.ndarray) -> np.ndarray:
         """For each (body, upstream joint) pair, the body's largest distance from the joint's axis at
         configurations ``Q`` ``(S, dof)``: its bounding sphere's centre's distance plus radius, ``(S, L)`` m."""
+        from . import compiled_bounds
+
         g = self.geometry
-        T = g.hand.joint_placements(Q)  # (S, njoints, 4, 4)
-        Tb = T[:, g.body_joint] @ g.body_placement  # (S, M, 4, 4)
-        centers = np.stack([b.center for b in g.bodies])
-        c = (Tb[:, :, :3, :3] @ centers[..., None])[..., 0] + Tb[:, :, :3, 3]  # (S, M, 3)
-        Tj = T[:, self._pj]  # (S, L, 4, 4)
-        o = Tj[..., :3, 3]
-        u = (Tj[..., :3, :3] @ self._axis_local[..., None])[..., 0]
-        v = c[:, self._pm] - o
-        along = (v * u).sum(-1, keepdims=True)
-        radii = np.array([b.radius for b in g.bodies])
-        return np.linalg.norm(v - along * u, axis=-1) + radii[self._pm]
+        T = np.ascontiguousarray(g.hand.joint_placements(Q))  # (S, njoints, 4, 4)
+        return compiled_bounds.axis_reach(T, self._body_joint, self._body_placement, self._centers, self._radii,
+                                          self._pm, self._pj, self._axis_local)
 
     def travel(self, A: np.ndarray, B: np.ndarray, reach_a: np.ndarray | None = None,
                reach_b: np.ndarray | None = None) -> np.ndarray:

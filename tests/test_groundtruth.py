@@ -226,3 +226,65 @@ def test_segment_distances_bound_the_closest_points_tightly(rng):
         res = minimize(f, [s[i], s[j]], bounds=[(0, 1), (0, 1)], method="L-BFGS-B", options={"ftol": 1e-20, "gtol": 1e-14})
         true = np.sqrt(min(res.fun, grid.min()))
         assert true - 1e-6 <= lb[k] <= true, (k, lb[k], true)
+
+
+def test_compiled_segment_distances_match_the_numpy_ones(rng):
+    """The compiled pair bound's segment distance (one pair at a time) takes the numpy version's
+    branches: the same values on general, point, parallel and collinear pairs."""
+    from ompl_handnet.bounds import segment_distances
+    from ompl_handnet.compiled_bounds import _segment_distance
+
+    n = 300
+    A1, B1, A2, B2 = (rng.normal(size=(n, 3)) * 0.05 for _ in range(4))
+    B1[:50] = A1[:50]
+    B2[50:100] = A2[50:100]
+    B1[100:130], B2[100:130] = A1[100:130], A2[100:130]
+    A2[130:200] = A1[130:200] + rng.normal(size=(70, 3)) * 0.01
+    B2[130:200] = A2[130:200] + (B1[130:200] - A1[130:200]) * rng.uniform(-2, 2, (70, 1))
+    u = rng.uniform(-1, 2, (2, 50, 1))
+    A2[200:250], B2[200:250] = A1[200:250] + (B1 - A1)[200:250] * u[0], A1[200:250] + (B1 - A1)[200:250] * u[1]
+    expected = segment_distances(A1, B1, A2, B2)
+    got = np.array([_segment_distance(A1[k], B1[k], A2[k], B2[k]) for k in range(n)])
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-15)
+
+
+def test_compiled_bounds_match_numpy_and_stay_below_coal(gt, rng):
+    """The ground truth's compiled bounds: the hull planes' maxima are the numpy expression's bits (any
+    batch), and the pair bounds are the spheres' and capsules' numpy bounds to rounding, never above
+    coal's distance."""
+    from ompl_handnet.bounds import segment_distances
+
+    K = gt._kernel
+    xl = rng.normal(size=(37, len(K.bound_planes), 3)) * 0.04
+    h = K._plane_bounds(xl)
+    for m, P in enumerate(K.bound_planes):  # the numpy form it replaces, one body at a time
+        x = xl[:, m]
+        ref = (x[:, 0:1] * P[:, 0] + x[:, 1:2] * P[:, 1] + x[:, 2:3] * P[:, 2] - P[:, 3]).max(-1)
+        assert np.array_equal(h[:, m], ref)
+        full = K.g.bodies[m].planes
+        ref = (x[:, 0:1] * full[:, 0] + x[:, 1:2] * full[:, 1] + x[:, 2:3] * full[:, 2] - full[:, 3]).max(-1)
+        assert np.array_equal(K._inside_depth(x, np.full(len(x), m)), ref)
+    assert np.array_equal(K._plane_bounds(xl[5:6]), h[5:6])  # batch-independent
+
+    Q = gt.hand.sample(20, rng)
+    T = K.g.body_poses(Q)
+    R, p = np.ascontiguousarray(T[..., :3, :3]), np.ascontiguousarray(T[..., :3, 3])
+    i, j = K._pair_i, K._pair_j
+    lb = K._compiled.pair_lower_bounds(R, p, K.centers, K.radii, K.capsule_ends, K.capsule_radii, i, j)
+    cw = np.einsum("bmij,mj->bmi", R, K.centers) + p
+    ends = np.einsum("bmij,mej->bmei", R, K.capsule_ends) + p[:, :, None]
+    ref = np.maximum(np.linalg.norm(cw[:, i] - cw[:, j], axis=-1) - (K.radii[i] + K.radii[j]),
+                     segment_distances(ends[:, i, 0], ends[:, i, 1], ends[:, j, 0], ends[:, j, 1])
+                     - (K.capsule_radii[i] + K.capsule_radii[j]))
+    np.testing.assert_allclose(lb, ref, rtol=0, atol=1e-15)
+    rows = np.repeat(np.arange(len(Q)), len(i))
+    cands = np.tile(np.arange(len(i)), len(Q))
+    exact = np.empty(len(rows))
+    for k, (b, c) in enumerate(zip(rows, cands)):  # coal on each pair (the kernel's exact call)
+        Ri = R[b, i[c]]
+        tf = K.coal.Transform3s()
+        tf.setRotation(Ri.T @ R[b, j[c]])
+        tf.setTranslation(Ri.T @ (p[b, j[c]] - p[b, i[c]]))
+        K.res.clear()
+        exact[k] = K.coal.distance(K.convex[i[c]], K.eye, K.convex[j[c]], tf, K.req, K.res)
+    assert (lb.ravel() <= exact + 1e-9).all()

@@ -17,6 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..compiled_bounds import capsule_point_bounds
 from ..jit import numba
 
 __all__ = ["PackedField", "pack_field", "field_min_distance"]
@@ -390,49 +391,6 @@ def _backward(weights, layers, nets, in_scale, out_up, out_low, k, rows, col, bu
 
 
 @numba.njit(cache=True, nogil=True)
-def _pose_points(q, parent, R0, p0, axis, q_index, point_joint, points, Rw, pw, c):
-    """Points ``c`` (P, 3) in the hand frame for one configuration (float64): ``points[m]`` is fixed
-    in joint ``point_joint[m]``'s frame."""
-    nj = len(parent)
-    for a in range(3):
-        for b in range(3):
-            Rw[0, a, b] = 1.0 if a == b else 0.0
-        pw[0, a] = 0.0
-    Rj = np.empty((3, 3))
-    for j in range(1, nj):
-        t = q[q_index[j]]
-        ct, st = np.cos(t), np.sin(t)
-        x, y, z = axis[j, 0], axis[j, 1], axis[j, 2]
-        C = 1.0 - ct  # Rodrigues: rotation by t about the unit axis
-        Rj[0, 0], Rj[0, 1], Rj[0, 2] = ct + x * x * C, x * y * C - z * st, x * z * C + y * st
-        Rj[1, 0], Rj[1, 1], Rj[1, 2] = y * x * C + z * st, ct + y * y * C, y * z * C - x * st
-        Rj[2, 0], Rj[2, 1], Rj[2, 2] = z * x * C - y * st, z * y * C + x * st, ct + z * z * C
-        pa = parent[j]
-        _affine(Rw[pa], pw[pa], p0[j], pw[j])
-        for a in range(3):
-            for b in range(3):
-                s = 0.0
-                for m in range(3):  # (Rw[pa] R0[j] Rj)[a, b]
-                    r0m = 0.0
-                    for n in range(3):
-                        r0m += Rw[pa, a, n] * R0[j, n, m]
-                    s += r0m * Rj[m, b]
-                Rw[j, a, b] = s
-    for m in range(len(point_joint)):
-        _affine(Rw[point_joint[m]], pw[point_joint[m]], points[m], c[m])
-
-
-@numba.njit(cache=True, nogil=True)
-def _affine(R, p, v, out):
-    """out = R v + p (3-vectors)."""
-    for a in range(3):
-        acc = p[a]
-        for b in range(3):
-            acc += R[a, b] * v[b]
-        out[a] = acc
-
-
-@numba.njit(cache=True, nogil=True)
 def _row_argmin(y, out):
     """Each row's first smallest column of ``y`` ``(R, C)`` into ``out`` ``(R,)``."""
     for r in range(y.shape[0]):
@@ -475,79 +433,6 @@ def _buffer_size(layers, nets, k, R):
     for l in range(n_layers):
         n += layers[first + l, 3]
     return R * n
-
-
-@numba.njit(cache=True, nogil=True)
-def _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint, ends, capsule_radius, body_group, G,
-                  cut, group_on):
-    """``(B, N, G)`` exact lower bounds of the point-to-group distances from the bodies' bounding
-    capsules (float64, as :meth:`BodySpheres.point_lower_bounds`, up to rounding; the minimum over a
-    group's bodies is taken before subtracting the point's radius, which rounding preserves).
-
-    Only bounds below ``cut[b]`` (m) matter to the caller: a body whose capsule's bounding sphere
-    already puts every point at ``cut[b]`` or more is skipped (its capsule bounds are not computed),
-    so an entry is exact where the bound is below ``cut[b]`` and at least ``cut[b]`` (or +inf) elsewhere.
-    Groups with ``group_on[g] == 0`` (rows left out) are +inf."""
-    B, N, M = Q64.shape[0], X.shape[1], len(end_joint) // 2
-    eps = np.finfo(np.float64).eps
-    tiny = np.finfo(np.float64).tiny
-    xmax = 0.0
-    for i in range(X.shape[0]):
-        for n in range(N):
-            for a in range(3):
-                xmax = max(xmax, abs(X[i, n, a]))
-    Rw, pw = np.empty((len(parent), 3, 3)), np.empty((len(parent), 3))
-    c = np.empty((2 * M, 3))
-    # the points as three vectors and each group's running minimum over its bodies, so that the inner
-    # loop (over the points) vectorises
-    xs, ys, zs = np.empty(N), np.empty(N), np.empty(N)
-    low = np.empty((G, N))
-    lb = np.empty((B, N, G))
-    for b in range(B):
-        if b == 0 or X.shape[0] > 1:
-            xb = 0 if X.shape[0] == 1 else b
-            for n in range(N):
-                xs[n], ys[n], zs[n] = X[xb, n, 0], X[xb, n, 1], X[xb, n, 2]
-        if cut[b] == -np.inf:  # no row of this state can be selected
-            lb[b] = np.inf
-            continue
-        _pose_points(Q64[b], parent, R0, p0, axis, q_index, end_joint, ends, Rw, pw, c)
-        amax = bmax = 0.0
-        for m in range(M):
-            for a in range(3):
-                amax, bmax = max(amax, abs(c[2 * m, a])), max(bmax, abs(c[2 * m + 1, a]))
-        s = xmax + amax + bmax
-        slack = 64.0 * eps * s * s  # rounding of |x - a - t s|^2, as the numpy bounds
-        low[:] = np.inf
-        cb = cut[b]
-        for m in range(M):  # body m's segment: first end a, direction d = b - a, 1 / |d|^2 (0: a sphere)
-            ax, ay, az = c[2 * m, 0], c[2 * m, 1], c[2 * m, 2]
-            dx, dy, dz = c[2 * m + 1, 0] - ax, c[2 * m + 1, 1] - ay, c[2 * m + 1, 2] - az
-            len2 = dx * dx + dy * dy + dz * dz
-            inv = 1.0 / max(len2, tiny)
-            rad = capsule_radius[m]
-            if group_on[body_group[m]] == 0:  # its rows are left out: +inf
-                continue
-            if cb < np.inf:  # the capsule's bounding sphere first: does any point come within cut of it?
-                mx, my, mz = ax + 0.5 * dx, ay + 0.5 * dy, az + 0.5 * dz
-                reach = cb + 0.5 * np.sqrt(len2) + rad
-                near = 0
-                for n in range(N):  # |x - m| < reach + r, squared, 1e-6 wide: never skips a needed body
-                    e0, e1, e2 = xs[n] - mx, ys[n] - my, zs[n] - mz
-                    lim = reach + radii[n]
-                    near += lim > 0.0 and e0 * e0 + e1 * e1 + e2 * e2 <= lim * lim * (1.0 + 1e-6) + 1e-18
-                if near == 0:
-                    continue
-            row = low[body_group[m]]
-            for n in range(N):
-                w0, w1, w2 = xs[n] - ax, ys[n] - ay, zs[n] - az
-                t = min(max((w0 * dx + w1 * dy + w2 * dz) * inv, 0.0), 1.0)
-                e0, e1, e2 = w0 - t * dx, w1 - t * dy, w2 - t * dz
-                row[n] = min(row[n], np.sqrt(max(e0 * e0 + e1 * e1 + e2 * e2 - slack, 0.0)) - rad)
-        for n in range(N):
-            for g in range(G):
-                lb[b, n, g] = low[g, n] - radii[n]
-    return lb
 
 
 @numba.njit(cache=True, nogil=True)
@@ -705,7 +590,7 @@ def _field(f32, i64, f64, header, Q64, X, radii_in, has_radii, grad, prune, tol,
         cut = np.empty(B)  # bounds at or above this cannot select a row (decided states: none)
         for b in range(B):
             cut[b] = -np.inf if decided[b] else min(np.float64(d_self[b]), stop)
-        lb = _lower_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint, ends, capsule_radius,
+        lb = capsule_point_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint, ends, capsule_radius,
                            body_group, G, cut, group_on)
         sel = np.zeros((B, N, G), np.bool_)
         n_sel = 0
