@@ -18,7 +18,7 @@ from .bounds import SEGMENT_SLACK
 from .jit import numba
 
 __all__ = ["pack_planes", "plane_maxima", "body_plane_maxima", "pair_lower_bounds", "pose_points", "affine",
-           "capsule_point_bounds", "axis_reach"]
+           "capsule_point_bounds", "axis_data", "travel_bounds"]
 
 
 def pack_planes(planes: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -239,18 +239,21 @@ def capsule_point_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint
 
 
 @numba.njit(cache=True, nogil=True)
-def axis_reach(T, body_joint, body_placement, centers, radii, pm, pj, axis_local):
-    """:meth:`MotionBounds.axis_reach <ompl_handnet.motion_bounds.MotionBounds.axis_reach>`: body
-    ``pm[l]``'s largest distance from joint ``pj[l]``'s axis (its bounding sphere's centre's distance
-    plus radius) at joint placements ``T`` ``(S, nj, 4, 4)`` -> ``(S, L)`` m. ``body_placement``
-    ``(M, 4, 4)`` puts body ``m`` in joint ``body_joint[m]``'s frame; ``centers`` ``(M, 3)`` body
-    frames; ``axis_local`` ``(L, 3)`` unit axes in the joints' frames."""
+def axis_data(T, body_joint, body_placement, centers, radii, pm, pj, axis_local, moments):
+    """Per (body ``pm[l]``, upstream joint ``pj[l]``) pair at joint placements ``T`` ``(S, nj, 4, 4)``:
+    the body's largest distance from the joint's axis (its bounding sphere's centre's distance plus
+    radius, m), and with ``moments`` also the joint's world axis ``u`` and ``u x (c - o)`` (c the
+    body's centre, o the joint's origin; m), :meth:`MotionBounds.end_data
+    <ompl_handnet.motion_bounds.MotionBounds.end_data>`'s layout: ``(S, L)`` or ``(S, 7 L)``
+    ``[reach | u (L x 3) | moment (L x 3)]``. ``body_placement`` ``(M, 4, 4)`` puts body ``m`` in
+    joint ``body_joint[m]``'s frame; ``centers`` ``(M, 3)`` body frames; ``axis_local`` ``(L, 3)``
+    unit axes in the joints' frames."""
     S, M, L = T.shape[0], len(body_joint), len(pm)
     local = np.empty((M, 3))  # the centres in their joints' frames
     for m in range(M):
         affine(body_placement[m, :3, :3], body_placement[m, :3, 3], centers[m], local[m])
     c = np.empty((M, 3))
-    out = np.empty((S, L))
+    out = np.empty((S, 7 * L if moments else L))
     for s in range(S):
         for m in range(M):
             Tm = T[s, body_joint[m]]
@@ -266,4 +269,71 @@ def axis_reach(T, body_joint, body_placement, centers, radii, pm, pj, axis_local
             along = v0 * u0 + v1 * u1 + v2 * u2
             w0, w1, w2 = v0 - along * u0, v1 - along * u1, v2 - along * u2
             out[s, l] = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2) + radii[m]
+            if moments:
+                o = L + 3 * l
+                out[s, o], out[s, o + 1], out[s, o + 2] = u0, u1, u2
+                o += 3 * L
+                out[s, o], out[s, o + 1], out[s, o + 2] = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def travel_bounds(A, B, ea, eb, mode, arm, pm, pk, below, above, atbelow, rho, radii, body_group, G):
+    """:meth:`MotionBounds.travel <ompl_handnet.motion_bounds.MotionBounds.travel>` ``(S, G)`` (m) of
+    the segments ``A[s] -> B[s]``: ``mode`` 0, the static lever arms ``arm`` ``(L,)``; 1, tightened
+    from the axes at the ends (``ea``, ``eb``: :func:`axis_data` without moments); 2, also the
+    first-order bound at the better end plus its second-order remainder (``ea``, ``eb`` with
+    moments), per body the smaller of the two. ``below`` / ``above`` / ``atbelow`` ``(L, dof)``: the
+    lever arms of the pair's chain joints strictly between its joint and the body, 1 on those
+    strictly above its joint, and ``rho`` (the bound of the centre's distance from each joint's
+    origin) on the joint and those below it."""
+    S, dof = A.shape
+    L, M = len(pm), len(radii)
+    out = np.zeros((S, G))
+    dq, d = np.empty(dof), np.empty(dof)
+    old, kw, kv = np.empty(M), np.empty(M), np.empty(M)
+    om = np.empty((2, M, 3))
+    vc = np.empty((2, M, 3))
+    for s in range(S):
+        for k in range(dof):
+            d[k] = B[s, k] - A[s, k]
+            dq[k] = abs(d[k])
+        old[:] = 0.0
+        kw[:] = 0.0
+        kv[:] = 0.0
+        om[:] = 0.0
+        vc[:] = 0.0
+        for l in range(L):
+            m, k = pm[l], pk[l]
+            a = arm[l]
+            if mode > 0:
+                drift = 0.0
+                for i in range(dof):
+                    drift += dq[i] * below[l, i]
+                a = min(a, min(ea[s, l], eb[s, l]) + drift)
+            old[m] += a * dq[k]
+            if mode == 2:
+                U = 0.0
+                Sb = 0.0
+                for i in range(dof):
+                    U += dq[i] * above[l, i]
+                    Sb += dq[i] * atbelow[l, i]
+                kw[m] += dq[k] * U
+                kv[m] += dq[k] * (2.0 * U * rho[l] + Sb)
+                for e in range(2):
+                    E = ea if e == 0 else eb
+                    for i in range(3):
+                        om[e, m, i] += d[k] * E[s, L + 3 * l + i]
+                        vc[e, m, i] += d[k] * E[s, 4 * L + 3 * l + i]
+        for m in range(M):
+            t = old[m]
+            if mode == 2:
+                first = np.inf
+                for e in range(2):
+                    w = np.sqrt(om[e, m, 0] ** 2 + om[e, m, 1] ** 2 + om[e, m, 2] ** 2)
+                    v = np.sqrt(vc[e, m, 0] ** 2 + vc[e, m, 1] ** 2 + vc[e, m, 2] ** 2)
+                    first = min(first, v + w * radii[m])
+                t = min(t, (first + 0.5 * (kv[m] + kw[m] * radii[m])) * (1.0 + 1e-9) + 1e-12)
+            g = body_group[m]
+            out[s, g] = max(out[s, g], t)
     return out

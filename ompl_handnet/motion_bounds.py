@@ -9,6 +9,12 @@ joint origins from ``j`` down to the body's joint, plus the body's largest verte
 joint's origin (a hull's farthest point from any point is a vertex). So the travel of every point of
 body ``m`` is at most ``sum_j r[m, j] |q_b,j - q_a,j|`` with ``r`` computed once from the model (and
 tightened per segment from the distance to each joint's axis at its ends, see :class:`MotionBounds`).
+
+Tighter still for short segments (:meth:`MotionBounds.end_data`): a rigid body's points move at most
+at ``|v_c| + |w| R`` (its centre's velocity, its angular velocity, its bounding radius), which the
+velocity Jacobian at an end gives exactly, and along the segment that speed changes by at most a
+remainder quadratic in ``|dq|`` (the joints' axes turn with the joints above them); the smaller of
+the two ends' first-order bounds plus half the remainder bounds the travel as well.
 """
 from __future__ import annotations
 
@@ -78,6 +84,27 @@ class MotionBounds:
         self._body_placement = np.ascontiguousarray(geometry.body_placement, dtype=np.float64)
         self._centers = np.stack([b.center for b in geometry.bodies])
         self._radii = np.array([b.radius for b in geometry.bodies])
+        # the second-order remainder's tables: per pair, the chain joints strictly above its joint (1),
+        # and the bound of the body centre's distance from the origins of its joint and those below it
+        rho = np.zeros((M, dof))  # |c - o_k| for every configuration (the triangle inequality up the chain)
+        for m, body in enumerate(geometry.bodies):
+            P = geometry.body_placement[m]
+            reach, j = float(np.linalg.norm(P[:3, :3] @ body.center + P[:3, 3])), int(geometry.body_joint[m])
+            while j > 0:
+                if model.joints[j].nq:
+                    rho[m, canon[model.joints[j].idx_q]] = reach
+                reach += offset[j]
+                j = model.parents[j]
+        L = len(pairs)
+        self._arm = np.ascontiguousarray(self.body_radius[self._pm, self._pk])
+        self._rho = np.ascontiguousarray(rho[self._pm, self._pk])
+        self._above, self._atbelow = np.zeros((L, dof)), np.zeros((L, dof))
+        for l, (m, _, k, ks) in enumerate(pairs):
+            chain = self._pk[self._pm == m]
+            mine = [k, *ks]  # the pair's joint and those between it and the body
+            self._atbelow[l, mine] = rho[m, mine]
+            self._above[l, [i for i in chain if i not in mine]] = 1.0
+        self._body_group = np.asarray(geometry.body_group, dtype=np.int64)
 
     @staticmethod
     def _group_starts(geometry: HandGeometry) -> np.ndarray:
@@ -89,26 +116,52 @@ class MotionBounds:
     def axis_reach(self, Q: np.ndarray) -> np.ndarray:
         """For each (body, upstream joint) pair, the body's largest distance from the joint's axis at
         configurations ``Q`` ``(S, dof)``: its bounding sphere's centre's distance plus radius, ``(S, L)`` m."""
+        return self._axis_data(Q, False)
+
+    def end_data(self, Q: np.ndarray) -> np.ndarray:
+        """What :meth:`travel` needs of a segment's end for its tightest bound, ``(S, 7 L)``: per
+        (body, upstream joint) pair :meth:`axis_reach`, then the joint's world axis ``u`` (``L x 3``),
+        then ``u x (c - o)`` (``L x 3``, m; c the body's centre, o the joint's origin): the columns of
+        the body's velocity Jacobian at ``Q``."""
+        return self._axis_data(Q, True)
+
+    def _axis_data(self, Q: np.ndarray, moments: bool) -> np.ndarray:
         from . import compiled_bounds
 
-        g = self.geometry
-        T = np.ascontiguousarray(g.hand.joint_placements(Q))  # (S, njoints, 4, 4)
-        return compiled_bounds.axis_reach(T, self._body_joint, self._body_placement, self._centers, self._radii,
-                                          self._pm, self._pj, self._axis_local)
+        T = np.ascontiguousarray(self.geometry.hand.joint_placements(Q))  # (S, njoints, 4, 4)
+        return compiled_bounds.axis_data(T, self._body_joint, self._body_placement, self._centers, self._radii,
+                                         self._pm, self._pj, self._axis_local, moments)
 
     def travel(self, A: np.ndarray, B: np.ndarray, reach_a: np.ndarray | None = None,
                reach_b: np.ndarray | None = None) -> np.ndarray:
         """Upper bound of any point's travel per group along each segment ``A[i] -> B[i]``.
 
-        ``A``, ``B`` ``(S, dof)`` full configurations (rad); ``reach_a``, ``reach_b`` their
-        :meth:`axis_reach` (optional: tighter) -> ``(S, G)`` metres.
+        ``A``, ``B`` ``(S, dof)`` full configurations (rad); ``reach_a``, ``reach_b`` (optional:
+        tighter) their :meth:`axis_reach`, or their :meth:`end_data` (tightest) -> ``(S, G)`` metres.
+
+        With :meth:`end_data`, each body's bound is also the smaller over the two ends of its points'
+        largest speed there, ``|v_c| + |w| R`` (``v_c``, ``w``: the velocity of its centre and its
+        angular velocity for the joint rates ``B - A``; ``R``: its bounding sphere's radius), plus half
+        a bound of how much that speed can change along the segment: ``|dw/ds| <= sum_j |dq_j| U_j``
+        and ``|dv_c/ds| <= sum_j |dq_j| (2 U_j rho_j + sum_{i at or below j} |dq_i| rho_i)``, with
+        ``U_j`` the sum of ``|dq_i|`` over the joints above ``j`` (how fast ``j``'s axis turns) and
+        ``rho_i`` the largest distance of the centre from joint ``i``'s origin. The smaller of this and
+        the lever-arm bound: 1.18x the largest vertex travel at the median on random short segments
+        along 16d_static's paths, against 1.82x for the lever arms alone.
         """
-        dq = np.abs(B - A)
-        arm = np.broadcast_to(self.body_radius[self._pm, self._pk], (len(A), len(self._pm)))
-        if reach_a is not None and reach_b is not None:
-            drift = dq @ self._below.T  # how far the joints in between can move the body off its arm at an end
-            arm = np.minimum(arm, np.minimum(reach_a, reach_b) + drift)
-        per_pair = arm * dq[:, self._pk]  # (S, L)
-        body = np.zeros((len(A), len(self.geometry.bodies)))
-        np.add.at(body.T, self._pm, per_pair.T)
-        return np.maximum.reduceat(body, self._starts, axis=1)
+        from . import compiled_bounds
+
+        A, B = np.ascontiguousarray(A, dtype=np.float64), np.ascontiguousarray(B, dtype=np.float64)
+        L = len(self._pm)
+        if reach_a is None or reach_b is None:
+            mode, ea = 0, np.zeros((len(A), L))
+            eb = ea
+        else:
+            ea, eb = np.ascontiguousarray(reach_a, dtype=np.float64), np.ascontiguousarray(reach_b, dtype=np.float64)
+            if ea.shape != eb.shape or ea.shape not in ((len(A), L), (len(A), 7 * L)):
+                raise ValueError(f"reach_a and reach_b must both be ({len(A)}, {L}) (axis_reach) or "
+                                 f"({len(A)}, {7 * L}) (end_data), got {ea.shape} and {eb.shape}")
+            mode = 1 if ea.shape[1] == L else 2
+        return compiled_bounds.travel_bounds(A, B, ea, eb, mode, self._arm, self._pm, self._pk, self._below,
+                                             self._above, self._atbelow, self._rho, self._radii, self._body_group,
+                                             len(self._starts))

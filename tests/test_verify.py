@@ -25,6 +25,34 @@ def test_travel_bound_holds_for_every_hull_vertex(hand, gt, rng):
     assert np.all(bound.max(axis=1) > 0)
 
 
+def test_first_order_travel_bound_holds_and_is_tighter(hand, gt, rng):
+    """The bound from the bodies' velocities at a segment's ends plus its second-order remainder
+    (MotionBounds.end_data) is never below any hull vertex's travel, on segments from 0.005 to 1.5 rad,
+    never above the lever arms' bound, and much tighter than it on short segments."""
+    geo, mb = gt.geometry, gt.motion_bounds
+    n = 60
+    A = hand.sample(n, rng)
+    step = rng.choice([0.005, 0.03, 0.1, 0.3, 0.8, 1.5], size=n)
+    u = rng.normal(size=A.shape)
+    B = np.clip(A + step[:, None] * u / np.linalg.norm(u, axis=1, keepdims=True), hand.lower, hand.upper)
+    arms = mb.travel(A, B, mb.axis_reach(A), mb.axis_reach(B))
+    bound = mb.travel(A, B, mb.end_data(A), mb.end_data(B))
+    assert bound.shape == arms.shape and np.all(bound <= arms)
+    t = np.linspace(0, 1, 201)
+    Q = (A[:, None] + t[None, :, None] * (B - A)[:, None]).reshape(-1, hand.dof)
+    T = geo.body_poses(Q).reshape(n, len(t), len(geo.bodies), 4, 4)
+    most = np.zeros_like(bound)
+    for m, body in enumerate(geo.bodies):
+        x = np.einsum("stij,vj->stvi", T[:, :, m, :3, :3], body.vertices) + T[:, :, m, None, :3, 3]
+        g = geo.body_group[m]
+        most[:, g] = np.maximum(most[:, g], np.linalg.norm(np.diff(x, axis=1), axis=-1).sum(axis=1).max(axis=1))
+    assert np.all(most <= bound + 1e-12)
+    short = (step <= 0.1)[:, None] & (most > 0)
+    assert np.median(bound[short] / arms[short]) < 0.8
+    with pytest.raises(ValueError, match="end_data"):
+        mb.travel(A, B, mb.end_data(A), mb.axis_reach(B))
+
+
 def _hidden_collision(hand, gt, delta=2e-6):
     """A 0.01 rad segment of joint_0.0 and a point the index tip passes through only between its ends
     (penetration ``delta`` at the midpoint, free by ~12 µm at both ends)."""

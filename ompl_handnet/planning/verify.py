@@ -164,7 +164,7 @@ def _certify(P: np.ndarray, gt: GroundTruth, X, r, margin: float):
         t = mb.travel(A, B, rA, rB)
         return np.concatenate([t[:, pairs[:, 0]] + t[:, pairs[:, 1]], t], axis=1)
 
-    R = mb.axis_reach(P)  # each body's distance from each upstream joint's axis, per state
+    R = mb.end_data(P)  # per state: each body's distance from each upstream joint's axis, its velocity Jacobian
     base = margin + _BOUND_SLACK
     shape = (len(P), len(pairs) + len(gt.groups))
     need = np.full(shape, base)
@@ -196,7 +196,7 @@ def _certify(P: np.ndarray, gt: GroundTruth, X, r, margin: float):
             break
         A, B, dA, dB, rA, rB = A[todo], B[todo], dA[todo], dB[todo], rA[todo], rB[todo]
         M = 0.5 * (A + B)
-        rM = mb.axis_reach(M)
+        rM = mb.end_data(M)
         tA, tB = travel(A, M, rA, rM), travel(M, B, rM, rB)
         # a column must reach what certifies both halves with the ends' values, and (so that a bound
         # is never the path's minimum) the smallest value measured so far, unless that is above what
