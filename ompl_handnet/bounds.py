@@ -19,7 +19,8 @@ import torch
 
 from .geometry import HandGeometry
 
-__all__ = ["BodySpheres", "SphereKinematics", "bounding_capsule", "point_segment_distances", "segment_distances"]
+__all__ = ["BodySpheres", "SphereKinematics", "bounding_capsule", "point_segment_distances", "segment_distances",
+           "tree_kinematics"]
 
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
 
@@ -113,6 +114,32 @@ def segment_distances(a1: np.ndarray, b1: np.ndarray, a2: np.ndarray, b2: np.nda
     return np.sqrt((gap * gap).sum(-1)) - SEGMENT_SLACK
 
 
+def tree_kinematics(hand) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A hand's tree of 1-DoF revolute joints as plain arrays, Pinocchio's joint order (joints after
+    their parents): ``parent`` ``(nj,)``, the placements ``R0`` ``(nj, 3, 3)`` and ``p0`` ``(nj, 3)`` (m)
+    in the parent's frame, the unit ``axis`` ``(nj, 3)`` in the joint's frame and ``q_index`` ``(nj,)``,
+    the canonical joint of each (-1 for the root): what the compiled forward kinematics take
+    (:func:`~ompl_handnet.compiled_bounds.joint_frames_one`). A ``ValueError`` for other joint types."""
+    model = hand.model
+    nj = model.njoints
+    parent = np.array(model.parents, dtype=np.int64)
+    R0 = np.stack([model.jointPlacements[j].rotation for j in range(nj)])
+    p0 = np.stack([model.jointPlacements[j].translation for j in range(nj)])
+    axes = np.zeros((nj, 3))
+    q_index = np.full(nj, -1, dtype=np.int64)
+    canonical = {n: i for i, n in enumerate(hand.joint_names)}
+    for j in range(1, nj):
+        kind = model.joints[j].shortname()
+        if kind == "JointModelRevoluteUnaligned":
+            axes[j] = np.asarray(model.joints[j].extract().axis, dtype=float)
+        elif kind in _AXES:
+            axes[j] = _AXES[kind]
+        else:
+            raise ValueError(f"{hand.name}: joint {model.names[j]!r} is a {kind}; BodySpheres handles revolute joints only")
+        q_index[j] = canonical[model.names[j]]
+    return parent, R0, p0, axes / np.maximum(np.linalg.norm(axes, axis=1, keepdims=True), 1e-12), q_index
+
+
 class BodySpheres:
     """Bounding spheres and capsules of a hand's collision bodies, and batched lower bounds of point
     distances from the capsules.
@@ -132,25 +159,9 @@ class BodySpheres:
 
     def __init__(self, geometry: HandGeometry):
         hand = geometry.hand
-        model = hand.model
-        nj = model.njoints
+        nj = hand.model.njoints
         self.hand = hand
-        self._parent = np.array(model.parents, dtype=np.int64)
-        self._R0 = np.stack([model.jointPlacements[j].rotation for j in range(nj)])
-        self._p0 = np.stack([model.jointPlacements[j].translation for j in range(nj)])
-        axes = np.zeros((nj, 3))
-        q_index = np.full(nj, -1, dtype=np.int64)
-        canonical = {n: i for i, n in enumerate(hand.joint_names)}
-        for j in range(1, nj):
-            kind = model.joints[j].shortname()
-            if kind == "JointModelRevoluteUnaligned":
-                axes[j] = np.asarray(model.joints[j].extract().axis, dtype=float)
-            elif kind in _AXES:
-                axes[j] = _AXES[kind]
-            else:
-                raise ValueError(f"{hand.name}: joint {model.names[j]!r} is a {kind}; BodySpheres handles revolute joints only")
-            q_index[j] = canonical[model.names[j]]
-        a = axes / np.maximum(np.linalg.norm(axes, axis=1, keepdims=True), 1e-12)
+        self._parent, self._R0, self._p0, a, q_index = tree_kinematics(hand)
         K = np.zeros((nj, 3, 3))  # skew matrices of the unit axes
         K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -a[:, 2], a[:, 1], -a[:, 0]
         K -= K.transpose(0, 2, 1)

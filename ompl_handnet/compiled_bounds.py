@@ -9,6 +9,11 @@ bound): 0.3 ms for 5 x 23 plane bounds against 5 µs here, 1.1 ms for 16 states'
 numpy expression's bits; the pair bounds differ from numpy's in the last bit (numpy's einsum sums
 the rotated vector in another order), within 1e-15 m, and stay per state, so batch-independent
 (tests/test_groundtruth.py). On 16d_static's paths the certificate's answers did not change.
+
+The bodies' poses come from the same forward kinematics as the learned model's small-batch path
+(:func:`joint_frames_one`, Pinocchio's placements and axes, Rodrigues): Pinocchio's to 1e-15, 2 µs a
+state against 0.15-0.3 ms for a dozen states in numpy. The travel bound of the certified path check
+(:func:`axis_data`, :func:`travel_bounds`) is here too.
 """
 from __future__ import annotations
 
@@ -17,7 +22,7 @@ import numpy as np
 from .bounds import SEGMENT_SLACK
 from .jit import numba
 
-__all__ = ["pack_planes", "plane_maxima", "body_plane_maxima", "pair_lower_bounds", "pose_points", "affine",
+__all__ = ["pack_planes", "plane_maxima", "body_plane_maxima", "pair_lower_bounds", "pose_points", "affine", "joint_frames", "body_frames",
            "capsule_point_bounds", "axis_data", "travel_bounds"]
 
 
@@ -123,9 +128,10 @@ def pair_lower_bounds(R, p, centers, radii, ends, end_radii, I, J):
 
 
 @numba.njit(cache=True, nogil=True)
-def pose_points(q, parent, R0, p0, axis, q_index, point_joint, points, Rw, pw, c):
-    """Points ``c`` (P, 3) in the hand frame for one configuration (float64): ``points[m]`` is fixed
-    in joint ``point_joint[m]``'s frame."""
+def joint_frames_one(q, parent, R0, p0, axis, q_index, Rw, pw):
+    """World rotation ``Rw`` ``(nj, 3, 3)`` and origin ``pw`` ``(nj, 3)`` of every joint frame for one
+    configuration ``q`` (canonical order, rad; float64): joint ``j`` is its parent's frame times
+    ``(R0[j], p0[j])`` times a rotation by ``q[q_index[j]]`` about the unit ``axis[j]`` (Rodrigues)."""
     nj = len(parent)
     for a in range(3):
         for b in range(3):
@@ -151,8 +157,46 @@ def pose_points(q, parent, R0, p0, axis, q_index, point_joint, points, Rw, pw, c
                         r0m += Rw[pa, a, n] * R0[j, n, m]
                     s += r0m * Rj[m, b]
                 Rw[j, a, b] = s
+
+
+@numba.njit(cache=True, nogil=True)
+def pose_points(q, parent, R0, p0, axis, q_index, point_joint, points, Rw, pw, c):
+    """Points ``c`` (P, 3) in the hand frame for one configuration (float64): ``points[m]`` is fixed
+    in joint ``point_joint[m]``'s frame."""
+    joint_frames_one(q, parent, R0, p0, axis, q_index, Rw, pw)
     for m in range(len(point_joint)):
         affine(Rw[point_joint[m]], pw[point_joint[m]], points[m], c[m])
+
+
+@numba.njit(cache=True, nogil=True)
+def joint_frames(Q, parent, R0, p0, axis, q_index):
+    """:func:`joint_frames_one` for configurations ``Q`` ``(B, dof)`` -> ``(B, nj, 3, 3)``, ``(B, nj, 3)``."""
+    B, nj = Q.shape[0], len(parent)
+    R, p = np.empty((B, nj, 3, 3)), np.empty((B, nj, 3))
+    for b in range(B):
+        joint_frames_one(Q[b], parent, R0, p0, axis, q_index, R[b], p[b])
+    return R, p
+
+
+@numba.njit(cache=True, nogil=True)
+def body_frames(Q, parent, R0, p0, axis, q_index, body_joint, body_R, body_t):
+    """World rotation ``(B, M, 3, 3)`` and origin ``(B, M, 3)`` of every body frame: body ``m`` is
+    ``(body_R[m], body_t[m])`` in joint ``body_joint[m]``'s frame."""
+    B, nj, M = Q.shape[0], len(parent), len(body_joint)
+    Rw, pw = np.empty((nj, 3, 3)), np.empty((nj, 3))
+    R, p = np.empty((B, M, 3, 3)), np.empty((B, M, 3))
+    for b in range(B):
+        joint_frames_one(Q[b], parent, R0, p0, axis, q_index, Rw, pw)
+        for m in range(M):
+            j = body_joint[m]
+            affine(Rw[j], pw[j], body_t[m], p[b, m])
+            for a in range(3):
+                for c in range(3):
+                    acc = 0.0
+                    for n in range(3):
+                        acc += Rw[j, a, n] * body_R[m, n, c]
+                    R[b, m, a, c] = acc
+    return R, p
 
 
 @numba.njit(cache=True, nogil=True)
@@ -239,16 +283,17 @@ def capsule_point_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint
 
 
 @numba.njit(cache=True, nogil=True)
-def axis_data(T, body_joint, body_placement, centers, radii, pm, pj, axis_local, moments):
+def axis_data(Rj, pj_w, body_joint, body_placement, centers, radii, pm, pj, axis_local, moments):
     """Per (body ``pm[l]``, upstream joint ``pj[l]``) pair at joint placements ``T`` ``(S, nj, 4, 4)``:
     the body's largest distance from the joint's axis (its bounding sphere's centre's distance plus
     radius, m), and with ``moments`` also the joint's world axis ``u`` and ``u x (c - o)`` (c the
-    body's centre, o the joint's origin; m), :meth:`MotionBounds.end_data
+    body's centre, o the joint's origin; m), at joint frames ``Rj`` ``(S, nj, 3, 3)``, ``pj_w``
+    ``(S, nj, 3)`` (:func:`joint_frames`), :meth:`MotionBounds.end_data
     <ompl_handnet.motion_bounds.MotionBounds.end_data>`'s layout: ``(S, L)`` or ``(S, 7 L)``
     ``[reach | u (L x 3) | moment (L x 3)]``. ``body_placement`` ``(M, 4, 4)`` puts body ``m`` in
     joint ``body_joint[m]``'s frame; ``centers`` ``(M, 3)`` body frames; ``axis_local`` ``(L, 3)``
     unit axes in the joints' frames."""
-    S, M, L = T.shape[0], len(body_joint), len(pm)
+    S, M, L = Rj.shape[0], len(body_joint), len(pm)
     local = np.empty((M, 3))  # the centres in their joints' frames
     for m in range(M):
         affine(body_placement[m, :3, :3], body_placement[m, :3, 3], centers[m], local[m])
@@ -256,16 +301,15 @@ def axis_data(T, body_joint, body_placement, centers, radii, pm, pj, axis_local,
     out = np.empty((S, 7 * L if moments else L))
     for s in range(S):
         for m in range(M):
-            Tm = T[s, body_joint[m]]
-            affine(Tm[:3, :3], Tm[:3, 3], local[m], c[m])
+            affine(Rj[s, body_joint[m]], pj_w[s, body_joint[m]], local[m], c[m])
         for l in range(L):
-            Tj = T[s, pj[l]]
+            U, oj = Rj[s, pj[l]], pj_w[s, pj[l]]
             a0, a1, a2 = axis_local[l, 0], axis_local[l, 1], axis_local[l, 2]
-            u0 = Tj[0, 0] * a0 + Tj[0, 1] * a1 + Tj[0, 2] * a2
-            u1 = Tj[1, 0] * a0 + Tj[1, 1] * a1 + Tj[1, 2] * a2
-            u2 = Tj[2, 0] * a0 + Tj[2, 1] * a1 + Tj[2, 2] * a2
+            u0 = U[0, 0] * a0 + U[0, 1] * a1 + U[0, 2] * a2
+            u1 = U[1, 0] * a0 + U[1, 1] * a1 + U[1, 2] * a2
+            u2 = U[2, 0] * a0 + U[2, 1] * a1 + U[2, 2] * a2
             m = pm[l]
-            v0, v1, v2 = c[m, 0] - Tj[0, 3], c[m, 1] - Tj[1, 3], c[m, 2] - Tj[2, 3]
+            v0, v1, v2 = c[m, 0] - oj[0], c[m, 1] - oj[1], c[m, 2] - oj[2]
             along = v0 * u0 + v1 * u1 + v2 * u2
             w0, w1, w2 = v0 - along * u0, v1 - along * u1, v2 - along * u2
             out[s, l] = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2) + radii[m]

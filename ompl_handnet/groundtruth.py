@@ -148,7 +148,15 @@ class _Kernel:
         self.centers = np.stack([b.center for b in geometry.bodies])
         self.radii = np.array([b.radius for b in geometry.bodies])
         # bounding capsules (body frames): a pair's segment distance bounds it tighter than the spheres
-        from .bounds import bounding_capsule
+        from .bounds import bounding_capsule, tree_kinematics
+
+        try:  # the bodies posed by the compiled FK (one call, 2 µs a state); other joint types: Pinocchio's
+            self._fk = tree_kinematics(geometry.hand)
+        except ValueError:
+            self._fk = None
+        self._body_joint = np.asarray(geometry.body_joint, dtype=np.int64)
+        self._body_R = np.ascontiguousarray(geometry.body_placement[:, :3, :3])
+        self._body_t = np.ascontiguousarray(geometry.body_placement[:, :3, 3])
 
         caps = [bounding_capsule(b.vertices, b.center, b.radius) for b in geometry.bodies]
         self.capsule_ends = np.stack([c[0] for c in caps])  # (M, 2, 3)
@@ -173,11 +181,20 @@ class _Kernel:
             return self.self_distances(q, at_least)
         return self.point_distances(q, X, at_least) if kind == "points" else self.mesh_point_distances(q, X)
 
+    def body_frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World rotation ``(B, M, 3, 3)`` and origin ``(B, M, 3)`` (m) of every body frame at ``q``
+        ``(B, dof)``: :meth:`HandGeometry.body_poses <ompl_handnet.geometry.HandGeometry.body_poses>`
+        to rounding (1e-15), compiled."""
+        if self._fk is None:
+            T = self.g.body_poses(q)
+            return np.ascontiguousarray(T[..., :3, :3]), np.ascontiguousarray(T[..., :3, 3])
+        return self._compiled.body_frames(np.ascontiguousarray(q, dtype=np.float64), *self._fk, self._body_joint,
+                                          self._body_R, self._body_t)
+
     # ---------------------------------------------------------------- self-distances
     def self_distances(self, q: np.ndarray, at_least: np.ndarray | None = None) -> np.ndarray:
         g, coal = self.g, self.coal
-        T = g.body_poses(q)
-        R, p = np.ascontiguousarray(T[..., :3, :3]), np.ascontiguousarray(T[..., :3, 3])
+        R, p = self.body_frames(q)
         i, j = self._pair_i, self._pair_j
         # the better of the spheres' and the capsules' bounds (both hold): on states near 16d_static's
         # path the exact pair distances computed fall from 59 to 37 per state (of 186 pairs)
@@ -206,8 +223,9 @@ class _Kernel:
         new = np.ones(len(q), dtype=bool)
         if len(q) > 1:
             np.any(q[1:] != q[:-1], axis=1, out=new[1:])
-        T = self.g.body_poses(q[new])[np.cumsum(new) - 1]
-        R, p = T[..., :3, :3], T[..., :3, 3]
+        R, p = self.body_frames(q[new])
+        run = np.cumsum(new) - 1
+        R, p = R[run], p[run]
         # x in each body frame: R^T (x - p), (B, N, M, 3)
         return np.einsum("bmji,bnmj->bnmi", R, X[:, :, None, :] - p[:, None, :, :])
 

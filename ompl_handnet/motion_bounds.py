@@ -105,6 +105,9 @@ class MotionBounds:
             self._atbelow[l, mine] = rho[m, mine]
             self._above[l, [i for i in chain if i not in mine]] = 1.0
         self._body_group = np.asarray(geometry.body_group, dtype=np.int64)
+        from .bounds import tree_kinematics
+
+        self._fk = tree_kinematics(hand)  # the compiled FK (revolute joints, as joint_axes above)
 
     @staticmethod
     def _group_starts(geometry: HandGeometry) -> np.ndarray:
@@ -128,8 +131,8 @@ class MotionBounds:
     def _axis_data(self, Q: np.ndarray, moments: bool) -> np.ndarray:
         from . import compiled_bounds
 
-        T = np.ascontiguousarray(self.geometry.hand.joint_placements(Q))  # (S, njoints, 4, 4)
-        return compiled_bounds.axis_data(T, self._body_joint, self._body_placement, self._centers, self._radii,
+        R, p = compiled_bounds.joint_frames(np.ascontiguousarray(Q, dtype=np.float64), *self._fk)
+        return compiled_bounds.axis_data(R, p, self._body_joint, self._body_placement, self._centers, self._radii,
                                          self._pm, self._pj, self._axis_local, moments)
 
     def travel(self, A: np.ndarray, B: np.ndarray, reach_a: np.ndarray | None = None,

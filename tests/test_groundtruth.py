@@ -288,3 +288,16 @@ def test_compiled_bounds_match_numpy_and_stay_below_coal(gt, rng):
         K.res.clear()
         exact[k] = K.coal.distance(K.convex[i[c]], K.eye, K.convex[j[c]], tf, K.req, K.res)
     assert (lb.ravel() <= exact + 1e-9).all()
+
+
+def test_compiled_body_frames_match_the_forward_kinematics(gt, rng):
+    """The ground truth poses its bodies by the compiled FK: HandGeometry.body_poses (Pinocchio's
+    placements) to rounding, the same bits whatever the batch."""
+    K = gt._kernel
+    Q = gt.hand.sample(30, rng)
+    R, p = K.body_frames(Q)
+    T = gt.geometry.body_poses(Q)
+    np.testing.assert_allclose(R, T[..., :3, :3], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(p, T[..., :3, 3], rtol=0, atol=1e-14)
+    R1, p1 = K.body_frames(Q[7:8])
+    assert np.array_equal(R1[0], R[7]) and np.array_equal(p1[0], p[7])
