@@ -22,8 +22,8 @@ import numpy as np
 from .bounds import SEGMENT_SLACK
 from .jit import numba
 
-__all__ = ["pack_planes", "plane_maxima", "body_plane_maxima", "pair_lower_bounds", "pose_points", "affine", "joint_frames", "body_frames",
-           "capsule_point_bounds", "axis_data", "travel_bounds"]
+__all__ = ["pack_planes", "plane_maxima", "body_plane_maxima", "pair_lower_bounds", "pose_points", "affine",
+           "joint_frames", "body_frames", "capsule_point_bounds", "axis_data", "travel_bounds"]
 
 
 def pack_planes(planes: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -38,7 +38,7 @@ def pack_planes(planes: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
 @numba.njit(cache=True, nogil=True, inline="always")
 def _max_plane(x0, x1, x2, planes, m, count):
     best = -np.inf
-    for f in range(count):  # n . x - o, as groundtruth's numpy form: ((n0 x0 + n1 x1) + n2 x2) - o
+    for f in range(count):  # n . x - o in the order ((n0 x0 + n1 x1) + n2 x2) - o: numpy's bits
         v = x0 * planes[m, f, 0] + x1 * planes[m, f, 1] + x2 * planes[m, f, 2] - planes[m, f, 3]
         if v > best:
             best = v

@@ -55,18 +55,21 @@ class MotionBounds:
         offset = np.array([np.linalg.norm(model.jointPlacements[j].translation) for j in range(model.njoints)])
         M, dof = len(geometry.bodies), hand.dof
         self.body_radius = np.zeros((M, dof))  # static lever arm of each joint on each body (m/rad)
+        rho = np.zeros((M, dof))  # the same for the body's centre: |c - o_k| for every configuration
         pairs = []  # (body, Pinocchio joint, canonical joint, canonical joints strictly between it and the body)
         for m, body in enumerate(geometry.bodies):
             P = geometry.body_placement[m]
             reach = float(np.linalg.norm(body.vertices @ P[:3, :3].T + P[:3, 3], axis=1).max())  # from its joint's origin
+            centre = float(np.linalg.norm(P[:3, :3] @ body.center + P[:3, 3]))
             j, below = int(geometry.body_joint[m]), []
             while j > 0:  # up the chain: joint j moves the body; the next joint up is one offset farther
                 if model.joints[j].nq:
                     k = canon[model.joints[j].idx_q]
-                    self.body_radius[m, k] = reach
+                    self.body_radius[m, k], rho[m, k] = reach, centre
                     pairs.append((m, j, k, list(below)))
                     below.append(k)
                 reach += offset[j]
+                centre += offset[j]
                 j = model.parents[j]
         self._starts = self._group_starts(geometry)
         self.radius = np.maximum.reduceat(self.body_radius, self._starts, axis=0)
@@ -86,15 +89,6 @@ class MotionBounds:
         self._radii = np.array([b.radius for b in geometry.bodies])
         # the second-order remainder's tables: per pair, the chain joints strictly above its joint (1),
         # and the bound of the body centre's distance from the origins of its joint and those below it
-        rho = np.zeros((M, dof))  # |c - o_k| for every configuration (the triangle inequality up the chain)
-        for m, body in enumerate(geometry.bodies):
-            P = geometry.body_placement[m]
-            reach, j = float(np.linalg.norm(P[:3, :3] @ body.center + P[:3, 3])), int(geometry.body_joint[m])
-            while j > 0:
-                if model.joints[j].nq:
-                    rho[m, canon[model.joints[j].idx_q]] = reach
-                reach += offset[j]
-                j = model.parents[j]
         L = len(pairs)
         self._arm = np.ascontiguousarray(self.body_radius[self._pm, self._pk])
         self._rho = np.ascontiguousarray(rho[self._pm, self._pk])
@@ -131,7 +125,8 @@ class MotionBounds:
     def _axis_data(self, Q: np.ndarray, moments: bool) -> np.ndarray:
         from . import compiled_bounds
 
-        R, p = compiled_bounds.joint_frames(np.ascontiguousarray(Q, dtype=np.float64), *self._fk)
+        q, _ = self.geometry.hand.check_q(Q, "Q")  # before the compiled call, which does not check indices
+        R, p = compiled_bounds.joint_frames(q, *self._fk)
         return compiled_bounds.axis_data(R, p, self._body_joint, self._body_placement, self._centers, self._radii,
                                          self._pm, self._pj, self._axis_local, moments)
 
@@ -154,7 +149,10 @@ class MotionBounds:
         """
         from . import compiled_bounds
 
-        A, B = np.ascontiguousarray(A, dtype=np.float64), np.ascontiguousarray(B, dtype=np.float64)
+        hand = self.geometry.hand  # everything checked before the compiled call, which does not check indices
+        A, B = hand.check_q(A, "A")[0], hand.check_q(B, "B")[0]
+        if len(A) != len(B):
+            raise ValueError(f"A and B must hold as many configurations, got {len(A)} and {len(B)}")
         L = len(self._pm)
         if reach_a is None or reach_b is None:
             mode, ea = 0, np.zeros((len(A), L))
@@ -164,6 +162,8 @@ class MotionBounds:
             if ea.shape != eb.shape or ea.shape not in ((len(A), L), (len(A), 7 * L)):
                 raise ValueError(f"reach_a and reach_b must both be ({len(A)}, {L}) (axis_reach) or "
                                  f"({len(A)}, {7 * L}) (end_data), got {ea.shape} and {eb.shape}")
+            if not (np.isfinite(ea).all() and np.isfinite(eb).all()):
+                raise ValueError("reach_a and reach_b contain NaN or inf")
             mode = 1 if ea.shape[1] == L else 2
         return compiled_bounds.travel_bounds(A, B, ea, eb, mode, self._arm, self._pm, self._pk, self._below,
                                              self._above, self._atbelow, self._rho, self._radii, self._body_group,

@@ -53,6 +53,29 @@ def test_first_order_travel_bound_holds_and_is_tighter(hand, gt, rng):
         mb.travel(A, B, mb.end_data(A), mb.axis_reach(B))
 
 
+def test_travel_bounds_refuse_bad_input(hand, gt, rng):
+    """The compiled travel bounds check no indices: bad configurations are refused before them."""
+    mb = gt.motion_bounds
+    A = hand.sample(3, rng)
+    bad = A.copy()
+    bad[1, 4] = np.nan
+    for f in (mb.axis_reach, mb.end_data):
+        with pytest.raises(ValueError, match="NaN"):
+            f(bad)
+        with pytest.raises(ValueError):
+            f(A[:, :15])  # a wrong shape
+    with pytest.raises(ValueError, match="NaN"):
+        mb.travel(A, bad)
+    with pytest.raises(ValueError):
+        mb.travel(A, A[:, :15])
+    with pytest.raises(ValueError, match="as many"):
+        mb.travel(A, A[:2])
+    ends = mb.end_data(A)
+    ends[0, 3] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        mb.travel(A, A, ends, mb.end_data(A))
+
+
 def _hidden_collision(hand, gt, delta=2e-6):
     """A 0.01 rad segment of joint_0.0 and a point the index tip passes through only between its ends
     (penetration ``delta`` at the midpoint, free by ~12 µm at both ends)."""
