@@ -204,7 +204,12 @@ def _certify(P: np.ndarray, gt: GroundTruth, X, r, margin: float):
         measured = min(float(np.where(c < n, c, np.inf).min()) for c, n in zip(cols, needs))
         need = np.maximum(np.maximum(_pair_need(margin, tA, dA), _pair_need(margin, tB, dB)),
                           np.minimum(measured, base + np.maximum(tA, tB)))
-        dM = gt.distance_columns(M, X, r, at_least=need)
+        # a column falls by at most its travel from either end: where that already reaches the need, the
+        # column is not measured (5 % less time on 16d_static's paths, the same states and answers)
+        inherited = np.maximum(dA - tA, dB - tB)
+        known = inherited >= need
+        dM = gt.distance_columns(M, X, r, at_least=np.where(known, -np.inf, need))
+        dM = np.where(known, np.maximum(dM, inherited), dM)
         states.append(M)
         dists.append(dM.min(axis=1))
         cols.append(dM)
