@@ -383,10 +383,10 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         raise ValueError(f"unknown planner {args.planner!r}; known: {', '.join(planner_names())}")
     start, goal, scene, joints, d_safe = _load_problem(args)
     r = plan(start, goal, scene, planner=args.planner, time_limit=args.time_limit, d_safe=d_safe,
-             joints=joints, seed=args.seed, hand=args.hand, checker=args.checker)
+             joints=joints, seed=args.seed, hand=args.hand, checker=args.checker, simplify=args.simplify)
     print(f"{r.planner}: {r.status}; solved {r.solved}, verified collision-free on the exact geometry "
           f"{r.exact_valid} (min exact distance {r.min_exact_distance * 1e3:.2f} mm); {len(r.path)} waypoints, "
-          f"length {r.length:.2f} rad, {r.time:.2f} s")
+          f"length {r.length:.2f} rad, {r.time:.2f} s" + (f" (simplified in {r.simplify_time:.2f} s)" if args.simplify else ""))
     if args.out:
         np.savetxt(args.out, r.path, delimiter=",", header=",".join(f"joint_{i}.0" for i in range(r.path.shape[1])))
         print(f"path written to {args.out} (CSV, rad, canonical joint order)")
@@ -612,6 +612,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--checker", default="learned",
                     help="validity checker: learned (default), refined (the model, exact within 3 mm of d_safe), "
                          "exact, spheres:coarse or spheres:covering")
+    pl.add_argument("--simplify", action="store_true",
+                    help="simplify the solution with OMPL's path simplifier before verifying it (plan(simplify=True))")
     pl.add_argument("--out", type=_out_file, help="write the path as CSV")
     pl.set_defaults(func=_cmd_plan)
 

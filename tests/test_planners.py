@@ -475,6 +475,23 @@ def test_plan_verify_modes(model, gt):
         plan(problem.start, problem.goal, problem.scene, verify=True, **kw)
 
 
+def test_plan_simplifies_before_it_verifies(model, gt):
+    """plan(simplify=True) returns OMPL's simplification of the same solution (same seed): no longer, the
+    same ends, certified on the exact geometry; its time is reported apart from the solve's."""
+    from ompl_handnet import plan
+    from ompl_handnet.planning.verify import verify_path
+
+    problem = open_hand_to_fist()
+    kw = dict(planner="RRTConnect", time_limit=30.0, seed=1, model=model)
+    raw = plan(problem.start, problem.goal, problem.scene, **kw)
+    simp = plan(problem.start, problem.goal, problem.scene, simplify=True, **kw)
+    assert raw.exact_valid and simp.exact_valid and raw.simplify_time == 0 and simp.simplify_time > 0
+    assert simp.length <= raw.length + 1e-9
+    np.testing.assert_allclose(simp.path[[0, -1]], raw.path[[0, -1]])
+    assert verify_path(simp.path, gt, problem.scene).certified
+    assert plan(problem.start, problem.goal, problem.scene, simplify=0.5, **kw).exact_valid  # at most 0.5 s
+
+
 @pytest.mark.parametrize("planner", ALL)
 @pytest.mark.parametrize("problem_fn", [middle_finger_2d, open_hand_to_fist])
 def test_plan_one_call_every_planner(model, planner, problem_fn):
@@ -567,10 +584,10 @@ def test_plan_command_line(tmp_path):
     f.write_text(json.dumps({"start": problem.start.tolist(), "goal": problem.goal.tolist(), "joints": problem.joints,
                              "obstacles": {"points": problem.scene.points.tolist(), "radii": problem.scene.radii.tolist()}}))
     out = tmp_path / "path.csv"
-    r = subprocess.run([sys.executable, "-m", "ompl_handnet.cli", "plan", str(f), "--seed", "0", "--out", str(out)],
+    r = subprocess.run([sys.executable, "-m", "ompl_handnet.cli", "plan", str(f), "--seed", "0", "--simplify", "--out", str(out)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "verified collision-free on the exact geometry True" in r.stdout
+    assert "verified collision-free on the exact geometry True" in r.stdout and "simplified in" in r.stdout
     assert np.loadtxt(out, delimiter=",").shape[1] == 16
     bad = tmp_path / "bad.json"
     bad.write_text('{"start": [0, 0]}')

@@ -36,6 +36,7 @@ class PlanResult:
     clearance_bound : certified lower bound of the exact clearance along the whole path (m; NaN unless certified)
     status : OMPL's planner status as text
     verify_time : seconds the exact verification took (after the solve)
+    simplify_time : seconds OMPL's path simplification took (``simplify``; after the solve, before verifying)
     """
 
     solved: bool
@@ -49,6 +50,7 @@ class PlanResult:
     counters: dict = field(default_factory=dict)
     clearance_bound: float = float("nan")
     verify_time: float = 0.0
+    simplify_time: float = 0.0
 
 
 def seed_ompl(seed: int) -> None:
@@ -141,7 +143,7 @@ def _one_configuration(hand: Hand, q, name: str) -> np.ndarray:
 def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: float = 1.0, d_safe: float = 0.005,
          joints=None, seed: int | None = None, model=None, hand: str | Hand = "allegro_left",
          resolution: float = 0.03, checker: str = "learned", verify: str | bool = "certify",
-         **planner_params) -> PlanResult:
+         simplify: bool | float = False, **planner_params) -> PlanResult:
     """Plan a collision-free motion of the hand from ``start`` to ``goal``.
 
     Parameters
@@ -161,6 +163,13 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
     verify : how the result is checked on the exact geometry (:func:`~.verify.verify_path`):
         ``"certify"`` (default; the continuous path, nothing can hide between checked states),
         ``"sample"`` (states every 0.01 rad) or False (not checked: ``exact_valid`` is None)
+    simplify : OMPL's path simplification of an exact solution (``og.SimpleSetup.simplifySolution``:
+        shortcuts, vertex reduction and B-spline smoothing, every state and motion checked by the
+        planning checker) before it is verified: False (default: the planner's path), True (until it
+        stops improving) or a number of seconds (OMPL's termination condition for it, polled between
+        its passes: it can run over by a pass, tens of ms in 16-D). The benchmarks' ``simplify = true`` does the
+        same. On 16d_static with 48 points it shortened OMPL RRTConnect's paths from 12-19 rad to
+        about 5 rad in 40-110 ms, and the certificate of a shorter path costs less.
     planner_params : passed to the planner (ours: keyword arguments; OMPL's: setter names)
 
     Raises
@@ -168,7 +177,8 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
     ValueError
         Bad input, named: ``start`` or ``goal`` of the wrong shape, non-finite or outside the joint
         limits; a non-positive or non-finite ``time_limit`` or ``resolution``; negative ``d_safe`` or
-        ``seed``; unknown joints, planner or planner parameters; a model for another hand.
+        ``seed``; ``simplify`` neither a bool nor a positive number of seconds; unknown joints, planner
+        or planner parameters; a model for another hand.
         A start or goal in collision is not an error: the result is unsolved with OMPL's status
         ("Invalid start" / "Invalid goal").
     """
@@ -183,6 +193,7 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
         raise ValueError(f"verify must be one of {', '.join(map(repr, METHODS))} or False, got {verify!r}")
     q0, q1 = (_one_configuration(hand, q, name) for q, name in ((start, "start"), (goal, "goal")))
     time_limit = as_number(time_limit, "time_limit", positive=True)
+    simplify = bool(simplify) if isinstance(simplify, (bool, np.bool_)) else as_number(simplify, "simplify", positive=True)
     d_safe = as_margin(d_safe, "d_safe")
     seed = as_seed(seed)
     if model is not None and model.hand.name != hand.name:
@@ -204,6 +215,11 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
     status = interrupts.solve(ss, time_limit)  # Ctrl-C ends the solve at once, then raises here
     elapsed = time.perf_counter() - t
     solved = bool(ss.haveExactSolutionPath())
+    simplify_time = 0.0
+    if solved and simplify is not False:
+        t = time.perf_counter()
+        ss.simplifySolution(0.0 if simplify is True else float(simplify))  # 0: until no improvement
+        simplify_time = time.perf_counter() - t
     if ss.haveSolutionPath():
         sol = og.PathGeometric(ss.getSolutionPath())  # a copy: the setup's path dies with it
         path = space.to_full(np.array([space.read(sol.getState(i)) for i in range(sol.getStateCount())]))
@@ -213,10 +229,10 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
     counters = dict(getattr(p, "counters", {}) or {})
     if verify is False:
         return PlanResult(solved=solved, exact_valid=None, path=path, time=elapsed, length=length, planner=planner,
-                          status=status.asString(), counters=counters)
+                          status=status.asString(), counters=counters, simplify_time=simplify_time)
     t = time.perf_counter()
     check = verify_path(path, _ground_truth(hand.name), scene, method=verify)
     return PlanResult(solved=solved, exact_valid=solved and check.valid, path=path, time=elapsed,
                       length=length, planner=planner, min_exact_distance=check.min_distance,
                       status=status.asString(), counters=counters, clearance_bound=check.clearance_bound,
-                      verify_time=time.perf_counter() - t)
+                      verify_time=time.perf_counter() - t, simplify_time=simplify_time)
