@@ -169,6 +169,10 @@ def plot_suite(db, out) -> list:
     ax[2].axvline(1.0, color="grey", ls=":")
     ax[2].set_xlabel("speed-up vs the stored exact baseline, per problem (unsolved at 0.01)")
     ax[2].set_ylabel("fraction of problems")
+    from matplotlib.ticker import NullFormatter
+
+    for a in ax[1:3]:  # a range under a decade labels every minor tick, over each other
+        a.xaxis.set_minor_formatter(NullFormatter())
     for k, key, lab, scale in ((3, "length", "path length (rad)", 1.0), (4, "clearance", "min exact distance (mm)", 1e3)):
         data = [np.concatenate([scale * runs[(f, p)][key][runs[(f, p)]["success"] == 1] for f in families if (f, p) in runs])
                 for p in planners]
