@@ -2,6 +2,7 @@
 suite database: faster at the median, or — if slower — paths at least 30 % shorter at equal success.
 
     python benchmarks/suite_criterion.py benchmarks/results/test50/suite_{fist16,cloud16,random16,dynamic16}.db
+    python benchmarks/suite_criterion.py fresh.db --suite /tmp/gen/cloud16_s7    # problems generated elsewhere
 
 Per family and paper planner (DSRRTstar, DynamicPRMstar) against ``RRTConnect`` in the same database:
 verified success of each; the median solve time of the successful runs of each and their ratio; the
@@ -22,13 +23,14 @@ PAPER = ("DSRRTstar", "DynamicPRMstar")
 REFERENCE = "RRTConnect"
 
 
-def _straight(family: str, problems) -> float:
-    """Median start-goal distance (rad) of the named problems of ``family``'s split that holds them."""
+def _straight(family: str, problems, folders=()) -> float:
+    """Median start-goal distance (rad) of the named problems, from the first of ``folders`` (suite folders
+    with an index) or of ``family``'s shipped splits that holds them all (NaN if none does)."""
     from ompl_handnet.planning.scenefile import load_scene
     from ompl_handnet.suite.generate import load_index, suite_path
 
-    for split in ("test", "train"):
-        by_name = {e["name"]: e["path"] for e in load_index(suite_path(f"{family}/{split}"))["problems"]}
+    for where in [*folders, suite_path(f"{family}/test"), suite_path(f"{family}/train")]:
+        by_name = {e["name"]: e["path"] for e in load_index(where)["problems"]}
         if all(p in by_name for p in problems):
             d = []
             for p in problems:
@@ -38,7 +40,7 @@ def _straight(family: str, problems) -> float:
     return float("nan")
 
 
-def rows(db: str) -> list[dict]:
+def rows(db: str, folders=()) -> list[dict]:
     from ompl_handnet.benchmark.suites import load_suite_runs
 
     runs = load_suite_runs(db)
@@ -49,7 +51,7 @@ def rows(db: str) -> list[dict]:
             continue
         ok_r = ref["success"] == 1
         t_r, l_r = float(np.median(ref["time"][ok_r])), float(np.median(ref["length"][ok_r]))
-        straight = _straight(fam, list(dict.fromkeys(ref["problem"])))
+        straight = _straight(fam, list(dict.fromkeys(ref["problem"])), folders)
         for name in PAPER:
             d = runs.get((fam, name))
             if d is None:
@@ -76,12 +78,14 @@ def rows(db: str) -> list[dict]:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("databases", nargs="+")
+    ap.add_argument("--suite", nargs="*", default=[], help="suite folders (with index.json) that hold the problems "
+                    "of databases not run on the shipped splits")
     a = ap.parse_args(argv)
     print("| family | planner | success (RRTConnect) | median time, ms (RRTConnect) | time ratio | median length, rad "
           "(RRTConnect) | shorter by (medians / per problem) | 0.7 x RRTConnect's length / straight line | holds |")
     print("|---|---|---|---|---|---|---|---|---|")
     for db in a.databases:
-        for r in rows(db):
+        for r in rows(db, a.suite):
             print(f"| {r['family']} | {r['planner']} | {r['success']:.2f} ({r['ref_success']:.2f}) | "
                   f"{r['time'] * 1e3:.1f} ({r['ref_time'] * 1e3:.1f}) | {r['time'] / r['ref_time']:.2f} | "
                   f"{r['length']:.2f} ({r['ref_length']:.2f}) | {1 - r['length'] / r['ref_length']:.0%} / "
