@@ -168,8 +168,8 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
         planning checker) before it is verified: False (default: the planner's path), True (until it
         stops improving) or a number of seconds (OMPL's termination condition for it, polled between
         its passes: it can run over by a pass, tens of ms in 16-D). The benchmarks' ``simplify = true`` does the
-        same. On 16d_static with 48 points it shortened OMPL RRTConnect's paths from 12-19 rad to
-        about 5 rad in 40-110 ms, and the certificate of a shorter path costs less.
+        same. On 16d_static with 48 points (seed 1) it shortened OMPL RRTConnect's 14.2-rad path to
+        6.5 rad in 97 ms; the certificate of a shorter path costs less.
     planner_params : passed to the planner (ours: keyword arguments; OMPL's: setter names)
 
     Raises
