@@ -130,6 +130,27 @@ def test_a_static_solve_decides_edges_and_an_online_one_measures_them(hand, mode
     assert not p.online
 
 
+def test_edges_are_checked_coarse_to_fine_with_the_same_answer(hand, model):
+    """edges_valid checks long edges' every 8th state first (as the motion validator does): the same
+    verdict as every state checked, edge by edge, and fewer states where long edges are invalid."""
+    problem = open_hand_to_fist()
+    ss, si, space, chk = simple_setup(hand, model, problem)
+    p = planning.make_planner("DynamicPRMstar", si, seed=0)
+    ss.setPlanner(p)
+    ss.solve(0.05)  # binds the planner to the checker and space
+    rng = np.random.default_rng(1)
+    A = rng.uniform(space.lower, space.upper, (60, space.dim))
+    B = np.clip(A + rng.normal(0, 0.6, A.shape) * rng.uniform(0.02, 1.0, (60, 1)), space.lower, space.upper)
+    S, first = p.edge_states(A, B)
+    every = np.logical_and.reduceat(np.asarray(chk.valid(S), dtype=bool), first)
+    counts = np.diff(np.r_[first, len(S)])
+    assert 0 < every.sum() < len(A) and (counts > 16).any() and (counts <= 16).any()
+    before = chk.state_checks
+    np.testing.assert_array_equal(p.edges_valid(A, B), every)
+    assert chk.state_checks - before < len(S)  # invalid long edges stopped at their coarse states
+    assert p.edges_valid(A[:0], B[:0]).shape == (0,)
+
+
 def test_dynamic_prm_screens_by_decision_in_a_static_solve(hand, model):
     """The coarse screen: in a static solve, d_safe where a screened state is not free and inf where
     all are (screen_free); online the smallest screened distance."""

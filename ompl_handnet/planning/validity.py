@@ -563,7 +563,7 @@ class BatchMotionValidator(ob.MotionValidator):
     early): the answer is the same, invalid edges cost less.
     """
 
-    stride = 8
+    stride = 8  #: coarse states of a long edge: every stride-th (and its last), checked first
 
     def __init__(self, si, checker: DistanceChecker):
         if not isinstance(checker, DistanceChecker):
