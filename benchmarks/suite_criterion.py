@@ -2,7 +2,7 @@
 suite database: faster at the median, or — if slower — paths at least 30 % shorter at equal success.
 
     python benchmarks/suite_criterion.py benchmarks/results/test50/suite_{fist16,cloud16,random16,dynamic16}.db
-    python benchmarks/suite_criterion.py fresh.db --suite /tmp/gen/cloud16_s7    # problems generated elsewhere
+    python benchmarks/suite_criterion.py my_run.db --suite my_suite    # problems of `ompl-handnet suite generate ... --out my_suite`
 
 Per family and paper planner (DSRRTstar, DynamicPRMstar) against ``RRTConnect`` in the same database:
 verified success of each; the median solve time of the successful runs of each and their ratio; the

@@ -284,9 +284,8 @@ def capsule_point_bounds(Q64, X, radii, parent, R0, p0, axis, q_index, end_joint
 
 @numba.njit(cache=True, nogil=True)
 def axis_data(Rj, pj_w, body_joint, body_placement, centers, radii, pm, pj, axis_local, moments):
-    """Per (body ``pm[l]``, upstream joint ``pj[l]``) pair at joint placements ``T`` ``(S, nj, 4, 4)``:
-    the body's largest distance from the joint's axis (its bounding sphere's centre's distance plus
-    radius, m), and with ``moments`` also the joint's world axis ``u`` and ``u x (c - o)`` (c the
+    """Per (body ``pm[l]``, upstream joint ``pj[l]``) pair: the body's largest distance from the
+    joint's axis (its bounding sphere's centre's distance plus radius, m), and with ``moments`` also the joint's world axis ``u`` and ``u x (c - o)`` (c the
     body's centre, o the joint's origin; m), at joint frames ``Rj`` ``(S, nj, 3, 3)``, ``pj_w``
     ``(S, nj, 3)`` (:func:`joint_frames`), :meth:`MotionBounds.end_data
     <ompl_handnet.motion_bounds.MotionBounds.end_data>`'s layout: ``(S, L)`` or ``(S, 7 L)``

@@ -106,6 +106,7 @@ def test_bad_margins(hand, model, value, match):
     (dict(d_safe=-0.01), "d_safe"), (dict(resolution=0), "resolution"), (dict(joints=["nope"]), "unknown joint 'nope'"),
     (dict(joints=[5.7]), "integer"), (dict(dq_u="abc"), "dq_u"), (dict(i_max=-3), "i_max"), (dict(nope=1), "nope"),
     (dict(seed=1.5), "seed"), (dict(simplify=0), "simplify must be > 0"), (dict(simplify="yes"), "simplify"),
+    (dict(simplify=float("nan")), "simplify must be finite"), (dict(simplify=[1.0, 2.0]), "simplify must be a number"),
 ])
 def test_plan_refuses_bad_arguments(kwargs, match):
     p = open_hand_to_fist()

@@ -554,16 +554,30 @@ class ExactValidityChecker(DistanceChecker):
         return ((d[: B * n] - d[B * n:]) / (2 * self.fd_step)).reshape(B, n)
 
 
+#: coarse states of a long edge: every COARSE_STRIDE-th (and its last), checked before the others
+COARSE_STRIDE = 8
+
+
+def coarse_states(counts: np.ndarray) -> np.ndarray:
+    """Which of the stacked states of edges with ``counts`` ``(E,)`` states each are checked first: of
+    the edges longer than ``2 COARSE_STRIDE`` states, every ``COARSE_STRIDE``-th state and the last (a
+    collision on an edge mostly spans several states, so these find it at an eighth of the cost).
+    Returns a bool mask ``(counts.sum(),)``."""
+    counts = np.asarray(counts, dtype=np.int64)
+    first = np.cumsum(counts) - counts
+    n = np.repeat(counts, counts)
+    local = np.arange(len(n)) - np.repeat(first, counts)
+    return (n > 2 * COARSE_STRIDE) & (((local + 1) % COARSE_STRIDE == 0) | (local == n - 1))
+
+
 class BatchMotionValidator(ob.MotionValidator):
     """Checks all states of an edge in one batched call, the same states as OMPL's default
     discrete validator at the space's resolution (``validSegmentCount`` equal steps, start excluded).
 
     Set with ``si.setMotionValidator(BatchMotionValidator(si, checker))``. Long edges are checked
-    coarse to fine (every ``stride``-th state first, like OMPL's bisection order finds collisions
+    coarse to fine (:func:`coarse_states` first, like OMPL's bisection order finds collisions
     early): the answer is the same, invalid edges cost less.
     """
-
-    stride = 8  #: coarse states of a long edge: every stride-th (and its last), checked first
 
     def __init__(self, si, checker: DistanceChecker):
         if not isinstance(checker, DistanceChecker):
@@ -585,10 +599,8 @@ class BatchMotionValidator(ob.MotionValidator):
                 return False
             S = self.checker.space.motion_states(a, b)
             self.motions += 1
-            if len(S) > 2 * self.stride:
-                coarse = np.zeros(len(S), dtype=bool)
-                coarse[self.stride - 1 :: self.stride] = True
-                coarse[-1] = True
+            coarse = coarse_states([len(S)])
+            if coarse.any():
                 self.states += int(coarse.sum())
                 if not self.checker.valid(S[coarse]).all():
                     return False

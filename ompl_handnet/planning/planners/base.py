@@ -19,6 +19,7 @@ from ompl import base as ob
 from ompl import geometric as og
 
 from ... import interrupts
+from ..validity import coarse_states
 from ...hand import CONTROL_RATE_HZ
 from .settings import PlannerSettings
 
@@ -324,20 +325,15 @@ class HandPlanner(ob.Planner):
     def edges_valid(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
         """Validity of every straight edge A[i] -> B[i] (all interpolated states) in at most two batched
         calls, coarse to fine as the motion validator checks one edge (:class:`~..validity.BatchMotionValidator`):
-        every ``stride``-th state (and the last) of the edges longer than twice that first, then the
-        other states of the edges still valid. The same answer as checking every state; an invalid
+        :func:`~..validity.coarse_states` first, then the other states of the edges still valid. The same answer as checking every state; an invalid
         edge mostly costs its coarse states only (DynamicPRMstar's lazy search: 5-11 % less time a
         16-D solve on the train splits, the same paths)."""
         if len(A) == 0:
             return np.zeros(0, dtype=bool)
         S, first = self.edge_states(np.atleast_2d(A), np.atleast_2d(B))
-        from ..validity import BatchMotionValidator
-
-        stride = BatchMotionValidator.stride
         counts = np.diff(np.r_[first, len(S)])
         edge = np.repeat(np.arange(len(first)), counts)
-        local, n = np.arange(len(S)) - first[edge], counts[edge]
-        coarse = (n > 2 * stride) & (((local + 1) % stride == 0) | (local == n - 1))
+        coarse = coarse_states(counts)
         ok = np.ones(len(first), dtype=bool)
         if coarse.any():
             np.logical_and.at(ok, edge[coarse], np.asarray(self.checker.valid(S[coarse]), dtype=bool))
