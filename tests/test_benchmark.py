@@ -54,7 +54,8 @@ def test_config_short_form(tmp_path, config, run_cli):
     assert {"exact_collision_free", "verified_success", "model_queries", "time", "status"} <= cols
     n_problems = 1  # one experiment per problem (and checker)
     pairs = con.execute("SELECT COUNT(*) FROM (SELECT DISTINCT experimentid, plannerid FROM runs)").fetchone()[0]
-    n_entries = sum(1 for line in config.read_text().split("[planner]")[1].splitlines() if "=" in line.split(";")[0])
+    n_entries = sum(1 for line in config.read_text().split("[planner]")[1].splitlines()
+                    if "=" in line.split(";")[0] and not line.lstrip().startswith("#"))
     assert pairs == n_entries * n_problems  # every planner entry ran on every problem
     assert con.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == runs * pairs
     # a verified success is an exact solution whose path is collision-free on the exact geometry

@@ -340,7 +340,8 @@ def test_dynamic_prm_joins_a_refused_endpoint_by_checked_edges_alone(hand, model
         ss, space, chk = make_setup(hand, p.start, p.goal, sc, p.d_safe, p.joints, model, groundtruth=gt)
         q = space.from_full((p.start, p.goal)[end])
         assert chk.distances(q) <= p.d_safe and chk.valid(q[None])[0]
-        pl = planning.make_planner("DynamicPRMstar", ss.getSpaceInformation(), seed=0, escape_edges=escape)
+        # the roadmap's own path (tightening would move its waypoints off the roadmap's nodes)
+        pl = planning.make_planner("DynamicPRMstar", ss.getSpaceInformation(), seed=0, escape_edges=escape, tighten=False)
         ss.setPlanner(pl)
         assert ss.solve(20.0).getStatus() == ob.PlannerStatus.EXACT_SOLUTION
         Q = np.array([space.read(s) for s in ss.getSolutionPath().getStates()])

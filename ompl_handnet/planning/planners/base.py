@@ -19,7 +19,7 @@ from ompl import base as ob
 from ompl import geometric as og
 
 from ... import interrupts
-from ..validity import coarse_states
+from ..validity import segment_states, segments_valid
 from ...hand import CONTROL_RATE_HZ
 from .settings import PlannerSettings
 
@@ -185,13 +185,15 @@ class HandPlanner(ob.Planner):
             self.online = False  # a static solve: edges by decision (see edge_bounds)
             try:
                 path, exact = self._solve(np.asarray(starts[0]), q_goal, tol, ptc)
+                ok = (path is not None and exact and np.linalg.norm(path[-1] - q_goal) <= tol + 1e-12
+                      and (self.checks_own_paths or self.path_valid(path)))
+                if ok and self.settings.tighten:
+                    path = self._tighten(path)
             finally:
                 del self._stop
             self.counters["time_s"] = time.perf_counter() - t0
             if path is None:
                 return status("TIMEOUT")
-            ok = (exact and np.linalg.norm(path[-1] - q_goal) <= tol + 1e-12
-                  and (self.checks_own_paths or self.path_valid(path)))
             self._publish(path, approximate=not ok, q_goal=q_goal)
             return status("EXACT_SOLUTION" if ok else "APPROXIMATE_SOLUTION")
         except Exception:
@@ -242,12 +244,8 @@ class HandPlanner(ob.Planner):
 
     def edge_states(self, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The states the motion validator checks on every edge A[i] -> B[i] (start excluded), stacked,
-        and each edge's first row in the stack."""
-        counts = self.edge_counts(A, B)
-        idx = np.repeat(np.arange(len(A)), counts)
-        first = np.cumsum(counts) - counts
-        t = (np.arange(counts.sum()) - np.repeat(first, counts) + 1) / np.repeat(counts, counts)
-        return A[idx] + t[:, None] * (B[idx] - A[idx]), first
+        and each edge's first row in the stack (:func:`~..validity.segment_states`)."""
+        return segment_states(self.space, A, B)
 
     def edge_rows(self, A: np.ndarray, B: np.ndarray) -> int:
         """Network rows a check of the edges A[i] -> B[i] costs: the checked states times the rows per
@@ -324,23 +322,8 @@ class HandPlanner(ob.Planner):
 
     def edges_valid(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
         """Validity of every straight edge A[i] -> B[i] (all interpolated states) in at most two batched
-        calls, coarse to fine as the motion validator checks one edge (:class:`~..validity.BatchMotionValidator`):
-        :func:`~..validity.coarse_states` first, then the other states of the edges still valid. The same answer as checking every state; an invalid
-        edge mostly costs its coarse states only (DynamicPRMstar's lazy search: 5-11 % less time a
-        16-D solve on the train splits, the same paths)."""
-        if len(A) == 0:
-            return np.zeros(0, dtype=bool)
-        S, first = self.edge_states(np.atleast_2d(A), np.atleast_2d(B))
-        counts = np.diff(np.r_[first, len(S)])
-        edge = np.repeat(np.arange(len(first)), counts)
-        coarse = coarse_states(counts)
-        ok = np.ones(len(first), dtype=bool)
-        if coarse.any():
-            np.logical_and.at(ok, edge[coarse], np.asarray(self.checker.valid(S[coarse]), dtype=bool))
-        rest = ~coarse & ok[edge]
-        if rest.any():
-            np.logical_and.at(ok, edge[rest], np.asarray(self.checker.valid(S[rest]), dtype=bool))
-        return ok
+        calls, coarse to fine as the motion validator checks one edge (:func:`~..validity.segments_valid`)."""
+        return segments_valid(self.checker, A, B)
 
     def escape_edges_from(self, q0: np.ndarray, want: int, q_toward: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Up to ``want`` valid edges out of the region the checker decides exactly around an endpoint
@@ -387,6 +370,18 @@ class HandPlanner(ob.Planner):
         """Every state the motion validator would check on every segment is valid (one batched call)."""
         S = path[:1] if len(path) < 2 else np.concatenate([path[:1], self.edge_states(path[:-1], path[1:])[0]])
         return bool(self.checker.valid(S).all())
+
+    def _tighten(self, path: np.ndarray) -> np.ndarray:
+        """``path`` tightened (:func:`~ompl_handnet.planning.tighten.tighten_path`, its segments checked
+        by :meth:`edges_valid`), or ``path`` itself where that found no valid shorter one or the
+        termination condition came first; the counters record the lengths and time."""
+        from ..tighten import tighten_path
+
+        t = time.perf_counter()
+        r = tighten_path(path, self.checker, self.edges_valid, stop=self._stop)
+        self.counters.update(tighten_time_s=time.perf_counter() - t, tightened=r.tightened, length_untightened=r.length_before,
+                             tighten_queries=r.queries)
+        return r.path
 
     def _publish(self, path: np.ndarray, approximate: bool, q_goal: np.ndarray) -> None:
         si = self._si

@@ -42,7 +42,7 @@ from ..ds import evasive_velocity, modulated_row, modulated_velocity
 from ..verify import densify
 from .base import CONTROL_PERIOD_S, StepResult, follow_path
 from .rrtstar import ESCAPE_EDGES_HELP, LAZY_POINTS_HELP, VariableStepRRTstar, VariableStepRRTstarSettings
-from .settings import OnlineSettings, param
+from .settings import TIGHTEN_HELP, OnlineSettings, param
 from .tree import distance_matrix
 
 __all__ = ["DSRRTstar", "DSRRTstarSettings", "DSRun", "TreeExecutor", "StepResult"]
@@ -117,6 +117,7 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     """
 
     batch: int = param(0, "samples per iteration; 0: by the problem's dimension (16 up to 8-D, 64 above)", low=0)
+    tighten: bool = param(True, TIGHTEN_HELP)
     dq_u: float = param(1.0, "rad, the largest extension step (the paper: 0.5; chosen on the train splits)", low=0.0,
                         open_low=True)
     lazy_points: int = param(1, LAZY_POINTS_HELP, low=0)

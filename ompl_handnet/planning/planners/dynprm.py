@@ -40,7 +40,7 @@ from ..ds import evasive_velocity
 from ..sliding import node_update
 from .base import CONTROL_PERIOD_S, HandPlanner, StepResult, follow_path
 from .roadmap import KEY, Roadmap
-from .settings import OnlineSettings, param
+from .settings import TIGHTEN_HELP, OnlineSettings, param
 
 __all__ = ["DynamicPRMstar", "DynamicPRMstarSettings"]
 
@@ -67,6 +67,8 @@ class DynamicPRMstarSettings(OnlineSettings):
     the goal; 0.5: 49/50, 154 steps; the step's shortest path, with the passed-node rule: 48/50), docs/planners.md
     ("The robot keeps its plan").
     """
+
+    tighten: bool = param(True, TIGHTEN_HELP)
 
     n_samples: int = param(32, "samples per round; rounds repeat until a path is found or the termination "
                            "condition holds", low=1)

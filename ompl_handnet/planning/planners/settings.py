@@ -19,7 +19,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["PlannerSettings", "OnlineSettings", "param"]
+__all__ = ["PlannerSettings", "OnlineSettings", "param", "TIGHTEN_HELP"]
+
+TIGHTEN_HELP = ("a static solve's exact path is tightened on the learned distance before it is published "
+                "(planning.tighten: an elastic band on the d_safe + 2 mm level set, checked as the planner's edges; "
+                "kept only if valid and shorter; its time is the solve's)")
 
 
 def param(default, doc: str, *, low: float | None = None, high: float | None = None, open_low: bool = False):
@@ -34,6 +38,7 @@ class PlannerSettings:
     """Base of every planner's settings (frozen; keyword-only)."""
 
     seed: int | None = param(None, "RNG seed (None: random)", low=0)
+    tighten: bool = param(False, TIGHTEN_HELP)
 
     # ------------------------------------------------------------------ construction
     @classmethod
