@@ -111,6 +111,11 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     ``ds_stall`` (0.05 rad per 10 steps) keep the integration off d_safe and drop stalled
     trajectories (ds_check). These three were chosen on the train splits (docs/planners.md).
 
+    ``tighten`` true: a static solve's exact path is tightened on the learned distance before it is
+    published (:func:`~ompl_handnet.planning.tighten.tighten_path`; on the 16-D train splits 1.05-1.06x
+    the straight line against RRTConnect's simplified 1.5x, 10-32 ms more a solve; docs/planners.md
+    "Path tightening"). The online loop follows the tree, not that path.
+
     The safety filter (``safety_filter``, ``barrier_rate``): no distance of the hand (each self pair,
     each group to each obstacle point) may fall faster than the rate allows, whichever distance is the
     smallest (on dynamic16 the hand was otherwise hit where two distances competed).

@@ -66,6 +66,10 @@ class DynamicPRMstarSettings(OnlineSettings):
     ``plan_hysteresis`` 0.25 (chosen on the dynamic16 train split: 49/50 goals, median 144 steps to
     the goal; 0.5: 49/50, 154 steps; the step's shortest path, with the passed-node rule: 48/50), docs/planners.md
     ("The robot keeps its plan").
+    ``tighten`` true: a static solve's exact path is tightened on the learned distance before it is
+    published (:func:`~ompl_handnet.planning.tighten.tighten_path`; on the 16-D train splits
+    1.07-1.09x the straight line against RRTConnect's simplified 1.5x, 10-33 ms more a solve;
+    docs/planners.md "Path tightening"). The online loop follows the roadmap, not that path.
     """
 
     tighten: bool = param(True, TIGHTEN_HELP)
