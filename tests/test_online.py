@@ -495,7 +495,10 @@ def test_a_blocked_segment_from_the_robot_to_the_plan_is_replanned(hand, model):
     x = X[np.argmin(np.linalg.norm(X - t.q[t.root], axis=1))]
     r = p.step(x, None, dt=0.005)
     assert p.counters["robot_segment_blocked"] == 1
-    np.testing.assert_allclose(t.q[t.root], x)  # the plans start at the robot now
+    # the plans start at the robot now: the root is where the robot was, or where the step sent it
+    # where the new plan was the DS from the root (the root follows the robot along it; which plan
+    # the step's budget finds first varies with the machine's speed)
+    assert min(np.abs(t.q[t.root] - x).max(), np.abs(t.q[t.root] - r.waypoint).max()) < 1e-12
     q = x
     for _ in range(20):
         if r.path is not None:
@@ -613,3 +616,38 @@ def test_online_edges_to_a_goal_the_model_refuses_are_decided_exactly(hand, mode
         if np.linalg.norm(q - goal) <= 0.05:
             break
     assert np.linalg.norm(q - goal) <= 0.05, f"{np.linalg.norm(q - goal):.3f} rad from the goal after 300 steps"
+
+
+def test_the_ds_from_the_goal_finds_a_path_the_ds_from_the_start_does_not(hand, model, gt):
+    """dynamic16 train problem 8: the modulated DS from the start stalls in front of a sphere, the DS
+    from the goal towards the start does not (reverse_root_check). Its reversed trajectory is a chain
+    of tree nodes from the root, then the goal: the solve needs no iteration, its path verifies on the
+    exact geometry, and the online loop follows the chain towards the goal."""
+    from ompl_handnet.planning.api import make_setup
+    from ompl_handnet.planning.scenefile import load_scene
+    from ompl_handnet.suite.generate import suite_path
+    from ompl_handnet.planning.verify import verify_path
+
+    p = load_scene(suite_path("dynamic16/train") / "problem_0008.toml", validate=False)
+    sc = p.scene_at(0)
+    for reverse in (True, False):
+        ss, space, chk = make_setup(hand, p.start, p.goal, sc, p.d_safe, p.joints, model, groundtruth=gt)
+        pl = planning.make_planner("DSRRTstar", ss.getSpaceInformation(), seed=0, tighten=False, reverse_check=reverse)
+        ss.setPlanner(pl)
+        assert ss.solve(10.0).getStatus() == ob.PlannerStatus.EXACT_SOLUTION
+        Q = np.array([space.read(s) for s in ss.getSolutionPath().getStates()])
+        assert verify_path(space.to_full(Q), gt, sc).valid
+        np.testing.assert_allclose(Q[[0, -1]], space.from_full(np.stack([p.start, p.goal])))
+        if not reverse:
+            assert "reverse_root" not in pl.counters and pl.counters.get("iterations", 0) >= 1
+            continue
+        assert pl.counters["reverse_root"] == 1 and "iterations" not in pl.counters
+        node, curve = pl.hit
+        np.testing.assert_allclose(curve, Q[-1:])
+        np.testing.assert_allclose(pl.tree.path(node), Q[:-1])  # the chain from the root, then the goal
+        s = Q[0].copy()
+        for _ in range(20):
+            r = pl.step(s, sc, dt=0.005)
+            assert r.feasible and chk.valid(r.waypoint[None])[0]
+            s = r.waypoint
+        assert np.linalg.norm(s - Q[-1]) < np.linalg.norm(Q[0] - Q[-1])  # on its way to the goal

@@ -3,7 +3,8 @@
 
 The tree grows as in :mod:`~ompl_handnet.planning.planners.rrtstar` (batched samples, the variable
 step, choose-parent and rewiring). Before any sampling the modulated DS is integrated from the start
-(:meth:`DSRRTstar.root_check`); then the solution check integrates it from the new nodes nearest the
+(:meth:`DSRRTstar.root_check`) and, where it stalls, from the goal towards the start
+(:meth:`DSRRTstar.reverse_root_check`); then the solution check integrates it from the new nodes nearest the
 goal for ``K`` steps of ``dt``; a node whose DS trajectory stays valid and ends within ``ds_connect`` of
 the goal (then joined by a checked straight segment) yields a path: tree path to the node, DS
 curve, goal.
@@ -111,6 +112,10 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     ``ds_stall`` (0.05 rad per 10 steps) keep the integration off d_safe and drop stalled
     trajectories (ds_check). These three were chosen on the train splits (docs/planners.md).
 
+    ``reverse_check`` true: where the DS from the start stalls, the DS from the goal towards the start
+    is integrated once before any sampling (dynamic16 train: 30 -> 37 of 50 problems solved so;
+    docs/planners.md "DS from the start").
+
     ``tighten`` true: a static solve's exact path is tightened on the learned distance before it is
     published (:func:`~ompl_handnet.planning.tighten.tighten_path`; on the 16-D train splits 1.05-1.06x
     the straight line against RRTConnect's simplified 1.5x, 10-32 ms more a solve; docs/planners.md
@@ -130,6 +135,8 @@ class DSRRTstarSettings(OnlineSettings, VariableStepRRTstarSettings):
     bidirectional_dim: int = param(8, "problems of at most this many dimensions also grow a tree from the goal, "
                                    "joined to the start tree (VariableStepRRTstarSettings; 0: never)", low=0)
     ds_probability: float = param(0.3, "probability of running the DS solution check in an iteration", low=0.0, high=1.0)
+    reverse_check: bool = param(True, "where the DS from the start does not reach the goal, the DS from the goal "
+                                "towards the start is integrated once before any sampling (reverse_root_check)")
     K: int = param(50, "DS integration steps of the solution check", low=0)
     dt: float = param(0.02, "s per DS integration step (the paper: 0.01; chosen on the train splits)", low=0.0)
     ds_gain: float = param(10.0, "nominal DS gain (1/s): f = -ds_gain (q - q_goal)", low=0.0)
@@ -227,9 +234,48 @@ class DSRRTstar(VariableStepRRTstar):
         """The DS from the start, before any sampling: where the modulated DS alone reaches the goal
         (half of regrasp8's and dynamic16's train problems), that is the path, in one integration.
         Its horizon is :meth:`ds_horizon` (``K`` steps reach 4 rad; starts are up to 4 rad from their
-        goals)."""
+        goals). Where it does not, and ``reverse_check`` holds, the DS from the goal towards the start
+        (:meth:`reverse_root_check`)."""
         root = np.array([self.tree.root])
-        return self.ds_check(root, q_goal, self.ds_horizon(root, q_goal))
+        hit = self.ds_check(root, q_goal, self.ds_horizon(root, q_goal))
+        if hit is None and self.settings.reverse_check and not self.online:
+            hit = self.reverse_root_check(q_goal)
+        return hit
+
+    def reverse_root_check(self, q_goal: np.ndarray):
+        """The modulated DS integrated from the goal towards the start (the start its attractor): the
+        flow stalls in front of an obstacle from one side and not from the other, so where the DS
+        from the start stalled this one can reach it (dynamic16 train split: the forward check
+        reached the goal on 30 of 50 problems, either of the two on 37). Its trajectory, reversed,
+        joins the tree as a chain of nodes from the root (edges checked by the DS check;
+        their stored clearance just above d_safe, so that any obstacle motion re-checks them online);
+        returns the hit ``(node, curve)``: the chain's last node and the goal, or None."""
+        t, d_safe = self.tree, self.checker.d_safe
+        q_start = t.q[t.root].copy()
+        gt = self._rooted_tree(q_goal)
+        if not self._admit_root(gt):
+            return None
+        own, curves = self.tree, self.curves
+        self.tree, self.curves = gt, {}  # the DS check integrates from (and stores curves of) the tree it sees
+        try:
+            root = np.array([gt.root])
+            hit = self.ds_check(root, q_start, self.ds_horizon(root, q_start))
+        finally:
+            self.tree, self.curves = own, curves
+        if hit is None:
+            return None
+        # hit[1]: the DS states after the goal, ending at the start; reversed, without the start: the
+        # chain's last node is joined to the goal by the trajectory's first (checked) segment
+        chain = hit[1][:-1][::-1]
+        if len(chain) == 0:
+            return t.root, q_goal[None].copy()
+        d, g = self.checker.own_distances_and_gradients(chain)
+        cost = np.cumsum(np.linalg.norm(np.diff(np.vstack([q_start[None], chain]), axis=0), axis=1))
+        idx = t.add(chain, np.r_[t.root, len(t) + np.arange(len(chain) - 1)], cost, d, g,
+                    np.full(len(chain), np.nextafter(d_safe, np.inf)))
+        self.counters["reverse_root"] = 1
+        self.curves[int(idx[-1])] = q_goal[None].copy()
+        return int(idx[-1]), q_goal[None].copy()
 
     def ds_horizon(self, idx: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
         """``(n,)`` DS steps for a check from nodes ``idx`` that must reach the goal however far they
