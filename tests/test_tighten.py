@@ -6,7 +6,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from ompl_handnet.planning.tighten import path_length, resample, tighten_path
+from ompl_handnet.planning.tighten import resample, tighten_path
+from ompl_handnet.planning.verify import path_length
 
 
 class Disc:
@@ -98,3 +99,30 @@ def test_paper_planners_tighten_their_paths(model, gt):
         assert tight.length < loose.length and tight.counters["length_untightened"] == pytest.approx(loose.length)
         np.testing.assert_allclose(tight.path[[0, -1]], loose.path[[0, -1]])
         assert verify_path(tight.path, gt, problem.scene).certified
+
+
+def test_bad_paths_and_parameters_are_refused():
+    """tighten_path names a path of the wrong shape or with NaN; the planners' tighten and
+    reverse_check take true or false only, and a misspelt name is refused."""
+    from ompl_handnet.planning.planners import PYTHON_PLANNERS
+
+    chk = Disc()
+    P = detour()
+    with pytest.raises(ValueError, match=r"path must have shape \(2,\) or \(B, 2\)"):
+        tighten_path(P[:, :1], chk)
+    bad = P.copy()
+    bad[2, 1] = np.nan
+    with pytest.raises(ValueError, match="path contains NaN or inf"):
+        tighten_path(bad, chk)
+    for name in ("DSRRTstar", "DynamicPRMstar"):
+        S = PYTHON_PLANNERS[name].Settings
+        for v in (float("nan"), "yes", 1):
+            with pytest.raises(ValueError, match="tighten' must be true or false"):
+                S.from_params({"tighten": v}, name)
+        with pytest.raises(ValueError, match="has no parameters"):
+            S.from_params({"tighen": False}, name)
+    S = PYTHON_PLANNERS["DSRRTstar"].Settings
+    with pytest.raises(ValueError, match="reverse_check' must be true or false"):
+        S.from_params({"reverse_check": float("nan")}, "DSRRTstar")
+    with pytest.raises(ValueError, match="has no parameters"):
+        S.from_params({"reverse_chek": True}, "DSRRTstar")

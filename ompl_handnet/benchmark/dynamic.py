@@ -51,7 +51,7 @@ def replanning_benchmark(db, cfg, problem, *, hand, model, gt, entries, runs: in
     from tqdm import tqdm
 
     from ..planning.scene import Scene
-    from ..planning.verify import verify_path
+    from ..planning.verify import path_length, verify_path
     from ..planning.api import make_setup
 
     con = sqlite3.connect(db)
@@ -86,7 +86,7 @@ def replanning_benchmark(db, cfg, problem, *, hand, model, gt, entries, runs: in
                 free = None
                 if checked:
                     free = int(verify_path(space.to_full(path), gt, scene).valid)
-                length = None if path is None else float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+                length = None if path is None else path_length(path)
                 valid_cmd = int(bool(chk.valid(res.waypoint[None])[0]))
                 q = res.waypoint
                 nxt = problem.scene_at(k + 1)  # where the obstacles are when the robot gets there

@@ -12,7 +12,7 @@ from ..hand import Hand
 from .scene import Scene
 from .space import make_space
 from .validity import BatchMotionValidator, ExactValidityChecker, HandValidityChecker, RefinedValidityChecker
-from .verify import METHODS, verify_path
+from .verify import METHODS, path_length, verify_path
 
 __all__ = ["PlanResult", "plan", "make_setup", "seed_ompl", "CHECKERS"]
 
@@ -225,7 +225,7 @@ def plan(start, goal, obstacles=None, planner: str = "DSRRTstar", time_limit: fl
         path = space.to_full(np.array([space.read(sol.getState(i)) for i in range(sol.getStateCount())]))
     else:
         path = q0[None].copy()
-    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    length = path_length(path)
     counters = dict(getattr(p, "counters", {}) or {})
     if verify is False:
         return PlanResult(solved=solved, exact_valid=None, path=path, time=elapsed, length=length, planner=planner,

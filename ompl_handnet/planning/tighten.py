@@ -25,9 +25,11 @@ from typing import Callable
 
 import numpy as np
 
+from ..validation import as_configurations
 from .sliding import node_update
+from .verify import path_length
 
-__all__ = ["LEVELS", "TightenResult", "path_length", "resample", "tighten_path"]
+__all__ = ["LEVELS", "TightenResult", "resample", "tighten_path"]
 
 #: ``(waypoints, iterations)`` per level of the band, coarse to fine
 LEVELS: tuple[tuple[int, int], ...] = ((9, 20), (17, 10), (33, 6))
@@ -42,11 +44,6 @@ class TightenResult:
     length_before: float  # rad
     length_after: float  # rad, of ``path``
     queries: int  # states queried (with gradients) on the learned model
-
-
-def path_length(P: np.ndarray) -> float:
-    """Sum of the L2 lengths (rad) of the segments of ``P`` ``(K, dim)``."""
-    return float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
 
 
 def resample(P: np.ndarray, K: int) -> np.ndarray:
@@ -71,7 +68,8 @@ def tighten_path(path: np.ndarray, checker, edges_valid: Callable[[np.ndarray, n
     Parameters
     ----------
     path : (K, dim) array
-        Reduced states (rad) of ``checker.space``, a valid path from its first to its last state.
+        Reduced states (rad) of ``checker.space``, a valid path from its first to its last state
+        (a wrong shape, NaN or inf is a ``ValueError``).
     checker
         The planner's validity checker (``own_distances_and_gradients``, ``d_safe`` (m), ``space``).
     edges_valid : callable, optional
@@ -100,12 +98,12 @@ def tighten_path(path: np.ndarray, checker, edges_valid: Callable[[np.ndarray, n
         def edges_valid(A, B):
             return segments_valid(checker, A, B)
 
-    P0 = np.asarray(path, dtype=np.float64)
+    lo, hi = checker.space.lower, checker.space.upper
+    P0 = as_configurations(path, len(lo), "path")[0]  # (K, dim), finite: a ValueError names what is wrong
     before = path_length(P0)
     keep = TightenResult(P0, False, before, before, 0)
     if len(P0) < 2 or before <= 0.0:
         return keep
-    lo, hi = checker.space.lower, checker.space.upper
     target = checker.d_safe + margin
     queries = 0
 

@@ -11,7 +11,7 @@ from ..validation import as_margin, as_number
 from .scene import Scene
 from .space import HandSpace
 
-__all__ = ["PathCheck", "METHODS", "densify", "verify_path"]
+__all__ = ["PathCheck", "METHODS", "densify", "path_length", "verify_path"]
 
 
 @dataclass
@@ -60,6 +60,11 @@ def _as_array(path, space: HandSpace | None) -> np.ndarray:
     if a.ndim != 2 or len(a) == 0:
         raise ValueError(f"path must be an og.PathGeometric or a (K, dim) array, got shape {a.shape}")
     return a
+
+
+def path_length(P: np.ndarray) -> float:
+    """Sum of the L2 lengths (rad) of the straight segments of ``P`` ``(K, dim)``."""
+    return float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
 
 
 def densify(P: np.ndarray, resolution: float) -> np.ndarray:
@@ -117,7 +122,7 @@ def verify_path(path, hand: Hand | GroundTruth, scene: Scene | None = None, reso
         raise ValueError(f"scene must be a Scene (or None), got {type(scene).__name__}")
     sc = scene if scene is not None else Scene()
     X, r = (None, None) if sc.empty else (sc.points, sc.radii)
-    length = float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
+    length = path_length(P)
     within = bool(gt.hand.within_limits(P, tol=1e-9).all())
     if method == "sample":
         D = densify(P, resolution)

@@ -200,11 +200,12 @@ class DSRRTstar(VariableStepRRTstar):
         super()._init_tree(q0)
         self.curves: dict[int, np.ndarray] = {}  # verified DS curves: node -> (k, dim), ending at the goal
 
-    def ds_check(self, idx: np.ndarray, q_goal: np.ndarray, steps=None):
+    def ds_check(self, idx: np.ndarray, q_goal: np.ndarray, steps=None, tree=None):
         """Integrate the modulated DS from nodes ``idx`` for ``steps`` (default ``K``; an int or one
         per node) steps, all trajectories in one batched query per step; return (node, trajectory)
-        of the cheapest one that reaches the goal and verifies, or None. A state is valid as for the
-        tree (``admit``). The integration is a :class:`DSRun` (the online loop spreads one over
+        of the cheapest one that reaches the goal and verifies, or None. ``idx`` are nodes of ``tree``
+        (default the planner's; another one, such as :meth:`reverse_root_check`'s goal-rooted tree,
+        stores no curve). A state is valid as for the tree (``admit``). The integration is a :class:`DSRun` (the online loop spreads one over
         several control steps); it stops early when the planner's ``_stop`` holds.
 
         The integration aims ``ds_margin`` outside d_safe (Γ = alpha1 (d - d_safe - ds_margin) + 1:
@@ -215,7 +216,7 @@ class DSRRTstar(VariableStepRRTstar):
         """
         if len(idx) == 0:
             return None
-        run = DSRun(self, idx, q_goal, self.settings.K if steps is None else steps)
+        run = DSRun(self, idx, q_goal, self.settings.K if steps is None else steps, tree)
         run.advance(self._stop)
         return run.finish()
 
@@ -255,13 +256,8 @@ class DSRRTstar(VariableStepRRTstar):
         gt = self._rooted_tree(q_goal)
         if not self._admit_root(gt):
             return None
-        own, curves = self.tree, self.curves
-        self.tree, self.curves = gt, {}  # the DS check integrates from (and stores curves of) the tree it sees
-        try:
-            root = np.array([gt.root])
-            hit = self.ds_check(root, q_start, self.ds_horizon(root, q_start))
-        finally:
-            self.tree, self.curves = own, curves
+        root = np.array([gt.root])
+        hit = self.ds_check(root, q_start, self.ds_horizon(root, q_start, gt), gt)
         if hit is None:
             return None
         # hit[1]: the DS states after the goal, ending at the start; reversed, without the start: the
@@ -277,11 +273,11 @@ class DSRRTstar(VariableStepRRTstar):
         self.curves[int(idx[-1])] = q_goal[None].copy()
         return int(idx[-1]), q_goal[None].copy()
 
-    def ds_horizon(self, idx: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
+    def ds_horizon(self, idx: np.ndarray, q_goal: np.ndarray, tree=None) -> np.ndarray:
         """``(n,)`` DS steps for a check from nodes ``idx`` that must reach the goal however far they
         are: ``K`` more than each one's straight line takes at ``ds_speed``."""
         s = self.settings
-        gap = np.linalg.norm(self.tree.q[idx] - q_goal, axis=1)
+        gap = np.linalg.norm((self.tree if tree is None else tree).q[idx] - q_goal, axis=1)
         return s.K + np.ceil(gap / max(s.ds_speed * s.dt, 1e-9)).astype(np.int64)
 
     def solution_check(self, new_idx: np.ndarray, q_goal: np.ndarray, tol: float, rng):
@@ -329,13 +325,14 @@ class DSRun:
     :meth:`finish`); :meth:`finish` verifies the trajectories that reached the goal, cheapest first.
     See :meth:`DSRRTstar.ds_check`."""
 
-    def __init__(self, planner: "DSRRTstar", idx: np.ndarray, q_goal: np.ndarray, steps):
+    def __init__(self, planner: "DSRRTstar", idx: np.ndarray, q_goal: np.ndarray, steps, tree=None):
         self.planner, self.q_goal = planner, np.ascontiguousarray(q_goal, dtype=np.float64)
+        self.tree = planner.tree if tree is None else tree  # whose nodes ``idx`` are
         self.idx = np.asarray(idx, dtype=np.int64)
         n = len(self.idx)
         self.steps = np.broadcast_to(np.asarray(steps, dtype=np.int64), (n,)).copy()
         self.T = np.empty((n, int(self.steps.max(initial=0)) + 1, len(q_goal)))  # T[i, :pos[i] + 1]: accepted states
-        self.T[:, 0] = planner.tree.q[self.idx]
+        self.T[:, 0] = self.tree.q[self.idx]
         self.pos = np.zeros(n, dtype=np.int64)
         self.alive = np.ones(n, dtype=bool)
         self.reached = np.zeros(n, dtype=bool)
@@ -404,9 +401,10 @@ class DSRun:
     def finish(self):
         """``(node, curve)`` of the cheapest trajectory that reached the goal and whose states and
         segments (then a straight one to the goal) are valid now, or None; stored in the planner's
-        ``curves``. Nodes cut off from the root since the start are skipped."""
+        ``curves`` where the run is from the planner's tree. Nodes cut off from the root since the
+        start are skipped."""
         p, q_goal, s = self.planner, self.q_goal, self.planner.settings
-        t = p.tree
+        t = self.tree
         cand = np.flatnonzero(self.reached & self.alive)
         cand = cand[np.isfinite(t.cost[self.idx[cand]])]
         for c in cand[np.argsort(t.cost[self.idx[cand]], kind="stable")]:  # cheapest first; the first verified one
@@ -415,7 +413,8 @@ class DSRun:
             curve = np.concatenate([Tc[1 : k + 1], q_goal[None]])
             if p.edges_valid(np.concatenate([Tc[:1], curve[:-1]]), curve).all():
                 node = int(self.idx[c])
-                p.curves[node] = curve
+                if t is p.tree:
+                    p.curves[node] = curve
                 return node, curve
         return None
 

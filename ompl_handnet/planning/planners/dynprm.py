@@ -38,6 +38,7 @@ from ...learn.threads import small_batch_threads
 from ...validation import as_number
 from ..ds import evasive_velocity
 from ..sliding import node_update
+from ..verify import path_length
 from .base import CONTROL_PERIOD_S, HandPlanner, StepResult, follow_path
 from .roadmap import KEY, Roadmap
 from .settings import TIGHTEN_HELP, OnlineSettings, param
@@ -470,8 +471,7 @@ class DynamicPRMstar(HandPlanner):
         if not np.array_equal(x, target):  # off the plan (the safety filter, a robot's tracking error):
             oc[0] = np.nan  # a new first segment, not a piece of the plan's
         if path is not None:
-            L = lambda Q: float(np.linalg.norm(np.diff(Q, axis=0), axis=1).sum())
-            if L(old) > (1.0 + self.settings.plan_hysteresis) * L(path):
+            if path_length(old) > (1.0 + self.settings.plan_hysteresis) * path_length(path):
                 return path, bounds
         d_safe = self.checker.d_safe
         redo = ~(oc > d_safe)  # NaN too
